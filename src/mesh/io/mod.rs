@@ -1,0 +1,1 @@
+//! Mesh readers and writers (PLY, OBJ, OFF, STL), chosen by file extension.

@@ -1,0 +1,20 @@
+//! Progress bars for long work: drawn on stderr with indicatif, only when stderr is a
+//! terminal (never in logs, pipes or CI).
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+
+/// A progress bar of `len` steps labelled `message`; hidden when stderr is not a terminal.
+pub fn bar(len: u64, message: &str) -> ProgressBar {
+    let pb = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::hidden());
+    if std::io::stderr().is_terminal() {
+        pb.set_draw_target(ProgressDrawTarget::stderr());
+        if let Ok(style) = ProgressStyle::with_template(
+            "{msg:>14} [{elapsed_precise}] {wide_bar} {pos}/{len} ({eta})",
+        ) {
+            pb.set_style(style);
+        }
+    }
+    pb.set_message(message.to_string());
+    pb
+}
