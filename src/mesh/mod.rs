@@ -7,6 +7,7 @@
 //! (areas, normals, volume, curvature) by the free functions of [`geometry`].
 
 pub mod geometry;
+pub mod intersect;
 pub mod io;
 pub mod shapes;
 pub mod topology;

@@ -1,1 +1,4 @@
-//! (in progress)
+//! YAML pipelines: load -> segment -> marching cubes -> denoise passes -> PLY, with
+//! volume-preservation checks and a machine-readable run report.
+
+pub mod spec;
