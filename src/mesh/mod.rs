@@ -8,6 +8,7 @@
 
 pub mod geometry;
 pub mod io;
+pub mod noise;
 pub mod shapes;
 pub mod topology;
 
