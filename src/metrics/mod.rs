@@ -165,7 +165,7 @@ impl NearestVertex {
             .query(&[p.x, p.y, p.z])
             .nearest_one::<SquaredEuclidean<f64>>()
             .execute();
-        r.item as u32
+        r.item
     }
 
     /// Nearest point indices for many points, in parallel, in input order.
