@@ -9,6 +9,7 @@
 pub mod geometry;
 pub mod intersect;
 pub mod io;
+pub mod noise;
 pub mod shapes;
 pub mod topology;
 
