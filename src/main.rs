@@ -26,6 +26,10 @@ struct Cli {
 enum Command {
     /// Counts, bounding box, area, volume and a validation report of a mesh.
     Info(cli::info::Args),
+    /// Add seeded Gaussian or impulsive noise to a mesh.
+    Noise(cli::noise::Args),
+    /// The nine error metrics (Hurtado 2018, section 6.2) of a result mesh against a reference.
+    Compare(cli::compare::Args),
 }
 
 fn main() -> ExitCode {
@@ -33,6 +37,8 @@ fn main() -> ExitCode {
     cli::init_logging(cli.verbose, cli.quiet);
     let result = match cli.command {
         Command::Info(a) => cli::info::run(a),
+        Command::Noise(a) => cli::noise::run(a),
+        Command::Compare(a) => cli::compare::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,4 +3,6 @@
 
 mod util;
 
+mod cli_foundation;
 mod mesh_io;
+mod metrics;
