@@ -2,3 +2,4 @@
 //! stage or the CLI; `util` is the harness for running the `medsurf` binary.
 
 mod util;
+mod volume;

@@ -5,6 +5,16 @@
 //! `data[i + nx * (j + ny * k)]` (x varies fastest, as NIfTI stores it). The affine maps the
 //! voxel centre `(i, j, k)` to world coordinates.
 
+pub mod nifti;
+pub mod threshold;
+
+pub use nifti::{
+    AffineSource, HeaderSummary, LoadParams, LoadedVolume, NiftiError, XformChoice, load_nifti,
+};
+pub use threshold::{
+    Segmentation, ThresholdError, ThresholdParams, intensity_range, otsu_threshold, segment,
+};
+
 use nalgebra::{Matrix4, Point3};
 
 /// A 3D scalar volume with its voxel -> world affine.

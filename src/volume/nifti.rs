@@ -1,0 +1,931 @@
+//! NIfTI-1 and NIfTI-2 single-file images (`.nii`, `.nii.gz`) into a [`Volume<f32>`] placed in
+//! world millimetres.
+//!
+//! # What it computes
+//! [`load_nifti`] reads one 3D volume (one frame of a 4D file), applies the intensity scaling
+//! (`scl_slope`, `scl_inter`) and attaches the voxel -> world affine chosen like nibabel's
+//! `get_best_affine`: the sform if `sform_code > 0`, else the qform if `qform_code > 0`, else the
+//! "method 1" diagonal `diag(pixdim[1..4])` of the NIfTI-1 standard (with a warning). The
+//! affine is scaled to millimetres from the spatial unit of `xyzt_units`.
+//!
+//! * Compression is detected from the content (gzip magic `1f 8b`), not the file name.
+//! * Byte order is detected from `sizeof_hdr` (348 or 540 in either byte order).
+//! * NIfTI-1 headers are parsed by the `nifti` crate (0.18, with its header fix-up: a
+//!   `pixdim[0]` other than +-1 becomes 1); NIfTI-2 headers (540 bytes, 64-bit dims), which the
+//!   crate cannot read, are parsed here. The voxel data of both are decoded here, so that the
+//!   sizes are checked against the file before anything large is allocated, only the requested
+//!   frame is kept in memory, and the scaling follows nibabel (a slope of 0 or a non-finite
+//!   slope means "no scaling").
+//! * Supported datatypes: uint8, int8, int16, uint16, int32, uint32, int64, uint64, float32,
+//!   float64. Others (binary, complex, RGB, float128) are rejected naming the datatype.
+//! * Non-finite voxels (NaN, +-Inf, after scaling) are kept as they are and counted in
+//!   [`LoadedVolume::nonfinite_voxels`] with a warning; the segmentation
+//!   ([`crate::volume::threshold`]) never puts a non-finite voxel in the foreground.
+//!
+//! # References
+//! * NIfTI-1 standard, `nifti1.h` (NIfTI DFWG, 2004): header layout, qform/sform methods 1-3,
+//!   quaternion to rotation (`nifti_quatern_to_mat44` in `nifti1_io.c`).
+//! * NIfTI-2 header, `nifti2.h` (NIfTI DFWG, 2011).
+//! * nibabel `Nifti1Header.get_best_affine`, `quaternions.quat2mat`, `get_slope_inter`.
+
+use super::Volume;
+use nalgebra::{Matrix3, Matrix4};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::fs::File;
+use std::io::{self, BufReader, Cursor, Read};
+use std::path::{Path, PathBuf};
+
+/// Upper bound on the voxels of one 3D frame (2^31, an 8 GiB `f32` volume): larger headers
+/// are rejected as corrupt rather than attempted.
+pub const MAX_VOXELS: u64 = 1 << 31;
+
+/// Which affine to use for the voxel -> world mapping.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum XformChoice {
+    /// sform if `sform_code > 0`, else qform if `qform_code > 0`, else `diag(pixdim)`
+    /// (nibabel's `get_best_affine` order).
+    #[default]
+    Auto,
+    /// The sform; an error if `sform_code` is 0.
+    Sform,
+    /// The qform (quaternion); an error if `qform_code` is 0.
+    Qform,
+}
+
+/// Parameters of the `load` stage (YAML keys `xform: auto|sform|qform`, `frame: 0`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoadParams {
+    /// Affine choice (default `auto`).
+    pub xform: XformChoice,
+    /// Frame (volume) of a 4D image, counted from 0 (default 0). Ignored for 3D images except
+    /// that it must be 0.
+    pub frame: usize,
+}
+
+/// Where the voxel -> world affine of a loaded volume came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AffineSource {
+    /// The `srow_x/y/z` rows (sform).
+    Sform,
+    /// The quaternion, offsets, `pixdim` and qfac (qform).
+    Qform,
+    /// `diag(pixdim[1], pixdim[2], pixdim[3])`, origin 0 (no orientation in the header).
+    Pixdim,
+}
+
+/// Byte order of a file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ByteOrder {
+    Little,
+    Big,
+}
+
+/// A summary of the header fields that matter for placing and interpreting the voxels.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HeaderSummary {
+    /// 1 (348-byte header) or 2 (540-byte header).
+    pub version: u8,
+    /// `dim[1..=dim[0]]`: the grid, and the number of frames as the 4th entry of a 4D image.
+    pub dims: Vec<i64>,
+    /// `pixdim[1..=dim[0]]` as stored (spatial ones in [`Self::spatial_unit`]).
+    pub pixdim: Vec<f64>,
+    /// `pixdim[0]` as stored (qfac: -1 flips the k axis of the qform; 0 is read as 1).
+    pub qfac: f64,
+    /// NIfTI datatype code (2 = uint8, 4 = int16, 16 = float32, ...).
+    pub datatype: i16,
+    /// Datatype name (`uint8`, `int16`, ...).
+    pub datatype_name: String,
+    /// `sform_code` (0 = unset, 1 scanner, 2 aligned, 3 Talairach, 4 MNI).
+    pub sform_code: i32,
+    /// `qform_code` (same codes).
+    pub qform_code: i32,
+    /// Spatial unit of `xyzt_units` (`unknown`, `meter`, `mm`, `micron`).
+    pub spatial_unit: String,
+    /// `scl_slope` as stored.
+    pub scl_slope: f64,
+    /// `scl_inter` as stored.
+    pub scl_inter: f64,
+    /// `descrip`, up to its first NUL.
+    pub descrip: String,
+    /// Byte order of header and data.
+    pub byte_order: ByteOrder,
+    /// The file content was gzip-compressed.
+    pub gzip: bool,
+    /// Offset of the voxel data from the start of the (decompressed) file.
+    pub vox_offset: u64,
+    /// Number of header extensions found between the header and the data.
+    pub extensions: usize,
+    /// Number of 3D frames (1 for a 3D image).
+    pub frames: usize,
+}
+
+/// A volume read from a NIfTI file.
+#[derive(Debug, Clone)]
+pub struct LoadedVolume {
+    /// The scaled intensities (`stored * scl_slope + scl_inter` when the slope is finite and
+    /// non-zero) of the chosen frame, with the voxel -> world (mm) affine.
+    pub volume: Volume<f32>,
+    /// Which header fields gave the affine.
+    pub affine_source: AffineSource,
+    /// Header summary.
+    pub header: HeaderSummary,
+    /// Things worth telling the user (no orientation in the header, qfac 0, non-finite
+    /// voxels, unknown units, ...). Also emitted with `tracing::warn!`.
+    pub warnings: Vec<String>,
+    /// Number of NaN / infinite voxels in the chosen frame (they are never foreground).
+    pub nonfinite_voxels: usize,
+}
+
+/// Errors reading a NIfTI file. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum NiftiError {
+    /// The file cannot be opened or read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    /// The content is not a NIfTI-1/2 image.
+    #[error("{path} is not a NIfTI file: {reason}")]
+    NotNifti { path: PathBuf, reason: String },
+    /// A header + image pair (`.hdr`/`.img`, magic `ni1`/`ni2`).
+    #[error(
+        "{path} is a NIfTI header of a .hdr/.img pair, which is not supported: convert it to a single .nii or .nii.gz file (for example with nibabel or fslchfiletype)"
+    )]
+    PairNotSupported { path: PathBuf },
+    /// A header field has an impossible value.
+    #[error("{path}: invalid header: {reason}")]
+    BadHeader { path: PathBuf, reason: String },
+    /// The datatype is not one that can be read as intensities.
+    #[error(
+        "{path}: datatype {name} (code {code}) is not supported; supported: uint8, int8, int16, uint16, int32, uint32, int64, uint64, float32, float64"
+    )]
+    UnsupportedDatatype {
+        path: PathBuf,
+        code: i16,
+        name: String,
+    },
+    /// The file ends before the data the header announces.
+    #[error(
+        "{path} is truncated: the header announces {expected} bytes up to the end of the voxel data but the file has only {found}"
+    )]
+    Truncated {
+        path: PathBuf,
+        expected: u64,
+        found: u64,
+    },
+    /// `frame` is not a frame of the image.
+    #[error("{path}: frame {frame} requested but the image has {frames} frame(s) (0..{frames})")]
+    FrameOutOfRange {
+        path: PathBuf,
+        frame: usize,
+        frames: usize,
+    },
+    /// `xform: sform|qform` asked for an affine whose code is 0.
+    #[error(
+        "{path}: {which} requested but {which}_code is 0 (not set); use xform: auto, or the other one"
+    )]
+    XformUnavailable { path: PathBuf, which: &'static str },
+    /// The chosen affine is singular or not finite.
+    #[error("{path}: the {source_name} affine is singular or not finite: rows {matrix}")]
+    BadAffine {
+        path: PathBuf,
+        source_name: &'static str,
+        matrix: String,
+    },
+}
+
+/// Header fields shared by NIfTI-1 and NIfTI-2, widened to 64 bits.
+#[derive(Debug, Clone)]
+struct RawHeader {
+    byte_order: ByteOrder,
+    dim: [i64; 8],
+    datatype: i16,
+    pixdim: [f64; 8],
+    vox_offset: f64,
+    scl_slope: f64,
+    scl_inter: f64,
+    xyzt_units: u8,
+    descrip: String,
+    qform_code: i32,
+    sform_code: i32,
+    quatern: [f64; 3],
+    qoffset: [f64; 3],
+    srow: [[f64; 4]; 3],
+    magic: [u8; 4],
+}
+
+/// Datatype code -> (name, bytes per voxel) for the supported ones.
+fn datatype_info(code: i16) -> Option<(&'static str, usize)> {
+    Some(match code {
+        2 => ("uint8", 1),
+        256 => ("int8", 1),
+        4 => ("int16", 2),
+        512 => ("uint16", 2),
+        8 => ("int32", 4),
+        768 => ("uint32", 4),
+        1024 => ("int64", 8),
+        1280 => ("uint64", 8),
+        16 => ("float32", 4),
+        64 => ("float64", 8),
+        _ => return None,
+    })
+}
+
+/// Name of any NIfTI datatype code (for messages).
+fn datatype_name(code: i16) -> String {
+    if let Some((n, _)) = datatype_info(code) {
+        return n.to_string();
+    }
+    match code {
+        0 => "unknown".into(),
+        1 => "binary (1 bit)".into(),
+        32 => "complex64".into(),
+        128 => "rgb24".into(),
+        1536 => "float128".into(),
+        1792 => "complex128".into(),
+        2048 => "complex256".into(),
+        2304 => "rgba32".into(),
+        c => format!("unknown code {c}"),
+    }
+}
+
+/// Reads up to `buf.len()` bytes, stopping early only at end of input.
+fn read_full<R: Read>(r: &mut R, buf: &mut [u8]) -> io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match r.read(&mut buf[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
+}
+
+/// Little helper to read fixed-offset fields of a header buffer in a byte order.
+struct Fields<'a> {
+    b: &'a [u8],
+    big: bool,
+}
+
+impl Fields<'_> {
+    fn arr<const N: usize>(&self, at: usize) -> [u8; N] {
+        let mut a = [0u8; N];
+        a.copy_from_slice(&self.b[at..at + N]);
+        if self.big {
+            a.reverse();
+        }
+        a
+    }
+    fn i16(&self, at: usize) -> i16 {
+        i16::from_le_bytes(self.arr(at))
+    }
+    fn i32(&self, at: usize) -> i32 {
+        i32::from_le_bytes(self.arr(at))
+    }
+    fn i64(&self, at: usize) -> i64 {
+        i64::from_le_bytes(self.arr(at))
+    }
+    fn f64(&self, at: usize) -> f64 {
+        f64::from_le_bytes(self.arr(at))
+    }
+}
+
+fn cstr(b: &[u8]) -> String {
+    let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+    String::from_utf8_lossy(&b[..end]).trim_end().to_string()
+}
+
+/// NIfTI-1: the `nifti` crate parses the 348 bytes; `fix()` is what `ReaderOptions::fix_header`
+/// applies (pixdim[0] not +-1 -> 1), done after recording the stored qfac.
+fn parse_nifti1(path: &Path, buf: &[u8], big: bool) -> Result<(RawHeader, f64), NiftiError> {
+    let mut h = nifti::NiftiHeader::from_reader(Cursor::new(&buf[..348])).map_err(|e| {
+        NiftiError::NotNifti {
+            path: path.to_path_buf(),
+            reason: format!("bad NIfTI-1 header ({e})"),
+        }
+    })?;
+    let crate_big = h.endianness == nifti::Endianness::Big;
+    if crate_big != big || h.sizeof_hdr != 348 {
+        return Err(NiftiError::BadHeader {
+            path: path.to_path_buf(),
+            reason: format!(
+                "inconsistent byte order (sizeof_hdr says {}, dim[0] says {})",
+                if big { "big-endian" } else { "little-endian" },
+                if crate_big {
+                    "big-endian"
+                } else {
+                    "little-endian"
+                }
+            ),
+        });
+    }
+    let stored_qfac = h.pixdim[0] as f64;
+    h.fix();
+    let mut dim = [0i64; 8];
+    for (d, &s) in dim.iter_mut().zip(h.dim.iter()) {
+        // NIfTI-1 dims are signed 16-bit; the crate reads them unsigned.
+        *d = s as i16 as i64;
+    }
+    let f = |a: [f32; 4]| a.map(|x| x as f64);
+    let raw = RawHeader {
+        byte_order: if big {
+            ByteOrder::Big
+        } else {
+            ByteOrder::Little
+        },
+        dim,
+        datatype: h.datatype,
+        pixdim: h.pixdim.map(|x| x as f64),
+        vox_offset: h.vox_offset as f64,
+        scl_slope: h.scl_slope as f64,
+        scl_inter: h.scl_inter as f64,
+        xyzt_units: h.xyzt_units,
+        descrip: cstr(&h.descrip),
+        qform_code: h.qform_code as i32,
+        sform_code: h.sform_code as i32,
+        quatern: [h.quatern_b, h.quatern_c, h.quatern_d].map(|x| x as f64),
+        qoffset: [h.quatern_x, h.quatern_y, h.quatern_z].map(|x| x as f64),
+        srow: [f(h.srow_x), f(h.srow_y), f(h.srow_z)],
+        magic: h.magic,
+    };
+    Ok((raw, stored_qfac))
+}
+
+/// NIfTI-2 (`nifti2.h`): 540 bytes, parsed here; the same fix-up of pixdim[0] as NIfTI-1.
+fn parse_nifti2(buf: &[u8], big: bool) -> (RawHeader, f64) {
+    let r = Fields { b: buf, big };
+    let mut dim = [0i64; 8];
+    for (i, d) in dim.iter_mut().enumerate() {
+        *d = r.i64(16 + 8 * i);
+    }
+    let mut pixdim = [0f64; 8];
+    for (i, p) in pixdim.iter_mut().enumerate() {
+        *p = r.f64(104 + 8 * i);
+    }
+    let stored_qfac = pixdim[0];
+    if pixdim[0] != 1.0 && pixdim[0] != -1.0 {
+        pixdim[0] = 1.0;
+    }
+    let row = |at: usize| [r.f64(at), r.f64(at + 8), r.f64(at + 16), r.f64(at + 24)];
+    let mut magic = [0u8; 4];
+    magic.copy_from_slice(&buf[4..8]);
+    let raw = RawHeader {
+        byte_order: if big {
+            ByteOrder::Big
+        } else {
+            ByteOrder::Little
+        },
+        dim,
+        datatype: r.i16(12),
+        pixdim,
+        vox_offset: r.i64(168) as f64,
+        scl_slope: r.f64(176),
+        scl_inter: r.f64(184),
+        xyzt_units: (r.i32(500) & 0xff) as u8,
+        descrip: cstr(&buf[240..320]),
+        qform_code: r.i32(344),
+        sform_code: r.i32(348),
+        quatern: [r.f64(352), r.f64(360), r.f64(368)],
+        qoffset: [r.f64(376), r.f64(384), r.f64(392)],
+        srow: [row(400), row(432), row(464)],
+        magic,
+    };
+    (raw, stored_qfac)
+}
+
+/// Rotation matrix of the unit quaternion with imaginary part `(b, c, d)` and non-negative real
+/// part, as `nifti_quatern_to_mat44` computes it (for `b^2 + c^2 + d^2` at 1 to within 1e-7 the
+/// real part is 0 and `(b, c, d)` is renormalised).
+pub fn quaternion_to_rotation(b: f64, c: f64, d: f64) -> Matrix3<f64> {
+    let (mut b, mut c, mut d) = (b, c, d);
+    let mut a = 1.0 - (b * b + c * c + d * d);
+    if a < 1e-7 {
+        let n = (b * b + c * c + d * d).sqrt();
+        if n > 0.0 {
+            b /= n;
+            c /= n;
+            d /= n;
+        }
+        a = 0.0;
+    } else {
+        a = a.sqrt();
+    }
+    Matrix3::new(
+        a * a + b * b - c * c - d * d,
+        2.0 * (b * c - a * d),
+        2.0 * (b * d + a * c),
+        2.0 * (b * c + a * d),
+        a * a + c * c - b * b - d * d,
+        2.0 * (c * d - a * b),
+        2.0 * (b * d - a * c),
+        2.0 * (c * d + a * b),
+        a * a + d * d - c * c - b * b,
+    )
+}
+
+/// The qform affine: `R * diag(pixdim[1], pixdim[2], qfac * pixdim[3])` plus the offsets
+/// (NIfTI-1 method 2). `qfac` must already be +-1.
+pub fn qform_affine(
+    quatern: [f64; 3],
+    qoffset: [f64; 3],
+    pixdim: [f64; 3],
+    qfac: f64,
+) -> Matrix4<f64> {
+    let r = quaternion_to_rotation(quatern[0], quatern[1], quatern[2]);
+    let s = [pixdim[0], pixdim[1], pixdim[2] * qfac];
+    let mut m = Matrix4::identity();
+    for i in 0..3 {
+        for j in 0..3 {
+            m[(i, j)] = r[(i, j)] * s[j];
+        }
+        m[(i, 3)] = qoffset[i];
+    }
+    m
+}
+
+fn unit_info(xyzt_units: u8) -> (&'static str, f64) {
+    match xyzt_units & 0x07 {
+        1 => ("meter", 1000.0),
+        2 => ("mm", 1.0),
+        3 => ("micron", 1e-3),
+        0 => ("unknown", 1.0),
+        _ => ("invalid", 1.0),
+    }
+}
+
+/// An opened input: the (decompressed) byte stream, whether it was gzip, and the file length
+/// when uncompressed.
+type Opened = (Box<dyn Read>, bool, Option<u64>);
+
+/// Opens `path`, decompressing when its content starts with the gzip magic.
+fn open(path: &Path) -> Result<Opened, NiftiError> {
+    let io_err = |source| NiftiError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = File::open(path).map_err(io_err)?;
+    let len = file.metadata().map_err(io_err)?.len();
+    let mut r = BufReader::with_capacity(1 << 20, file);
+    let mut magic = [0u8; 2];
+    let n = read_full(&mut r, &mut magic).map_err(io_err)?;
+    let head = Cursor::new(magic[..n].to_vec());
+    let chained = head.chain(r);
+    if n == 2 && magic == [0x1f, 0x8b] {
+        let dec = flate2::read::MultiGzDecoder::new(BufReader::with_capacity(1 << 20, chained));
+        Ok((Box::new(dec), true, None))
+    } else {
+        Ok((Box::new(chained), false, Some(len)))
+    }
+}
+
+/// Reads one 3D frame of a NIfTI-1 or NIfTI-2 file into world coordinates.
+///
+/// # Parameters
+/// * `path`: a `.nii` or `.nii.gz` file (compression is detected from the content).
+/// * `params`: the affine choice and the 4D frame, see [`LoadParams`].
+///
+/// # Errors
+/// A [`NiftiError`] naming the file for unreadable, non-NIfTI, truncated or inconsistent input,
+/// unsupported datatypes, an out-of-range frame, an unset forced xform or a singular affine.
+pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, NiftiError> {
+    let p = || path.to_path_buf();
+    let io_err = |source| NiftiError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let bad = |reason: String| NiftiError::BadHeader {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let (mut r, gzip, file_len) = open(path)?;
+    let mut buf = vec![0u8; 540];
+    let got = match read_full(&mut r, &mut buf) {
+        Ok(n) => n,
+        Err(e) if gzip => {
+            return Err(NiftiError::NotNifti {
+                path: p(),
+                reason: format!("gzip data cannot be decompressed ({e})"),
+            });
+        }
+        Err(e) => return Err(io_err(e)),
+    };
+    buf.truncate(got);
+    if got < 4 {
+        return Err(NiftiError::NotNifti {
+            path: p(),
+            reason: format!("only {got} bytes, a NIfTI header has 348 or 540"),
+        });
+    }
+    let first = [buf[0], buf[1], buf[2], buf[3]];
+    let (version, big) = match (i32::from_le_bytes(first), i32::from_be_bytes(first)) {
+        (348, _) => (1u8, false),
+        (_, 348) => (1, true),
+        (540, _) => (2, false),
+        (_, 540) => (2, true),
+        _ => {
+            return Err(NiftiError::NotNifti {
+                path: p(),
+                reason:
+                    "the first 4 bytes (sizeof_hdr) are neither 348 (NIfTI-1) nor 540 (NIfTI-2)"
+                        .into(),
+            });
+        }
+    };
+    let hdr_len = if version == 1 { 348 } else { 540 };
+    if got < hdr_len {
+        return Err(NiftiError::Truncated {
+            path: p(),
+            expected: hdr_len as u64,
+            found: got as u64,
+        });
+    }
+    let (h, stored_qfac) = if version == 1 {
+        parse_nifti1(path, &buf, big)?
+    } else {
+        parse_nifti2(&buf, big)
+    };
+    match (version, &h.magic) {
+        (1, b"n+1\0") | (2, b"n+2\0") => {}
+        (1, b"ni1\0") | (2, b"ni2\0") => return Err(NiftiError::PairNotSupported { path: p() }),
+        _ => {
+            return Err(NiftiError::NotNifti {
+                path: p(),
+                reason: format!(
+                    "bad magic {:?} for a NIfTI-{version} header",
+                    String::from_utf8_lossy(&h.magic)
+                ),
+            });
+        }
+    }
+
+    // --- dimensions
+    let ndim = h.dim[0];
+    if !(1..=7).contains(&ndim) {
+        return Err(bad(format!("dim[0] = {ndim}, must be 1..7")));
+    }
+    let ndim = ndim as usize;
+    for i in 1..=ndim {
+        if h.dim[i] < 1 {
+            return Err(bad(format!("dim[{i}] = {} must be at least 1", h.dim[i])));
+        }
+    }
+    for i in 5..=ndim {
+        if h.dim[i] > 1 {
+            return Err(bad(format!(
+                "dim[{i}] = {}: images with more than 4 dimensions are not supported",
+                h.dim[i]
+            )));
+        }
+    }
+    let d = |i: usize| if i <= ndim { h.dim[i] as u64 } else { 1 };
+    let (nx, ny, nz) = (d(1), d(2), d(3));
+    let frames = d(4);
+    let nvox = nx
+        .checked_mul(ny)
+        .and_then(|v| v.checked_mul(nz))
+        .filter(|&v| v <= MAX_VOXELS)
+        .ok_or_else(|| {
+            bad(format!(
+                "dims {nx} x {ny} x {nz} exceed the limit of {MAX_VOXELS} voxels per frame"
+            ))
+        })?;
+    let (dt_name, bpv) =
+        datatype_info(h.datatype).ok_or_else(|| NiftiError::UnsupportedDatatype {
+            path: p(),
+            code: h.datatype,
+            name: datatype_name(h.datatype),
+        })?;
+    let frame_bytes = nvox * bpv as u64;
+    let data_bytes = frame_bytes
+        .checked_mul(frames)
+        .filter(|&b| b <= (1u64 << 50))
+        .ok_or_else(|| bad(format!("{frames} frames of {frame_bytes} bytes is absurd")))?;
+    if params.frame as u64 >= frames {
+        return Err(NiftiError::FrameOutOfRange {
+            path: p(),
+            frame: params.frame,
+            frames: frames as usize,
+        });
+    }
+    if !h.vox_offset.is_finite() || h.vox_offset < hdr_len as f64 || h.vox_offset > 1e12 {
+        return Err(bad(format!(
+            "vox_offset = {} (must be at least {hdr_len}, the header size)",
+            h.vox_offset
+        )));
+    }
+    let vox_offset = h.vox_offset as u64;
+    let expected_len = vox_offset + data_bytes;
+    if let Some(len) = file_len
+        && len < expected_len
+    {
+        return Err(NiftiError::Truncated {
+            path: p(),
+            expected: expected_len,
+            found: len,
+        });
+    }
+
+    // --- stream: extensions, skipped frames, the frame, the rest (to detect truncation).
+    let mut warnings = Vec::new();
+    let mut consumed = got as u64;
+    let trunc_or_io = |e: io::Error, consumed: u64| {
+        if gzip {
+            NiftiError::NotNifti {
+                path: path.to_path_buf(),
+                reason: format!("gzip data is corrupt after {consumed} decompressed bytes ({e})"),
+            }
+        } else {
+            NiftiError::Io {
+                path: path.to_path_buf(),
+                source: e,
+            }
+        }
+    };
+    // extension area: bytes hdr_len..vox_offset (part may already be in `buf`)
+    let mut ext = buf[hdr_len.min(got)..].to_vec();
+    let want_ext = vox_offset - hdr_len as u64;
+    if (ext.len() as u64) < want_ext {
+        let more = want_ext - ext.len() as u64;
+        let n = (&mut r)
+            .take(more)
+            .read_to_end(&mut ext)
+            .map_err(|e| trunc_or_io(e, consumed))?;
+        consumed += n as u64;
+    }
+    let mut data_head: Vec<u8> = Vec::new();
+    if ext.len() as u64 > want_ext {
+        data_head = ext.split_off(want_ext as usize);
+    }
+    let extensions = count_extensions(&ext, big);
+    let skip = params.frame as u64 * frame_bytes;
+    let mut frame_data: Vec<u8> = Vec::new();
+    {
+        // `data_head` holds the first bytes of the data that were read with the header.
+        let mut src = Cursor::new(data_head).chain(&mut r);
+        let skipped = io::copy(&mut (&mut src).take(skip), &mut io::sink())
+            .map_err(|e| trunc_or_io(e, consumed))?;
+        consumed = vox_offset + skipped;
+        if skipped == skip {
+            if file_len.is_some() {
+                frame_data.reserve_exact(frame_bytes as usize);
+            } else {
+                frame_data.reserve(frame_bytes.min(1 << 24) as usize);
+            }
+            let n = (&mut src)
+                .take(frame_bytes)
+                .read_to_end(&mut frame_data)
+                .map_err(|e| trunc_or_io(e, consumed))?;
+            consumed += n as u64;
+            let rest = data_bytes - skip - frame_bytes;
+            let n = io::copy(&mut (&mut src).take(rest), &mut io::sink())
+                .map_err(|e| trunc_or_io(e, consumed))?;
+            consumed += n;
+        }
+    }
+    if consumed < expected_len {
+        return Err(NiftiError::Truncated {
+            path: p(),
+            expected: expected_len,
+            found: consumed,
+        });
+    }
+    if gzip {
+        // Read to the end so that a corrupt gzip trailer (CRC) is reported.
+        io::copy(&mut r, &mut io::sink()).map_err(|e| trunc_or_io(e, consumed))?;
+    }
+
+    // --- scaling (nibabel get_slope_inter)
+    let (slope, inter) = if h.scl_slope == 0.0 || !h.scl_slope.is_finite() {
+        (1.0, 0.0)
+    } else if !h.scl_inter.is_finite() {
+        return Err(bad(format!(
+            "scl_slope = {} is valid but scl_inter = {} is not finite",
+            h.scl_slope, h.scl_inter
+        )));
+    } else {
+        (h.scl_slope, h.scl_inter)
+    };
+    let values = decode(&frame_data, h.datatype, big, slope, inter);
+    drop(frame_data);
+    let nonfinite = values.par_iter().filter(|v| !v.is_finite()).count();
+    if nonfinite > 0 {
+        warnings.push(format!(
+            "{nonfinite} voxel(s) are NaN or infinite; they are treated as background"
+        ));
+    }
+
+    // --- affine
+    let (unit_name, unit_scale) = unit_info(h.xyzt_units);
+    if unit_name == "invalid" {
+        warnings.push(format!(
+            "xyzt_units = {} has an invalid spatial unit; millimetres assumed",
+            h.xyzt_units
+        ));
+    }
+    let mut qfac = h.pixdim[0];
+    if stored_qfac == 0.0 {
+        warnings.push("pixdim[0] (qfac) is 0; treated as 1".into());
+    } else if stored_qfac != 1.0 && stored_qfac != -1.0 {
+        warnings.push(format!("pixdim[0] (qfac) is {stored_qfac}; treated as 1"));
+        qfac = 1.0;
+    }
+    let chosen = match params.xform {
+        XformChoice::Auto if h.sform_code > 0 => AffineSource::Sform,
+        XformChoice::Auto if h.qform_code > 0 => AffineSource::Qform,
+        XformChoice::Auto => AffineSource::Pixdim,
+        XformChoice::Sform if h.sform_code > 0 => AffineSource::Sform,
+        XformChoice::Qform if h.qform_code > 0 => AffineSource::Qform,
+        XformChoice::Sform => {
+            return Err(NiftiError::XformUnavailable {
+                path: p(),
+                which: "sform",
+            });
+        }
+        XformChoice::Qform => {
+            return Err(NiftiError::XformUnavailable {
+                path: p(),
+                which: "qform",
+            });
+        }
+    };
+    let pd = |i: usize| if i <= ndim { h.pixdim[i] } else { 1.0 };
+    let spacing = [pd(1), pd(2), pd(3)];
+    let spacing = if chosen != AffineSource::Sform && spacing.iter().any(|&s| s < 0.0) {
+        warnings.push(format!(
+            "negative pixdim {spacing:?}: their absolute values are used"
+        ));
+        spacing.map(f64::abs)
+    } else {
+        spacing
+    };
+    let mut affine = match chosen {
+        AffineSource::Sform => {
+            let mut m = Matrix4::identity();
+            for i in 0..3 {
+                for j in 0..4 {
+                    m[(i, j)] = h.srow[i][j];
+                }
+            }
+            m
+        }
+        AffineSource::Qform => qform_affine(h.quatern, h.qoffset, spacing, qfac),
+        AffineSource::Pixdim => {
+            warnings.push(
+                "sform_code and qform_code are both 0: no orientation in the header; using diag(pixdim) with origin 0 (NIfTI method 1)"
+                    .into(),
+            );
+            Matrix4::new_nonuniform_scaling(&nalgebra::Vector3::new(
+                spacing[0], spacing[1], spacing[2],
+            ))
+        }
+    };
+    if unit_scale != 1.0 {
+        for i in 0..3 {
+            for j in 0..4 {
+                affine[(i, j)] *= unit_scale;
+            }
+        }
+    }
+    let source_name = match chosen {
+        AffineSource::Sform => "sform",
+        AffineSource::Qform => "qform",
+        AffineSource::Pixdim => "pixdim",
+    };
+    let volume =
+        Volume::new([nx as usize, ny as usize, nz as usize], values, affine).map_err(|_| {
+            NiftiError::BadAffine {
+                path: p(),
+                source_name,
+                matrix: format!(
+                    "{:?}",
+                    [0, 1, 2].map(|i| [0, 1, 2, 3].map(|j| affine[(i, j)]))
+                ),
+            }
+        })?;
+    for w in &warnings {
+        tracing::warn!("{}: {w}", path.display());
+    }
+    let header = HeaderSummary {
+        version,
+        dims: h.dim[1..=ndim].to_vec(),
+        pixdim: h.pixdim[1..=ndim].to_vec(),
+        qfac: stored_qfac,
+        datatype: h.datatype,
+        datatype_name: dt_name.to_string(),
+        sform_code: h.sform_code,
+        qform_code: h.qform_code,
+        spatial_unit: unit_name.to_string(),
+        scl_slope: h.scl_slope,
+        scl_inter: h.scl_inter,
+        descrip: h.descrip.clone(),
+        byte_order: h.byte_order,
+        gzip,
+        vox_offset,
+        extensions,
+        frames: frames as usize,
+    };
+    Ok(LoadedVolume {
+        volume,
+        affine_source: chosen,
+        header,
+        warnings,
+        nonfinite_voxels: nonfinite,
+    })
+}
+
+/// Counts the header extensions in the bytes between the header and `vox_offset`:
+/// a 4-byte flag (`extension[0] != 0` means extensions follow), then blocks of
+/// `esize` (int32, a multiple of 16 including its 8-byte head) and `ecode`.
+fn count_extensions(ext: &[u8], big: bool) -> usize {
+    if ext.len() < 4 || ext[0] == 0 {
+        return 0;
+    }
+    let f = Fields { b: ext, big };
+    let mut at = 4usize;
+    let mut n = 0;
+    while at + 8 <= ext.len() {
+        let esize = f.i32(at);
+        if esize < 8 || at + esize as usize > ext.len() {
+            break;
+        }
+        n += 1;
+        at += esize as usize;
+    }
+    n
+}
+
+/// Decodes raw voxels to `f32` intensities `v * slope + inter` (in f64, then rounded once).
+fn decode(raw: &[u8], datatype: i16, big: bool, slope: f64, inter: f64) -> Vec<f32> {
+    fn run<const N: usize>(
+        raw: &[u8],
+        big: bool,
+        slope: f64,
+        inter: f64,
+        conv: fn([u8; N]) -> f64,
+    ) -> Vec<f32> {
+        let scaled = slope != 1.0 || inter != 0.0;
+        raw.par_chunks_exact(N)
+            .map(|c| {
+                let mut a = [0u8; N];
+                a.copy_from_slice(c);
+                if big {
+                    a.reverse();
+                }
+                let v = conv(a);
+                if scaled {
+                    (v * slope + inter) as f32
+                } else {
+                    v as f32
+                }
+            })
+            .collect()
+    }
+    match datatype {
+        2 => run::<1>(raw, big, slope, inter, |a| a[0] as f64),
+        256 => run::<1>(raw, big, slope, inter, |a| a[0] as i8 as f64),
+        4 => run::<2>(raw, big, slope, inter, |a| i16::from_le_bytes(a) as f64),
+        512 => run::<2>(raw, big, slope, inter, |a| u16::from_le_bytes(a) as f64),
+        8 => run::<4>(raw, big, slope, inter, |a| i32::from_le_bytes(a) as f64),
+        768 => run::<4>(raw, big, slope, inter, |a| u32::from_le_bytes(a) as f64),
+        1024 => run::<8>(raw, big, slope, inter, |a| i64::from_le_bytes(a) as f64),
+        1280 => run::<8>(raw, big, slope, inter, |a| u64::from_le_bytes(a) as f64),
+        16 => run::<4>(raw, big, slope, inter, |a| f32::from_le_bytes(a) as f64),
+        64 => run::<8>(raw, big, slope, inter, f64::from_le_bytes),
+        _ => unreachable!("datatype checked by datatype_info"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quaternion_identity_and_flip() {
+        let r = quaternion_to_rotation(0.0, 0.0, 0.0);
+        assert!((r - Matrix3::identity()).norm() < 1e-15);
+        // 180 degrees about z: (b, c, d) = (0, 0, 1), a = 0
+        let r = quaternion_to_rotation(0.0, 0.0, 1.0);
+        assert!((r - Matrix3::new(-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0)).norm() < 1e-12);
+        let m = qform_affine([0.0; 3], [1.0, 2.0, 3.0], [2.0, 3.0, 4.0], -1.0);
+        assert_eq!(m[(2, 2)], -4.0);
+        assert_eq!(m[(0, 0)], 2.0);
+        assert_eq!(m[(1, 3)], 2.0);
+    }
+
+    #[test]
+    fn decode_scaling_and_order() {
+        let raw = [0x01u8, 0x02];
+        assert_eq!(decode(&raw, 4, false, 1.0, 0.0), vec![513.0]);
+        assert_eq!(decode(&raw, 4, true, 2.0, 1.0), vec![517.0]);
+        assert_eq!(decode(&[0xff], 256, false, 1.0, 0.0), vec![-1.0]);
+    }
+}

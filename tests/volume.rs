@@ -1,0 +1,509 @@
+//! NIfTI loading (world affines, NIfTI-2, 4D frames, corrupt input), segmentation, the NIfTI
+//! writer and the phantoms.
+
+use crate::util::{Dir, repo_path};
+use medsurf::volume::nifti::{AffineSource, ByteOrder, LoadParams, NiftiError, XformChoice};
+use medsurf::volume::threshold::{ThresholdParams, segment};
+use medsurf::volume::{intensity_range, load_nifti};
+use nalgebra::Matrix4;
+use std::io::{Read, Write};
+
+fn vol_path(name: &str) -> std::path::PathBuf {
+    repo_path(&format!("tests/data/volumes/{name}"))
+}
+
+fn load(name: &str) -> medsurf::volume::LoadedVolume {
+    load_nifti(&vol_path(name), &LoadParams::default()).unwrap()
+}
+
+fn gunzip(path: &std::path::Path) -> Vec<u8> {
+    let mut out = Vec::new();
+    flate2::read::GzDecoder::new(std::fs::File::open(path).unwrap())
+        .read_to_end(&mut out)
+        .unwrap();
+    out
+}
+
+fn gzip(bytes: &[u8]) -> Vec<u8> {
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    e.write_all(bytes).unwrap();
+    e.finish().unwrap()
+}
+
+fn assert_affine(got: &Matrix4<f64>, rows: [[f64; 4]; 3], tol: f64) {
+    for i in 0..3 {
+        for j in 0..4 {
+            assert!(
+                (got[(i, j)] - rows[i][j]).abs() <= tol,
+                "affine[{i}][{j}] = {} expected {} (tol {tol})\n{got}",
+                got[(i, j)],
+                rows[i][j]
+            );
+        }
+    }
+    assert_eq!(
+        got.row(3).iter().copied().collect::<Vec<_>>(),
+        [0.0, 0.0, 0.0, 1.0]
+    );
+}
+
+fn sum(v: &medsurf::volume::Volume<f32>) -> f64 {
+    v.data().iter().map(|&x| x as f64).sum()
+}
+
+/// Patches little-endian NIfTI-1 header bytes.
+fn put_i16(b: &mut [u8], at: usize, v: i16) {
+    b[at..at + 2].copy_from_slice(&v.to_le_bytes());
+}
+fn put_f32(b: &mut [u8], at: usize, v: f32) {
+    b[at..at + 4].copy_from_slice(&v.to_le_bytes());
+}
+
+#[test]
+fn anatomical_big_endian_las() {
+    let l = load("anatomical.nii");
+    assert_eq!(l.header.version, 1);
+    assert_eq!(l.header.byte_order, ByteOrder::Big);
+    assert!(!l.header.gzip);
+    assert_eq!(l.volume.dims(), [33, 41, 25]);
+    assert_eq!(l.affine_source, AffineSource::Sform);
+    assert_affine(
+        l.volume.voxel_to_world(),
+        [
+            [-2.0, 0.0, 0.0, 32.0],
+            [0.0, 2.0, 0.0, -40.0],
+            [0.0, 0.0, 2.0, -16.0],
+        ],
+        1e-6,
+    );
+    // raw int16 sum, min and max computed independently from the big-endian bytes
+    assert_eq!(sum(&l.volume), 284_166_082.0);
+    assert_eq!(intensity_range(&l.volume), Some((-610.0, 30393.0)));
+    assert_eq!(l.header.datatype_name, "int16");
+    // the qform (quaternion with qfac -1) gives the same affine
+    let q = load_nifti(
+        &vol_path("anatomical.nii"),
+        &LoadParams {
+            xform: XformChoice::Qform,
+            frame: 0,
+        },
+    )
+    .unwrap();
+    assert_eq!(q.affine_source, AffineSource::Qform);
+    assert_affine(
+        q.volume.voxel_to_world(),
+        [
+            [-2.0, 0.0, 0.0, 32.0],
+            [0.0, 2.0, 0.0, -40.0],
+            [0.0, 0.0, 2.0, -16.0],
+        ],
+        1e-6,
+    );
+    assert!(l.warnings.is_empty(), "{:?}", l.warnings);
+}
+
+#[test]
+fn nifti2_frames() {
+    let f0 = load("example_nifti2.nii.gz");
+    assert_eq!(f0.header.version, 2);
+    assert!(f0.header.gzip);
+    assert_eq!(f0.header.frames, 2);
+    assert_eq!(f0.header.dims, vec![32, 20, 12, 2]);
+    assert_eq!(f0.volume.dims(), [32, 20, 12]);
+    assert_eq!(f0.affine_source, AffineSource::Sform);
+    let rows = [
+        [-2.0, 0.0, 0.0, 117.8551025390625],
+        [
+            0.0,
+            1.9737114906311035,
+            -0.35552823543548584,
+            -35.72294235229492,
+        ],
+        [
+            0.0,
+            0.3232076168060303,
+            2.171081781387329,
+            -7.248798370361328,
+        ],
+    ];
+    assert_affine(f0.volume.voxel_to_world(), rows, 1e-12);
+    // sums of the int16 frames computed independently from the raw bytes
+    assert_eq!(sum(&f0.volume), 3_461_748.0);
+    let f1 = load_nifti(
+        &vol_path("example_nifti2.nii.gz"),
+        &LoadParams {
+            frame: 1,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(sum(&f1.volume), 3_465_054.0);
+    assert_eq!(*f1.volume.get(1, 2, 3), 382.0);
+    // qform (quaternion, qfac -1) agrees with the sform
+    let q = load_nifti(
+        &vol_path("example_nifti2.nii.gz"),
+        &LoadParams {
+            xform: XformChoice::Qform,
+            frame: 0,
+        },
+    )
+    .unwrap();
+    assert_affine(q.volume.voxel_to_world(), rows, 1e-5);
+    let err = load_nifti(
+        &vol_path("example_nifti2.nii.gz"),
+        &LoadParams {
+            frame: 2,
+            ..Default::default()
+        },
+    )
+    .unwrap_err();
+    assert!(matches!(err, NiftiError::FrameOutOfRange { frames: 2, .. }));
+    let msg = err.to_string();
+    assert!(
+        msg.contains("frame 2") && msg.contains("2 frame(s)"),
+        "{msg}"
+    );
+    assert!(msg.contains("example_nifti2.nii.gz"), "{msg}");
+}
+
+#[test]
+fn standard_and_aniso() {
+    let s = load("standard.nii.gz");
+    assert_eq!(s.volume.dims(), [4, 5, 7]);
+    assert_eq!(s.affine_source, AffineSource::Sform);
+    assert_affine(
+        s.volume.voxel_to_world(),
+        [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 3.0, 0.0, 0.0],
+            [0.0, 0.0, 2.0, 0.0],
+        ],
+        0.0,
+    );
+    let seg = segment(
+        &s.volume,
+        &ThresholdParams {
+            lower: Some(127.5),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(seg.voxels, 30);
+    // forcing the qform of a file whose qform_code is 0 is an error
+    let err = load_nifti(
+        &vol_path("standard.nii.gz"),
+        &LoadParams {
+            xform: XformChoice::Qform,
+            frame: 0,
+        },
+    )
+    .unwrap_err();
+    assert!(matches!(
+        err,
+        NiftiError::XformUnavailable { which: "qform", .. }
+    ));
+
+    // aniso_vox: the oblique affine of /work/shared/data/SOURCES.md (3 decimals there)
+    let a = load("aniso_vox.nii.gz");
+    assert_eq!(a.volume.dims(), [58, 58, 24]);
+    let rows = [
+        [-4.0, 0.0, -0.052, 118.76],
+        [0.024, -3.256, -2.903, 132.20],
+        [-0.034, -2.323, 4.07, 22.82],
+    ];
+    assert_affine(a.volume.voxel_to_world(), rows, 6e-3);
+    assert!((a.volume.voxel_volume() - 80.0).abs() < 0.1);
+    let q = load_nifti(
+        &vol_path("aniso_vox.nii.gz"),
+        &LoadParams {
+            xform: XformChoice::Qform,
+            frame: 0,
+        },
+    )
+    .unwrap();
+    let d = (q.volume.voxel_to_world() - a.volume.voxel_to_world())
+        .abs()
+        .max();
+    assert!(d < 1e-3, "qform and sform differ by {d}");
+}
+
+#[test]
+fn mni_sform_only_and_counts() {
+    let l = load_nifti(
+        &repo_path("samples/mni_icbm152_t1_tal_nlin_sym_09a_converted.nii.gz"),
+        &LoadParams::default(),
+    )
+    .unwrap();
+    assert_eq!(l.volume.dims(), [197, 233, 189]);
+    assert_eq!(l.header.qform_code, 0);
+    assert_eq!(l.header.sform_code, 2);
+    assert_eq!(l.affine_source, AffineSource::Sform);
+    assert_affine(
+        l.volume.voxel_to_world(),
+        [
+            [1.0, 0.0, 0.0, -98.0],
+            [0.0, 1.0, 0.0, -134.0],
+            [0.0, 0.0, 1.0, -72.0],
+        ],
+        0.0,
+    );
+    let nonzero = l.volume.data().iter().filter(|&&v| v > 0.0).count();
+    assert_eq!(nonzero, 1_886_539);
+    let seg = segment(
+        &l.volume,
+        &ThresholdParams {
+            lower: Some(0.5),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(seg.voxels, 1_886_539);
+    let seg2 = segment(
+        &l.volume,
+        &ThresholdParams {
+            lower: Some(20.0),
+            largest_component: true,
+            fill_holes: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert!(
+        seg2.voxels > 1_500_000 && seg2.voxels <= 2_000_000,
+        "{}",
+        seg2.voxels
+    );
+    let otsu = segment(
+        &l.volume,
+        &ThresholdParams {
+            otsu: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let (t, _) = otsu.threshold_used;
+    assert!(t > 5.0 && t < 200.0, "otsu {t}");
+}
+
+#[test]
+fn corrupt_and_foreign_input() {
+    let dir = Dir::new("volume-corrupt");
+    let anat = std::fs::read(vol_path("anatomical.nii")).unwrap();
+    // truncated plain file: data cut
+    let p = dir.join("cut.nii");
+    std::fs::write(&p, &anat[..60_000]).unwrap();
+    let err = load_nifti(&p, &LoadParams::default()).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            NiftiError::Truncated {
+                expected: 68_002,
+                found: 60_000,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(err.to_string().contains("cut.nii"));
+    // truncated inside the header
+    std::fs::write(&p, &anat[..200]).unwrap();
+    assert!(matches!(
+        load_nifti(&p, &LoadParams::default()).unwrap_err(),
+        NiftiError::Truncated { .. }
+    ));
+    // truncated gzip stream (named .nii: compression detected from the content)
+    let gz = gzip(&anat);
+    let p = dir.join("cutgz.nii");
+    std::fs::write(&p, &gz[..gz.len() / 2]).unwrap();
+    let err = load_nifti(&p, &LoadParams::default()).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            NiftiError::Truncated { .. } | NiftiError::NotNifti { .. }
+        ),
+        "{err}"
+    );
+    // a complete gzip named .nii loads
+    std::fs::write(&p, &gz).unwrap();
+    let l = load_nifti(&p, &LoadParams::default()).unwrap();
+    assert!(l.header.gzip);
+    assert_eq!(sum(&l.volume), 284_166_082.0);
+    // an uncompressed file named .nii.gz loads too
+    let p = dir.join("plain.nii.gz");
+    std::fs::write(&p, &anat).unwrap();
+    assert_eq!(
+        sum(&load_nifti(&p, &LoadParams::default()).unwrap().volume),
+        284_166_082.0
+    );
+    // a text file
+    let p = dir.join("notes.nii");
+    std::fs::write(&p, "this is not an image\n".repeat(30)).unwrap();
+    let err = load_nifti(&p, &LoadParams::default()).unwrap_err();
+    assert!(matches!(err, NiftiError::NotNifti { .. }), "{err}");
+    assert!(err.to_string().contains("not a NIfTI file"));
+    // empty file, missing file
+    std::fs::write(&p, b"").unwrap();
+    assert!(matches!(
+        load_nifti(&p, &LoadParams::default()).unwrap_err(),
+        NiftiError::NotNifti { .. }
+    ));
+    assert!(matches!(
+        load_nifti(&dir.join("missing.nii"), &LoadParams::default()).unwrap_err(),
+        NiftiError::Io { .. }
+    ));
+}
+
+#[test]
+fn header_field_checks() {
+    let dir = Dir::new("volume-header");
+    let std_bytes = gunzip(&vol_path("standard.nii.gz"));
+    let try_patch = |name: &str, f: &dyn Fn(&mut Vec<u8>)| {
+        let mut b = std_bytes.clone();
+        f(&mut b);
+        let p = dir.join(name);
+        std::fs::write(&p, gzip(&b)).unwrap();
+        load_nifti(&p, &LoadParams::default())
+    };
+    // dims 0 and negative
+    let e = try_patch("d0.nii.gz", &|b| put_i16(b, 42, 0)).unwrap_err();
+    assert!(matches!(e, NiftiError::BadHeader { .. }), "{e}");
+    let e = try_patch("dneg.nii.gz", &|b| put_i16(b, 44, -5)).unwrap_err();
+    assert!(e.to_string().contains("dim[2] = -5"), "{e}");
+    // absurd dims with little data: an error, not a huge allocation
+    let e = try_patch("huge.nii.gz", &|b| {
+        put_i16(b, 42, 32767);
+        put_i16(b, 44, 32767);
+        put_i16(b, 46, 1);
+    })
+    .unwrap_err();
+    assert!(matches!(e, NiftiError::Truncated { .. }), "{e}");
+    let e = try_patch("huge2.nii.gz", &|b| {
+        put_i16(b, 42, 32767);
+        put_i16(b, 44, 32767);
+        put_i16(b, 46, 32767);
+    })
+    .unwrap_err();
+    assert!(e.to_string().contains("exceed the limit"), "{e}");
+    // unsupported datatype
+    let e = try_patch("cplx.nii.gz", &|b| put_i16(b, 70, 32)).unwrap_err();
+    assert!(e.to_string().contains("complex64"), "{e}");
+    let e = try_patch("rgb.nii.gz", &|b| put_i16(b, 70, 128)).unwrap_err();
+    assert!(e.to_string().contains("rgb24"), "{e}");
+    // scaling: slope 2, inter 1 -> 255 becomes 511; slope 0 and NaN mean no scaling
+    let l = try_patch("scl.nii.gz", &|b| {
+        put_f32(b, 112, 2.0);
+        put_f32(b, 116, 1.0);
+    })
+    .unwrap();
+    assert_eq!(intensity_range(&l.volume), Some((1.0, 511.0)));
+    for (name, slope) in [("s0.nii.gz", 0.0f32), ("snan.nii.gz", f32::NAN)] {
+        let l = try_patch(name, &|b| {
+            put_f32(b, 112, slope);
+            put_f32(b, 116, 7.0);
+        })
+        .unwrap();
+        assert_eq!(intensity_range(&l.volume), Some((0.0, 255.0)), "{name}");
+    }
+    // units: metres -> x1000
+    let l = try_patch("m.nii.gz", &|b| b[123] = 1).unwrap();
+    assert_eq!(l.volume.voxel_to_world()[(1, 1)], 3000.0);
+    assert_eq!(l.header.spatial_unit, "meter");
+    // a header extension between header and data (vox_offset 368)
+    let l = try_patch("ext.nii.gz", &|b| {
+        b[348] = 1;
+        let mut ext = Vec::new();
+        ext.extend_from_slice(&16i32.to_le_bytes());
+        ext.extend_from_slice(&6i32.to_le_bytes());
+        ext.extend_from_slice(b"comment\0");
+        b.splice(352..352, ext);
+        put_f32(b, 108, 368.0);
+    })
+    .unwrap();
+    assert_eq!(l.header.extensions, 1);
+    assert_eq!(l.header.vox_offset, 368);
+    let base = load("standard.nii.gz");
+    assert_eq!(l.volume.data(), base.volume.data());
+    // neither sform nor qform: pixdim diagonal with a warning
+    let l = try_patch("noxf.nii.gz", &|b| put_i16(b, 254, 0)).unwrap();
+    assert_eq!(l.affine_source, AffineSource::Pixdim);
+    assert_affine(
+        l.volume.voxel_to_world(),
+        [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 3.0, 0.0, 0.0],
+            [0.0, 0.0, 2.0, 0.0],
+        ],
+        0.0,
+    );
+    assert!(l.warnings.iter().any(|w| w.contains("no orientation")));
+    // forcing the sform when sform_code is 0
+    let p = dir.join("noxf.nii.gz");
+    let e = load_nifti(
+        &p,
+        &LoadParams {
+            xform: XformChoice::Sform,
+            frame: 0,
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("sform_code is 0"), "{e}");
+    // a header + image pair header
+    let e = try_patch("pair.nii.gz", &|b| b[344..348].copy_from_slice(b"ni1\0")).unwrap_err();
+    assert!(matches!(e, NiftiError::PairNotSupported { .. }), "{e}");
+}
+
+#[test]
+fn qform_only_with_qfac_zero() {
+    // anatomical.nii (big-endian) with sform_code 0 and pixdim[0] = 0: the qform is used, and
+    // qfac 0 is read as +1, so the k axis is no longer flipped: diag(-2, 2, -2).
+    let dir = Dir::new("volume-qform");
+    let mut b = std::fs::read(vol_path("anatomical.nii")).unwrap();
+    b[254..256].copy_from_slice(&0i16.to_be_bytes());
+    b[76..80].copy_from_slice(&0f32.to_be_bytes());
+    let p = dir.join("qonly.nii");
+    std::fs::write(&p, &b).unwrap();
+    let l = load_nifti(&p, &LoadParams::default()).unwrap();
+    assert_eq!(l.affine_source, AffineSource::Qform);
+    assert_eq!(l.header.qfac, 0.0);
+    assert!(
+        l.warnings.iter().any(|w| w.contains("qfac")),
+        "{:?}",
+        l.warnings
+    );
+    assert_affine(
+        l.volume.voxel_to_world(),
+        [
+            [-2.0, 0.0, 0.0, 32.0],
+            [0.0, 2.0, 0.0, -40.0],
+            [0.0, 0.0, -2.0, -16.0],
+        ],
+        1e-6,
+    );
+    // with pixdim[0] = -1 restored it is the LAS affine again
+    b[76..80].copy_from_slice(&(-1f32).to_be_bytes());
+    std::fs::write(&p, &b).unwrap();
+    let l = load_nifti(&p, &LoadParams::default()).unwrap();
+    assert_eq!(l.affine_source, AffineSource::Qform);
+    assert_eq!(l.volume.voxel_to_world()[(2, 2)], 2.0);
+}
+
+#[test]
+fn load_params_yaml() {
+    let p: LoadParams = serde_saphyr::from_str("xform: qform\nframe: 1\n").unwrap();
+    assert_eq!(
+        p,
+        LoadParams {
+            xform: XformChoice::Qform,
+            frame: 1
+        }
+    );
+    let p: LoadParams = serde_saphyr::from_str("{}").unwrap();
+    assert_eq!(p, LoadParams::default());
+    assert!(serde_saphyr::from_str::<LoadParams>("xform: best\n").is_err());
+    assert!(serde_saphyr::from_str::<LoadParams>("frames: 1\n").is_err());
+    let t: ThresholdParams =
+        serde_saphyr::from_str("lower: 20\nlargest_component: true\n").unwrap();
+    assert_eq!(t.lower, Some(20.0));
+    assert!(t.largest_component && !t.fill_holes);
+    assert!(serde_saphyr::from_str::<ThresholdParams>("low: 20\n").is_err());
+}
