@@ -6,3 +6,4 @@ mod util;
 mod cli_foundation;
 mod mesh_io;
 mod metrics;
+mod volume;
