@@ -1,0 +1,508 @@
+//! The marching cubes engine: slabs of z-layers in parallel, two padded z-planes at a time,
+//! one vertex per crossed grid edge.
+//!
+//! # Layout
+//! The grid is padded by one plane of background on every side without copying the volume:
+//! padded corner `(I, J, K)` is voxel `(I - 1, J - 1, K - 1)`, and corners outside the volume
+//! are outside. A padded plane is a `W x H = (nx + 2) x (ny + 2)` byte array of 0/1 classes.
+//! Cell layer `K` (0..=nz) lies between planes `K` and `K + 1`.
+//!
+//! # Vertex numbering (deterministic, independent of the slab partition)
+//! Vertices are numbered plane by plane: the x-edges of plane `K` in scan order (J, then I),
+//! then its y-edges, then the z-edges from plane `K` to `K + 1`; then plane `K + 1`. A slab of
+//! layers `[K0, K1)` owns the xy-edges of planes `K0..K1` and the z-edges of layers `K0..K1`. It
+//! numbers the xy-edges of plane `K1` (owned by the next slab, which numbers them first) the same
+//! way, into ids flagged with [`FOREIGN`], which the assembly maps to the next slab's range.
+//! Faces are emitted layer by layer, cells in scan order. So the output is the same for every
+//! slab size and thread count.
+
+use super::tables::CaseTable;
+use super::{Space, SurfaceError};
+use crate::mesh::TriMesh;
+use nalgebra::{Matrix4, Point3, Vector4};
+use rayon::prelude::*;
+
+/// Flag of a vertex id that refers to the next slab's numbering.
+const FOREIGN: u32 = 1 << 31;
+
+/// Cell layers per slab (fixed, so that the partition never depends on the thread count; it
+/// does not change the output in any case).
+const SLAB_LAYERS: usize = 8;
+
+/// Smallest fraction of a grid edge between a scalar-mode vertex and a grid corner (see
+/// [`super::marching_cubes_scalar`]).
+pub const T_MIN: f64 = 1e-3;
+
+/// A scalar field sampled on the grid: inside/outside classes and crossing positions.
+pub(crate) trait Field: Sync {
+    /// Writes the class (1 inside, 0 outside) of voxels `base..base + out.len()` (one row).
+    fn classify_row(&self, base: usize, out: &mut [u8]);
+    /// Fraction of the way from voxel `a` to voxel `b` (linear indices, exactly one of them
+    /// inside) where the surface crosses, in `[T_MIN, 1 - T_MIN]`.
+    fn crossing(&self, a: usize, b: usize) -> f64;
+}
+
+/// A binary mask: inside where the value is non-zero, crossings at edge midpoints.
+pub(crate) struct MaskField<'a> {
+    pub data: &'a [u8],
+}
+
+impl Field for MaskField<'_> {
+    #[inline]
+    fn classify_row(&self, base: usize, out: &mut [u8]) {
+        let src = &self.data[base..base + out.len()];
+        for (o, &v) in out.iter_mut().zip(src) {
+            *o = (v != 0) as u8;
+        }
+    }
+
+    #[inline]
+    fn crossing(&self, _a: usize, _b: usize) -> f64 {
+        0.5
+    }
+}
+
+/// An intensity field: inside where `value > level` (or where the support is non-zero, when
+/// given); crossings interpolated linearly where the two values straddle `level`.
+pub(crate) struct ScalarField<'a> {
+    pub data: &'a [f32],
+    pub support: Option<&'a [u8]>,
+    pub level: f32,
+}
+
+impl Field for ScalarField<'_> {
+    #[inline]
+    fn classify_row(&self, base: usize, out: &mut [u8]) {
+        match self.support {
+            Some(s) => {
+                let src = &s[base..base + out.len()];
+                for (o, &v) in out.iter_mut().zip(src) {
+                    *o = (v != 0) as u8;
+                }
+            }
+            None => {
+                let src = &self.data[base..base + out.len()];
+                let level = self.level;
+                for (o, &v) in out.iter_mut().zip(src) {
+                    *o = (v > level) as u8;
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn crossing(&self, a: usize, b: usize) -> f64 {
+        let (va, vb) = (self.data[a], self.data[b]);
+        if (va > self.level) == (vb > self.level) {
+            // The support disagrees with the intensity on this edge: no crossing of `level`.
+            return 0.5;
+        }
+        let l = self.level as f64;
+        let t = (l - va as f64) / (vb as f64 - va as f64);
+        if t.is_finite() {
+            t.clamp(T_MIN, 1.0 - T_MIN)
+        } else {
+            0.5
+        }
+    }
+}
+
+/// Per-thread scratch buffers for one slab.
+struct Scratch {
+    cls_a: Vec<u8>,
+    cls_b: Vec<u8>,
+    span_a: Vec<(u32, u32)>,
+    span_b: Vec<(u32, u32)>,
+    xa: Vec<u32>,
+    ya: Vec<u32>,
+    xb: Vec<u32>,
+    yb: Vec<u32>,
+    z: Vec<u32>,
+    foreign_positions: Vec<Point3<f64>>,
+}
+
+impl Scratch {
+    fn new(w: usize, h: usize) -> Scratch {
+        Scratch {
+            cls_a: vec![0; w * h],
+            cls_b: vec![0; w * h],
+            span_a: vec![EMPTY_SPAN; h],
+            span_b: vec![EMPTY_SPAN; h],
+            xa: vec![0; w * h],
+            ya: vec![0; w * h],
+            xb: vec![0; w * h],
+            yb: vec![0; w * h],
+            z: vec![0; w * h],
+            foreign_positions: Vec::new(),
+        }
+    }
+}
+
+/// `(first, last)` padded column of the inside voxels of a row; empty when `first > last`.
+const EMPTY_SPAN: (u32, u32) = (u32::MAX, 0);
+
+/// Union of spans.
+#[inline]
+fn span_union(a: (u32, u32), b: (u32, u32)) -> (u32, u32) {
+    (a.0.min(b.0), a.1.max(b.1))
+}
+
+/// The output of one slab, with slab-local (and [`FOREIGN`]) vertex ids.
+struct SlabOut {
+    positions: Vec<Point3<f64>>,
+    faces: Vec<[u32; 3]>,
+}
+
+/// Grid geometry shared by the slab workers.
+struct Grid<'a, F: Field> {
+    field: &'a F,
+    nx: usize,
+    ny: usize,
+    nz: usize,
+    w: usize,
+    /// Index space -> output space (world, then LPS if asked).
+    m: Matrix4<f64>,
+    /// Reverse the winding (the map mirrors).
+    flip: bool,
+    /// The case table conjugated to this grid's axes.
+    table: CaseTable,
+}
+
+impl<F: Field> Grid<'_, F> {
+    #[inline]
+    fn lin(&self, i: usize, j: usize, k: usize) -> usize {
+        i + self.nx * (j + self.ny * k)
+    }
+
+    #[inline]
+    fn point(&self, x: f64, y: f64, z: f64) -> Point3<f64> {
+        let p = self.m * Vector4::new(x, y, z, 1.0);
+        Point3::new(p.x, p.y, p.z)
+    }
+
+    /// Classifies padded plane `k` into `cls` and the row spans.
+    fn classify_plane(&self, k: usize, cls: &mut [u8], spans: &mut [(u32, u32)]) {
+        let (nx, ny, w) = (self.nx, self.ny, self.w);
+        if k == 0 || k == self.nz + 1 {
+            cls.fill(0);
+            spans.fill(EMPTY_SPAN);
+            return;
+        }
+        spans[0] = EMPTY_SPAN;
+        spans[ny + 1] = EMPTY_SPAN;
+        for jj in 1..=ny {
+            let row = &mut cls[jj * w + 1..jj * w + 1 + nx];
+            self.field.classify_row(self.lin(0, jj - 1, k - 1), row);
+            spans[jj] = match row.iter().position(|&c| c != 0) {
+                Some(first) => {
+                    let last = row.iter().rposition(|&c| c != 0).unwrap_or(first);
+                    (first as u32 + 1, last as u32 + 1)
+                }
+                None => EMPTY_SPAN,
+            };
+        }
+    }
+
+    /// Numbers the crossed x- and y-edges of padded plane `k`, appending their positions.
+    /// Ids are `base + index in positions`.
+    #[allow(clippy::too_many_arguments)]
+    fn number_plane(
+        &self,
+        k: usize,
+        cls: &[u8],
+        spans: &[(u32, u32)],
+        ids_x: &mut [u32],
+        ids_y: &mut [u32],
+        positions: &mut Vec<Point3<f64>>,
+        base: u32,
+    ) {
+        let (nx, ny, nz, w) = (self.nx, self.ny, self.nz, self.w);
+        let kin = k >= 1 && k <= nz;
+        let zc = k as f64 - 1.0;
+        // x-edges: between padded columns ii and ii + 1 of row jj.
+        for (jj, &(lo, hi)) in spans.iter().enumerate().take(ny + 1).skip(1) {
+            if lo > hi {
+                continue;
+            }
+            let row = jj * w;
+            for ii in (lo as usize - 1)..=(hi as usize) {
+                if cls[row + ii] != cls[row + ii + 1] {
+                    ids_x[row + ii] = base + positions.len() as u32;
+                    let t = if kin && ii >= 1 && ii < nx {
+                        let a = self.lin(ii - 1, jj - 1, k - 1);
+                        self.field.crossing(a, a + 1)
+                    } else {
+                        0.5
+                    };
+                    positions.push(self.point(ii as f64 - 1.0 + t, jj as f64 - 1.0, zc));
+                }
+            }
+        }
+        // y-edges: between rows jj and jj + 1.
+        for jj in 0..=ny {
+            let (lo, hi) = span_union(spans[jj], spans[jj + 1]);
+            if lo > hi {
+                continue;
+            }
+            let row = jj * w;
+            for ii in (lo as usize)..=(hi as usize) {
+                if cls[row + ii] != cls[row + w + ii] {
+                    ids_y[row + ii] = base + positions.len() as u32;
+                    let t = if kin && jj >= 1 && jj < ny {
+                        let a = self.lin(ii - 1, jj - 1, k - 1);
+                        self.field.crossing(a, a + nx)
+                    } else {
+                        0.5
+                    };
+                    positions.push(self.point(ii as f64 - 1.0, jj as f64 - 1.0 + t, zc));
+                }
+            }
+        }
+    }
+
+    /// Numbers the crossed z-edges between padded planes `k` and `k + 1`.
+    #[allow(clippy::too_many_arguments)]
+    fn number_z(
+        &self,
+        k: usize,
+        cls_a: &[u8],
+        span_a: &[(u32, u32)],
+        cls_b: &[u8],
+        span_b: &[(u32, u32)],
+        ids_z: &mut [u32],
+        positions: &mut Vec<Point3<f64>>,
+    ) {
+        let (nx, ny, nz, w) = (self.nx, self.ny, self.nz, self.w);
+        let interior = k >= 1 && k < nz;
+        let plane = nx * ny;
+        for jj in 1..=ny {
+            let (lo, hi) = span_union(span_a[jj], span_b[jj]);
+            if lo > hi {
+                continue;
+            }
+            let row = jj * w;
+            for ii in (lo as usize)..=(hi as usize) {
+                if cls_a[row + ii] != cls_b[row + ii] {
+                    ids_z[row + ii] = positions.len() as u32;
+                    let t = if interior {
+                        let a = self.lin(ii - 1, jj - 1, k - 1);
+                        self.field.crossing(a, a + plane)
+                    } else {
+                        0.5
+                    };
+                    positions.push(self.point(
+                        ii as f64 - 1.0,
+                        jj as f64 - 1.0,
+                        k as f64 - 1.0 + t,
+                    ));
+                }
+            }
+        }
+    }
+
+    /// Marches the cells of layers `k0..k1`.
+    fn slab(&self, k0: usize, k1: usize, s: &mut Scratch) -> SlabOut {
+        let (ny, w) = (self.ny, self.w);
+        let mut positions = Vec::new();
+        let mut faces: Vec<[u32; 3]> = Vec::new();
+        self.classify_plane(k0, &mut s.cls_a, &mut s.span_a);
+        self.number_plane(
+            k0,
+            &s.cls_a,
+            &s.span_a,
+            &mut s.xa,
+            &mut s.ya,
+            &mut positions,
+            0,
+        );
+        for k in k0..k1 {
+            self.classify_plane(k + 1, &mut s.cls_b, &mut s.span_b);
+            self.number_z(
+                k,
+                &s.cls_a,
+                &s.span_a,
+                &s.cls_b,
+                &s.span_b,
+                &mut s.z,
+                &mut positions,
+            );
+            if k + 1 < k1 {
+                self.number_plane(
+                    k + 1,
+                    &s.cls_b,
+                    &s.span_b,
+                    &mut s.xb,
+                    &mut s.yb,
+                    &mut positions,
+                    0,
+                );
+            } else {
+                s.foreign_positions.clear();
+                self.number_plane(
+                    k + 1,
+                    &s.cls_b,
+                    &s.span_b,
+                    &mut s.xb,
+                    &mut s.yb,
+                    &mut s.foreign_positions,
+                    FOREIGN,
+                );
+            }
+            // Cells of layer k.
+            let (a, b) = (&s.cls_a, &s.cls_b);
+            let ids = [&s.xa, &s.xb, &s.ya, &s.yb, &s.z];
+            for jj in 0..=ny {
+                let (lo, hi) = span_union(
+                    span_union(s.span_a[jj], s.span_a[jj + 1]),
+                    span_union(s.span_b[jj], s.span_b[jj + 1]),
+                );
+                if lo > hi {
+                    continue;
+                }
+                let row = jj * w;
+                let col = |ii: usize| -> u32 {
+                    let p = row + ii;
+                    (a[p] as u32)
+                        | (a[p + w] as u32) << 2
+                        | (b[p] as u32) << 4
+                        | (b[p + w] as u32) << 6
+                };
+                let mut left = col(lo as usize - 1);
+                for ii in (lo as usize - 1)..=(hi as usize) {
+                    let right = col(ii + 1);
+                    let case = (left | right << 1) as usize;
+                    left = right;
+                    if case == 0 || case == 255 {
+                        continue;
+                    }
+                    let p = row + ii;
+                    let id = |e: u8| -> u32 {
+                        let (arr, dx, dy) = EDGE_LOOKUP[e as usize];
+                        ids[arr as usize][p + dx as usize + dy as usize * w]
+                    };
+                    let n = self.table.count[case] as usize;
+                    for t in &self.table.tris[case][..n] {
+                        let (v0, v1, v2) = (id(t[0]), id(t[1]), id(t[2]));
+                        faces.push(if self.flip {
+                            [v0, v2, v1]
+                        } else {
+                            [v0, v1, v2]
+                        });
+                    }
+                }
+            }
+            std::mem::swap(&mut s.cls_a, &mut s.cls_b);
+            std::mem::swap(&mut s.span_a, &mut s.span_b);
+            std::mem::swap(&mut s.xa, &mut s.xb);
+            std::mem::swap(&mut s.ya, &mut s.yb);
+        }
+        SlabOut { positions, faces }
+    }
+}
+
+/// For each cube edge: the id array that holds it (0 xa, 1 xb, 2 ya, 3 yb, 4 z: `a`/`b` = lower /
+/// upper plane of the layer) and the (x, y) offset of its lower corner from the cell's.
+const EDGE_LOOKUP: [(u8, u8, u8); 12] = [
+    (0, 0, 0),
+    (0, 0, 1),
+    (1, 0, 0),
+    (1, 0, 1),
+    (2, 0, 0),
+    (2, 1, 0),
+    (3, 0, 0),
+    (3, 1, 0),
+    (4, 0, 0),
+    (4, 1, 0),
+    (4, 0, 1),
+    (4, 1, 1),
+];
+
+/// The signed permutation closest to the affine's linear part: voxel axis `d` runs mostly along
+/// world axis `perm[d]`, backwards when `flip[d]`. Identity when the axes are too oblique to
+/// assign (two voxel axes closest to the same world axis).
+fn world_axes(voxel_to_world: &Matrix4<f64>) -> ([usize; 3], [bool; 3]) {
+    let mut perm = [0usize; 3];
+    let mut flip = [false; 3];
+    for d in 0..3 {
+        let col = voxel_to_world.fixed_view::<3, 1>(0, d);
+        let w = (0..3)
+            .max_by(|&a, &b| col[a].abs().total_cmp(&col[b].abs()).then(b.cmp(&a)))
+            .unwrap_or(d);
+        perm[d] = w;
+        flip[d] = col[w] < 0.0;
+    }
+    if perm[0] == perm[1] || perm[1] == perm[2] || perm[0] == perm[2] {
+        return ([0, 1, 2], [false; 3]);
+    }
+    (perm, flip)
+}
+
+/// Marches `field` on a `dims` grid and maps the vertices through `voxel_to_world` (then to
+/// LPS if asked). See [`super`] for the guarantees.
+pub(crate) fn march<F: Field>(
+    field: &F,
+    dims: [usize; 3],
+    voxel_to_world: &Matrix4<f64>,
+    space: Space,
+) -> Result<TriMesh, SurfaceError> {
+    let [nx, ny, nz] = dims;
+    if nx == 0 || ny == 0 || nz == 0 {
+        return Ok(TriMesh::default());
+    }
+    let m = match space {
+        Space::Ras => *voxel_to_world,
+        Space::Lps => Matrix4::from_diagonal(&Vector4::new(-1.0, -1.0, 1.0, 1.0)) * voxel_to_world,
+    };
+    let flip = m.fixed_view::<3, 3>(0, 0).determinant() < 0.0;
+    let (perm, axis_flip) = world_axes(voxel_to_world);
+    let grid = Grid {
+        table: CaseTable::conjugated(perm, axis_flip),
+        field,
+        nx,
+        ny,
+        nz,
+        w: nx + 2,
+        m,
+        flip,
+    };
+    let h = ny + 2;
+    let layers = nz + 1;
+    let slabs: Vec<(usize, usize)> = (0..layers)
+        .step_by(SLAB_LAYERS)
+        .map(|k0| (k0, (k0 + SLAB_LAYERS).min(layers)))
+        .collect();
+    let outs: Vec<SlabOut> = slabs
+        .par_iter()
+        .map_init(
+            || Scratch::new(nx + 2, h),
+            |s, &(k0, k1)| grid.slab(k0, k1, s),
+        )
+        .collect();
+    let mut offsets = Vec::with_capacity(outs.len() + 1);
+    let mut total = 0usize;
+    for o in &outs {
+        offsets.push(total);
+        total += o.positions.len();
+    }
+    offsets.push(total);
+    if total >= FOREIGN as usize {
+        return Err(SurfaceError::TooManyVertices(total));
+    }
+    let n_faces: usize = outs.iter().map(|o| o.faces.len()).sum();
+    let mut positions = Vec::with_capacity(total);
+    let mut faces = Vec::with_capacity(n_faces);
+    for (s, o) in outs.iter().enumerate() {
+        positions.extend_from_slice(&o.positions);
+        let (own, next) = (offsets[s] as u32, offsets[s + 1] as u32);
+        faces.extend(o.faces.iter().map(|t| {
+            t.map(|v| {
+                if v & FOREIGN != 0 {
+                    next + (v & !FOREIGN)
+                } else {
+                    own + v
+                }
+            })
+        }));
+    }
+    Ok(TriMesh::from_parts_unchecked(positions, faces))
+}
