@@ -137,6 +137,19 @@ impl NearestTriangle {
         }
     }
 
+    /// Like [`NearestTriangle::nearest`], with a known upper bound on the distance (for
+    /// example the distance to a mesh vertex used by a face) that prunes the BVH search.
+    /// Still exact: if nothing is found within the bound, the unbounded search runs.
+    #[inline]
+    pub fn nearest_within(&self, p: &Point3<f64>, bound: f64) -> (u32, f64) {
+        let q = pv(p);
+        let max = bound * (1.0 + 1e-9) + f64::MIN_POSITIVE;
+        match CompositeShapeRef(&self.mesh).project_local_point(q, max, false) {
+            Some((face, proj)) => (face, (proj.point - q).length()),
+            None => self.nearest(p),
+        }
+    }
+
     /// Nearest faces and distances for many points, in parallel, in input order.
     pub fn nearest_many(&self, points: &[Point3<f64>]) -> Vec<(u32, f64)> {
         points.par_iter().map(|p| self.nearest(p)).collect()
@@ -157,20 +170,20 @@ impl NearestVertex {
         Ok(NearestVertex { tree })
     }
 
-    /// Index of the nearest point to `p`.
+    /// Index of the nearest point to `p` and its squared distance.
     #[inline]
-    pub fn nearest(&self, p: &Point3<f64>) -> u32 {
+    pub fn nearest(&self, p: &Point3<f64>) -> (u32, f64) {
         let r = self
             .tree
             .query(&[p.x, p.y, p.z])
             .nearest_one::<SquaredEuclidean<f64>>()
             .execute();
-        r.item
+        (r.item, r.distance)
     }
 
     /// Nearest point indices for many points, in parallel, in input order.
     pub fn nearest_many(&self, points: &[Point3<f64>]) -> Vec<u32> {
-        points.par_iter().map(|p| self.nearest(p)).collect()
+        points.par_iter().map(|p| self.nearest(p).0).collect()
     }
 }
 
@@ -313,8 +326,14 @@ pub fn compare(result: &TriMesh, reference: &TriMesh) -> Result<MetricsReport, M
         .par_iter()
         .enumerate()
         .map(|(i, x)| {
-            let (_, dist) = bvh.nearest(x);
-            let v = kd.nearest(x) as usize;
+            let (v, d2) = kd.nearest(x);
+            let v = v as usize;
+            // The nearest vertex bounds the distance to the surface when it has faces.
+            let (_, dist) = if vf_off[v + 1] > vf_off[v] {
+                bvh.nearest_within(x, d2.sqrt())
+            } else {
+                bvh.nearest(x)
+            };
             let mut q = 0.0;
             for &f in &vf_list[vf_off[v] as usize..vf_off[v + 1] as usize] {
                 let f = f as usize;
@@ -333,7 +352,12 @@ pub fn compare(result: &TriMesh, reference: &TriMesh) -> Result<MetricsReport, M
         .par_iter()
         .enumerate()
         .map(|(j, c)| {
-            let (f, _) = bvh.nearest(c);
+            let (v, d2) = kd.nearest(c);
+            let (f, _) = if vf_off[v as usize + 1] > vf_off[v as usize] {
+                bvh.nearest_within(c, d2.sqrt())
+            } else {
+                bvh.nearest(c)
+            };
             let n = m_face_normal[f as usize];
             let np = r_face_normal[j];
             [(n - np).norm_squared(), angle_deg(&n, &np)]
