@@ -507,3 +507,174 @@ fn load_params_yaml() {
     assert!(t.largest_component && !t.fill_holes);
     assert!(serde_saphyr::from_str::<ThresholdParams>("low: 20\n").is_err());
 }
+
+mod writer {
+    use super::*;
+    use medsurf::volume::nifti_write::{WriteOptions, affine_to_qform, write_nifti};
+    use medsurf::volume::{Mask, Volume};
+
+    fn ramp<T>(dims: [usize; 3], f: impl Fn(usize) -> T, m: Matrix4<f64>) -> Volume<T> {
+        let n = dims[0] * dims[1] * dims[2];
+        Volume::new(dims, (0..n).map(f).collect(), m).unwrap()
+    }
+
+    fn rows(m: &Matrix4<f64>) -> [[f64; 4]; 3] {
+        [0, 1, 2].map(|i| [0, 1, 2, 3].map(|j| m[(i, j)]))
+    }
+
+    #[test]
+    fn round_trip_types_orders_and_compression() {
+        let dir = Dir::new("volume-write");
+        let a = load("aniso_vox.nii.gz");
+        let m = *a.volume.voxel_to_world();
+        let dims = [7, 5, 3];
+        let u8v = ramp(dims, |i| (i * 7 % 256) as u8, m);
+        let i16v = ramp(dims, |i| i as i16 * -37, m);
+        let f32v = ramp(dims, |i| i as f32 * 0.25 - 3.0, m);
+        for (name, big) in [
+            ("a.nii", false),
+            ("b.nii.gz", false),
+            ("c.nii", true),
+            ("d.NII.GZ", true),
+        ] {
+            let opts = WriteOptions {
+                big_endian: big,
+                ..Default::default()
+            };
+            for (k, expect) in [0usize, 1, 2].into_iter().zip([
+                u8v.data().iter().map(|&x| x as f32).collect::<Vec<_>>(),
+                i16v.data().iter().map(|&x| x as f32).collect(),
+                f32v.data().to_vec(),
+            ]) {
+                let p = dir.join(&format!("{k}{name}"));
+                match k {
+                    0 => write_nifti(&p, &u8v, &opts).unwrap(),
+                    1 => write_nifti(&p, &i16v, &opts).unwrap(),
+                    _ => write_nifti(&p, &f32v, &opts).unwrap(),
+                }
+                let raw = std::fs::read(&p).unwrap();
+                assert_eq!(
+                    raw[..2] == [0x1f, 0x8b],
+                    name.to_lowercase().ends_with(".gz")
+                );
+                let l = load_nifti(&p, &LoadParams::default()).unwrap();
+                assert_eq!(
+                    l.header.byte_order,
+                    if big {
+                        ByteOrder::Big
+                    } else {
+                        ByteOrder::Little
+                    }
+                );
+                assert_eq!(l.header.datatype_name, ["uint8", "int16", "float32"][k]);
+                assert_eq!(l.volume.dims(), dims);
+                assert_eq!(l.volume.data(), &expect[..], "{name} {k}");
+                assert_eq!(l.affine_source, AffineSource::Sform);
+                assert_affine(l.volume.voxel_to_world(), rows(&m), 1e-4);
+                // the qform written from the oblique LPS affine reproduces it
+                let q = load_nifti(
+                    &p,
+                    &LoadParams {
+                        xform: XformChoice::Qform,
+                        frame: 0,
+                    },
+                )
+                .unwrap();
+                assert_affine(q.volume.voxel_to_world(), rows(&m), 2e-3);
+            }
+        }
+        // same input, same bytes
+        let p1 = dir.join("same1.nii.gz");
+        let p2 = dir.join("same2.nii.gz");
+        write_nifti(&p1, &f32v, &WriteOptions::default()).unwrap();
+        write_nifti(&p2, &f32v, &WriteOptions::default()).unwrap();
+        assert_eq!(std::fs::read(&p1).unwrap(), std::fs::read(&p2).unwrap());
+    }
+
+    #[test]
+    fn mirrored_mask_and_sheared_affine() {
+        let dir = Dir::new("volume-write-las");
+        // the same mask stored with a RAS and a mirrored (LAS) affine: qfac -1 is not needed
+        // for an x flip, the quaternion absorbs it; the loaded affines equal what was written.
+        let ras = Matrix4::new(
+            2.0, 0.0, 0.0, -10.0, 0.0, 2.0, 0.0, 4.0, 0.0, 0.0, 3.0, 1.0, 0.0, 0.0, 0.0, 1.0,
+        );
+        let mut las = ras;
+        las[(0, 0)] = -2.0;
+        las[(0, 3)] = 10.0;
+        let mask: Mask = ramp([4, 4, 4], |i| (i % 3 == 0) as u8, las);
+        let p = dir.join("las.nii.gz");
+        write_nifti(&p, &mask, &WriteOptions::default()).unwrap();
+        let q = affine_to_qform(&las).unwrap();
+        assert_eq!(q.qfac, -1.0);
+        for xform in [XformChoice::Sform, XformChoice::Qform] {
+            let l = load_nifti(&p, &LoadParams { xform, frame: 0 }).unwrap();
+            assert_affine(l.volume.voxel_to_world(), rows(&las), 1e-6);
+            assert_eq!(
+                l.volume.data(),
+                &mask.data().iter().map(|&x| x as f32).collect::<Vec<_>>()[..]
+            );
+        }
+        // a sheared affine: sform kept, qform_code 0
+        let mut sh = ras;
+        sh[(0, 1)] = 0.5;
+        let v = ramp([3, 3, 3], |i| i as f32, sh);
+        let p = dir.join("shear.nii");
+        write_nifti(&p, &v, &WriteOptions::default()).unwrap();
+        let l = load_nifti(&p, &LoadParams::default()).unwrap();
+        assert_eq!(l.header.qform_code, 0);
+        assert_affine(l.volume.voxel_to_world(), rows(&sh), 1e-6);
+        let e = load_nifti(
+            &p,
+            &LoadParams {
+                xform: XformChoice::Qform,
+                frame: 0,
+            },
+        )
+        .unwrap_err();
+        assert!(matches!(e, NiftiError::XformUnavailable { .. }));
+    }
+
+    #[test]
+    fn nonfinite_voxels_are_counted_and_background() {
+        let dir = Dir::new("volume-nan");
+        let v = ramp(
+            [4, 4, 4],
+            |i| match i {
+                3 => f32::NAN,
+                9 => f32::INFINITY,
+                10 => f32::NEG_INFINITY,
+                _ => i as f32,
+            },
+            Matrix4::identity(),
+        );
+        let p = dir.join("nan.nii");
+        write_nifti(&p, &v, &WriteOptions::default()).unwrap();
+        let l = load_nifti(&p, &LoadParams::default()).unwrap();
+        assert_eq!(l.nonfinite_voxels, 3);
+        assert!(l.warnings.iter().any(|w| w.contains("3 voxel")));
+        assert_eq!(intensity_range(&l.volume), Some((0.0, 63.0)));
+        let s = segment(
+            &l.volume,
+            &ThresholdParams {
+                lower: Some(-1e30),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(s.voxels, 61);
+        // all voxels NaN: no range, Otsu refuses, a threshold gives an empty mask
+        let all_nan = ramp([2, 2, 2], |_| f32::NAN, Matrix4::identity());
+        assert_eq!(intensity_range(&all_nan), None);
+        assert!(
+            segment(
+                &all_nan,
+                &ThresholdParams {
+                    otsu: true,
+                    ..Default::default()
+                }
+            )
+            .is_err()
+        );
+    }
+}

@@ -6,11 +6,13 @@
 //! voxel centre `(i, j, k)` to world coordinates.
 
 pub mod nifti;
+pub mod nifti_write;
 pub mod threshold;
 
 pub use nifti::{
     AffineSource, HeaderSummary, LoadParams, LoadedVolume, NiftiError, XformChoice, load_nifti,
 };
+pub use nifti_write::{NiftiWriteError, WriteOptions, write_nifti};
 pub use threshold::{
     Segmentation, ThresholdError, ThresholdParams, intensity_range, otsu_threshold, segment,
 };
