@@ -124,8 +124,8 @@ struct Scratch {
 impl Scratch {
     fn new(w: usize, h: usize) -> Scratch {
         Scratch {
-            cls_a: vec![0; w * h],
-            cls_b: vec![0; w * h],
+            cls_a: vec![0; w * h + SLACK],
+            cls_b: vec![0; w * h + SLACK],
             span_a: vec![EMPTY_SPAN; h],
             span_b: vec![EMPTY_SPAN; h],
             xa: vec![0; w * h],
@@ -136,6 +136,58 @@ impl Scratch {
             foreign_positions: Vec::new(),
         }
     }
+}
+
+/// Zero bytes after a class plane, so that 8-byte words can be read at any column.
+const SLACK: usize = 16;
+
+/// The 8 classes at `p..p + 8` as a little-endian word (byte `l` = column `p + l`).
+#[inline(always)]
+fn word(buf: &[u8], p: usize) -> u64 {
+    let b: [u8; 8] = buf[p..p + 8].try_into().expect("8 bytes");
+    u64::from_le_bytes(b)
+}
+
+/// Calls `f(i)` in increasing order for every `i` in `lo..=hi` whose byte in `diff(i0)` (the
+/// word for columns `i0..i0 + 8`) is non-zero: skips 8 columns at a time where nothing changes.
+#[inline(always)]
+fn for_each_set(lo: usize, hi: usize, diff: impl Fn(usize) -> u64, mut f: impl FnMut(usize)) {
+    let mut i0 = lo;
+    while i0 <= hi {
+        let mut d = diff(i0);
+        let n = hi + 1 - i0;
+        if n < 8 {
+            d &= (1u64 << (8 * n)) - 1;
+        }
+        while d != 0 {
+            let lane = (d.trailing_zeros() / 8) as usize;
+            f(i0 + lane);
+            d &= !(0xFFu64 << (8 * lane));
+        }
+        i0 += 8;
+    }
+}
+
+/// First and last index of a non-zero byte, by words.
+fn nonzero_span(row: &[u8]) -> Option<(usize, usize)> {
+    let mut chunks = row.chunks_exact(8);
+    let mut first = None;
+    for (c, ch) in chunks.by_ref().enumerate() {
+        let w = u64::from_le_bytes(ch.try_into().expect("8 bytes"));
+        if w != 0 {
+            first = Some(8 * c + (w.trailing_zeros() / 8) as usize);
+            break;
+        }
+    }
+    let first = match first {
+        Some(f) => f,
+        None => {
+            row.len() - chunks.remainder().len()
+                + chunks.remainder().iter().position(|&b| b != 0)?
+        }
+    };
+    let last = row.iter().rposition(|&b| b != 0).unwrap_or(first);
+    Some((first, last))
 }
 
 /// `(first, last)` padded column of the inside voxels of a row; empty when `first > last`.
@@ -193,11 +245,8 @@ impl<F: Field> Grid<'_, F> {
         for jj in 1..=ny {
             let row = &mut cls[jj * w + 1..jj * w + 1 + nx];
             self.field.classify_row(self.lin(0, jj - 1, k - 1), row);
-            spans[jj] = match row.iter().position(|&c| c != 0) {
-                Some(first) => {
-                    let last = row.iter().rposition(|&c| c != 0).unwrap_or(first);
-                    (first as u32 + 1, last as u32 + 1)
-                }
+            spans[jj] = match nonzero_span(row) {
+                Some((first, last)) => (first as u32 + 1, last as u32 + 1),
                 None => EMPTY_SPAN,
             };
         }
@@ -225,18 +274,17 @@ impl<F: Field> Grid<'_, F> {
                 continue;
             }
             let row = jj * w;
-            for ii in (lo as usize - 1)..=(hi as usize) {
-                if cls[row + ii] != cls[row + ii + 1] {
-                    ids_x[row + ii] = base + positions.len() as u32;
-                    let t = if kin && ii >= 1 && ii < nx {
-                        let a = self.lin(ii - 1, jj - 1, k - 1);
-                        self.field.crossing(a, a + 1)
-                    } else {
-                        0.5
-                    };
-                    positions.push(self.point(ii as f64 - 1.0 + t, jj as f64 - 1.0, zc));
-                }
-            }
+            let diff = |i: usize| word(cls, row + i) ^ word(cls, row + i + 1);
+            for_each_set(lo as usize - 1, hi as usize, diff, |ii| {
+                ids_x[row + ii] = base + positions.len() as u32;
+                let t = if kin && ii >= 1 && ii < nx {
+                    let a = self.lin(ii - 1, jj - 1, k - 1);
+                    self.field.crossing(a, a + 1)
+                } else {
+                    0.5
+                };
+                positions.push(self.point(ii as f64 - 1.0 + t, jj as f64 - 1.0, zc));
+            });
         }
         // y-edges: between rows jj and jj + 1.
         for jj in 0..=ny {
@@ -245,18 +293,17 @@ impl<F: Field> Grid<'_, F> {
                 continue;
             }
             let row = jj * w;
-            for ii in (lo as usize)..=(hi as usize) {
-                if cls[row + ii] != cls[row + w + ii] {
-                    ids_y[row + ii] = base + positions.len() as u32;
-                    let t = if kin && jj >= 1 && jj < ny {
-                        let a = self.lin(ii - 1, jj - 1, k - 1);
-                        self.field.crossing(a, a + nx)
-                    } else {
-                        0.5
-                    };
-                    positions.push(self.point(ii as f64 - 1.0, jj as f64 - 1.0 + t, zc));
-                }
-            }
+            let diff = |i: usize| word(cls, row + i) ^ word(cls, row + w + i);
+            for_each_set(lo as usize, hi as usize, diff, |ii| {
+                ids_y[row + ii] = base + positions.len() as u32;
+                let t = if kin && jj >= 1 && jj < ny {
+                    let a = self.lin(ii - 1, jj - 1, k - 1);
+                    self.field.crossing(a, a + nx)
+                } else {
+                    0.5
+                };
+                positions.push(self.point(ii as f64 - 1.0, jj as f64 - 1.0 + t, zc));
+            });
         }
     }
 
@@ -281,22 +328,17 @@ impl<F: Field> Grid<'_, F> {
                 continue;
             }
             let row = jj * w;
-            for ii in (lo as usize)..=(hi as usize) {
-                if cls_a[row + ii] != cls_b[row + ii] {
-                    ids_z[row + ii] = positions.len() as u32;
-                    let t = if interior {
-                        let a = self.lin(ii - 1, jj - 1, k - 1);
-                        self.field.crossing(a, a + plane)
-                    } else {
-                        0.5
-                    };
-                    positions.push(self.point(
-                        ii as f64 - 1.0,
-                        jj as f64 - 1.0,
-                        k as f64 - 1.0 + t,
-                    ));
-                }
-            }
+            let diff = |i: usize| word(cls_a, row + i) ^ word(cls_b, row + i);
+            for_each_set(lo as usize, hi as usize, diff, |ii| {
+                ids_z[row + ii] = positions.len() as u32;
+                let t = if interior {
+                    let a = self.lin(ii - 1, jj - 1, k - 1);
+                    self.field.crossing(a, a + plane)
+                } else {
+                    0.5
+                };
+                positions.push(self.point(ii as f64 - 1.0, jj as f64 - 1.0, k as f64 - 1.0 + t));
+            });
         }
     }
 
@@ -360,22 +402,28 @@ impl<F: Field> Grid<'_, F> {
                     continue;
                 }
                 let row = jj * w;
-                let col = |ii: usize| -> u32 {
-                    let p = row + ii;
-                    (a[p] as u32)
-                        | (a[p + w] as u32) << 2
-                        | (b[p] as u32) << 4
-                        | (b[p + w] as u32) << 6
+                // A cell is trivial when its 8 corners agree; test 8 cells per word.
+                let diff = |i: usize| {
+                    let p = row + i;
+                    let c = word(a, p);
+                    (c ^ word(a, p + 1))
+                        | (c ^ word(a, p + w))
+                        | (c ^ word(a, p + w + 1))
+                        | (c ^ word(b, p))
+                        | (c ^ word(b, p + 1))
+                        | (c ^ word(b, p + w))
+                        | (c ^ word(b, p + w + 1))
                 };
-                let mut left = col(lo as usize - 1);
-                for ii in (lo as usize - 1)..=(hi as usize) {
-                    let right = col(ii + 1);
-                    let case = (left | right << 1) as usize;
-                    left = right;
-                    if case == 0 || case == 255 {
-                        continue;
-                    }
+                for_each_set(lo as usize - 1, hi as usize, diff, |ii| {
                     let p = row + ii;
+                    let case = (a[p] as usize)
+                        | (a[p + 1] as usize) << 1
+                        | (a[p + w] as usize) << 2
+                        | (a[p + w + 1] as usize) << 3
+                        | (b[p] as usize) << 4
+                        | (b[p + 1] as usize) << 5
+                        | (b[p + w] as usize) << 6
+                        | (b[p + w + 1] as usize) << 7;
                     let id = |e: u8| -> u32 {
                         let (arr, dx, dy) = EDGE_LOOKUP[e as usize];
                         ids[arr as usize][p + dx as usize + dy as usize * w]
@@ -389,7 +437,7 @@ impl<F: Field> Grid<'_, F> {
                             [v0, v1, v2]
                         });
                     }
-                }
+                });
             }
             std::mem::swap(&mut s.cls_a, &mut s.cls_b);
             std::mem::swap(&mut s.span_a, &mut s.span_b);
