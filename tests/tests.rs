@@ -3,3 +3,8 @@
 
 mod surface;
 mod util;
+
+mod cli_foundation;
+mod mesh_io;
+mod metrics;
+mod volume;
