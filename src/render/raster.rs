@@ -285,10 +285,9 @@ pub(crate) fn rasterize(
         .collect();
     let mut offsets = vec![0usize; n_bands + 1];
     for &(b0, b1) in &ranges {
-        for b in b0..=b1.min(n_bands as u32 - 1) {
-            if b0 <= b1 {
-                offsets[b as usize + 1] += 1;
-            }
+        // An empty range (b0 > b1) marks a face that covers no sample.
+        for b in b0..=b1 {
+            offsets[b as usize + 1] += 1;
         }
     }
     for b in 0..n_bands {
@@ -308,14 +307,15 @@ pub(crate) fn rasterize(
     drop(ranges);
 
     let mut ids = vec![NO_FACE; w * h];
+    let mut depth = vec![f32::INFINITY; w * h];
     ids.par_chunks_mut(BAND * w)
+        .zip(depth.par_chunks_mut(BAND * w))
         .enumerate()
-        .for_each(|(band, ids)| {
+        .for_each(|(band, (ids, depth))| {
             let row0 = band * BAND;
             let rows = ids.len() / w;
-            let mut depth = vec![f32::INFINITY; ids.len()];
             for &f in &bins[offsets[band]..offsets[band + 1]] {
-                raster_face(mesh, p, f, w, h, cull, row0, rows, ids, &mut depth);
+                raster_face(mesh, p, f, w, h, cull, row0, rows, ids, depth);
             }
         });
     VisBuffer { w, h, ids }
