@@ -2,4 +2,10 @@
 //! stage or the CLI; `util` is the harness for running the `medsurf` binary.
 
 mod render;
+mod surface;
 mod util;
+
+mod cli_foundation;
+mod mesh_io;
+mod metrics;
+mod volume;

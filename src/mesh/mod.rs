@@ -7,7 +7,9 @@
 //! (areas, normals, volume, curvature) by the free functions of [`geometry`].
 
 pub mod geometry;
+pub mod intersect;
 pub mod io;
+pub mod noise;
 pub mod shapes;
 pub mod topology;
 
