@@ -1,0 +1,508 @@
+//! Neighbourhoods (thesis Algorithm 2) and the per-face QPs of the adaptive patches
+//! (eq. 4-13, 4-17, Algorithm 3), solved in parallel with [`super::qp::solve_qp`].
+
+// Dense numerical kernels index several arrays in lockstep; NaN-aware comparisons are
+// deliberate (`!(x > y)` is true for NaN).
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
+use super::qp::{self, QpOutcome, QpProblem, QpWorkspace};
+use super::{GDiagonal, InitialPoint, PatchParams};
+use crate::mesh::topology::NONE;
+use nalgebra::{Point3, Vector3};
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+use std::cell::RefCell;
+
+/// Faces per parallel work item (keeps output order fixed and scheduling cheap).
+pub(crate) const CHUNK: usize = 256;
+
+/// The neighbourhood of every face as CSR: row `k` lists face `k` first, then the others by
+/// increasing centroid distance (ties by face index).
+#[derive(Debug, Clone, Default)]
+pub struct Neighborhoods {
+    /// Row offsets, length `n_faces + 1`.
+    pub offsets: Vec<u32>,
+    /// Concatenated rows.
+    pub faces: Vec<u32>,
+}
+
+impl Neighborhoods {
+    /// Row `k`.
+    #[inline]
+    pub fn row(&self, k: usize) -> &[u32] {
+        &self.faces[self.offsets[k] as usize..self.offsets[k + 1] as usize]
+    }
+
+    /// Number of rows (faces).
+    pub fn len(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+
+    /// True when there are no rows.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Per-thread scratch: stamped face marks (no clearing between faces) and QP buffers.
+#[derive(Default)]
+struct Scratch {
+    stamp: Vec<u32>,
+    local: Vec<u32>,
+    generation: u32,
+    wstamp: Vec<u32>,
+    wval: Vec<f64>,
+    wgen: u32,
+    queue: Vec<u32>,
+    cand: Vec<(f64, u32)>,
+    h: Vec<f64>,
+    b: Vec<f64>,
+    a: Vec<f64>,
+    u: Vec<f64>,
+    best: Vec<f64>,
+    gcol: Vec<u32>,
+    gval: Vec<f64>,
+    gcnt: Vec<u8>,
+    convex: Vec<f64>,
+    qp: QpWorkspace,
+}
+
+impl Scratch {
+    /// Starts a new marking round over `nf` faces.
+    fn next_generation(&mut self, nf: usize) {
+        if self.stamp.len() < nf {
+            self.stamp = vec![0; nf];
+            self.local = vec![0; nf];
+            self.generation = 0;
+        }
+        self.generation = self.generation.wrapping_add(1);
+        if self.generation == 0 {
+            self.stamp.iter_mut().for_each(|s| *s = 0);
+            self.generation = 1;
+        }
+    }
+
+    fn next_warm_generation(&mut self, nf: usize) {
+        if self.wstamp.len() < nf {
+            self.wstamp = vec![0; nf];
+            self.wval = vec![0.0; nf];
+            self.wgen = 0;
+        }
+        self.wgen = self.wgen.wrapping_add(1);
+        if self.wgen == 0 {
+            self.wstamp.iter_mut().for_each(|s| *s = 0);
+            self.wgen = 1;
+        }
+    }
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Scratch> = RefCell::new(Scratch::default());
+}
+
+/// Builds the neighbourhoods (thesis Algorithm 2 as the author's code runs it).
+///
+/// # What it computes
+/// For each face `k`: a breadth-first search over vertex-adjacent faces, starting at `k` and
+/// expanding from every admitted face; a face `j` is admitted when `|c_j - c_k| <= max_distance`.
+/// When fewer than `min_faces` faces are admitted, the neighbourhood is `k` plus its 1-ring
+/// N_f(k). Only the `max_vars` nearest faces are kept.
+///
+/// # Parameters
+/// - `ring_offsets`, `ring_list`: the vertex-adjacent face rings (CSR, see
+///   [`crate::mesh::Topology::face_vertex_rings`]);
+/// - `centroids`: face centroids (in normalised units: mean edge length 1).
+pub fn build_neighborhoods(
+    ring_offsets: &[u32],
+    ring_list: &[u32],
+    centroids: &[Point3<f64>],
+    max_distance: f64,
+    max_vars: usize,
+    min_faces: usize,
+) -> Neighborhoods {
+    let nf = centroids.len();
+    let ring = |f: usize| &ring_list[ring_offsets[f] as usize..ring_offsets[f + 1] as usize];
+    let n_chunks = nf.div_ceil(CHUNK);
+    let parts: Vec<(Vec<u32>, Vec<u32>)> = (0..n_chunks)
+        .into_par_iter()
+        .map(|c| {
+            SCRATCH.with(|s| {
+                let s = &mut *s.borrow_mut();
+                let mut lens = Vec::with_capacity(CHUNK);
+                let mut list = Vec::with_capacity(CHUNK * max_vars.min(64));
+                for k in c * CHUNK..((c + 1) * CHUNK).min(nf) {
+                    s.next_generation(nf);
+                    let generation = s.generation;
+                    let ck = centroids[k];
+                    s.queue.clear();
+                    s.queue.push(k as u32);
+                    s.stamp[k] = generation;
+                    let mut head = 0;
+                    while head < s.queue.len() {
+                        let fc = s.queue[head] as usize;
+                        head += 1;
+                        for &fj in ring(fc) {
+                            let j = fj as usize;
+                            if s.stamp[j] != generation {
+                                s.stamp[j] = generation;
+                                if (centroids[j] - ck).norm() <= max_distance {
+                                    s.queue.push(fj);
+                                }
+                            }
+                        }
+                    }
+                    if s.queue.len() < min_faces {
+                        s.queue.clear();
+                        s.queue.push(k as u32);
+                        s.queue.extend_from_slice(ring(k));
+                    }
+                    s.cand.clear();
+                    for &f in &s.queue {
+                        let d = if f as usize == k {
+                            -1.0
+                        } else {
+                            (centroids[f as usize] - ck).norm()
+                        };
+                        s.cand.push((d, f));
+                    }
+                    s.cand
+                        .sort_unstable_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+                    s.cand.truncate(max_vars.max(1));
+                    lens.push(s.cand.len() as u32);
+                    list.extend(s.cand.iter().map(|x| x.1));
+                }
+                (lens, list)
+            })
+        })
+        .collect();
+    let total: usize = parts.iter().map(|p| p.1.len()).sum();
+    let mut offsets = Vec::with_capacity(nf + 1);
+    let mut faces = Vec::with_capacity(total);
+    offsets.push(0u32);
+    for (lens, list) in parts {
+        let mut o = *offsets.last().unwrap_or(&0);
+        for l in lens {
+            o += l;
+            offsets.push(o);
+        }
+        faces.extend_from_slice(&list);
+    }
+    Neighborhoods { offsets, faces }
+}
+
+/// Geometry of the current mesh that the QPs read (normalised units).
+pub struct FaceData<'a> {
+    pub areas: &'a [f64],
+    pub centroids: &'a [Point3<f64>],
+    pub normals: &'a [Vector3<f64>],
+    /// Edge-adjacent faces: across edge `e` (corners `e`, `e + 1`) of each face, or `NONE`.
+    pub face_neighbors: &'a [[u32; 3]],
+    /// Length of edge `e` of each face.
+    pub edge_lengths: &'a [[f64; 3]],
+}
+
+/// Statistics of one face's QP.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FaceQpStat {
+    pub n: u32,
+    pub iterations: u32,
+    pub newton_steps: u32,
+    pub fractional: u32,
+    pub kkt_residual: f64,
+    pub converged: bool,
+    pub nonconvex: bool,
+}
+
+/// Optional previous memberships for warm starts.
+pub struct WarmStart<'a> {
+    pub neighborhoods: &'a Neighborhoods,
+    pub memberships: &'a [f64],
+}
+
+/// Assembles and solves the QP (eq. 4-17) of every face.
+///
+/// Returns the memberships `u` aligned with `nb.faces` and per-face statistics. The work is
+/// split into fixed chunks of faces, so the result does not depend on the number of threads.
+#[allow(clippy::too_many_arguments)]
+pub fn solve_patches(
+    data: &FaceData,
+    nb: &Neighborhoods,
+    params: &PatchParams,
+    warm: Option<&WarmStart>,
+    seed: u64,
+    check_convexity: bool,
+    on_chunk: &(dyn Fn(u64) + Sync),
+) -> Result<(Vec<f64>, Vec<FaceQpStat>), qp::QpError> {
+    let nf = nb.len();
+    let mut memberships = vec![0.0f64; nb.faces.len()];
+    // Split the output into the slices of each chunk.
+    let n_chunks = nf.div_ceil(CHUNK);
+    let mut slices: Vec<(usize, &mut [f64])> = Vec::with_capacity(n_chunks);
+    let mut rest: &mut [f64] = &mut memberships;
+    for c in 0..n_chunks {
+        let s = nb.offsets[c * CHUNK] as usize;
+        let e = nb.offsets[((c + 1) * CHUNK).min(nf)] as usize;
+        let (head, tail) = rest.split_at_mut(e - s);
+        slices.push((c, head));
+        rest = tail;
+    }
+    let stats: Vec<Result<Vec<FaceQpStat>, qp::QpError>> = slices
+        .into_par_iter()
+        .map(|(c, out)| {
+            SCRATCH.with(|s| {
+                let s = &mut *s.borrow_mut();
+                let base = nb.offsets[c * CHUNK] as usize;
+                let mut st = Vec::with_capacity(CHUNK);
+                for k in c * CHUNK..((c + 1) * CHUNK).min(nf) {
+                    let o = nb.offsets[k] as usize - base;
+                    let row = nb.row(k);
+                    let dst = &mut out[o..o + row.len()];
+                    st.push(solve_face(
+                        data,
+                        k,
+                        row,
+                        params,
+                        warm,
+                        seed,
+                        check_convexity,
+                        s,
+                        dst,
+                    )?);
+                }
+                on_chunk(st.len() as u64);
+                Ok(st)
+            })
+        })
+        .collect();
+    let mut all = Vec::with_capacity(nf);
+    for s in stats {
+        all.extend(s?);
+    }
+    Ok((memberships, all))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn solve_face(
+    data: &FaceData,
+    k: usize,
+    row: &[u32],
+    params: &PatchParams,
+    warm: Option<&WarmStart>,
+    seed: u64,
+    check_convexity: bool,
+    s: &mut Scratch,
+    out: &mut [f64],
+) -> Result<FaceQpStat, qp::QpError> {
+    let n = row.len();
+    let nf = data.areas.len();
+    s.next_generation(nf);
+    let generation = s.generation;
+    for (i, &f) in row.iter().enumerate() {
+        s.stamp[f as usize] = generation;
+        s.local[f as usize] = i as u32;
+    }
+    s.h.clear();
+    s.h.resize(n * n, 0.0);
+    s.b.clear();
+    s.a.clear();
+    let ak = data.areas[k];
+    let nk = data.normals[k];
+    let ck = data.centroids[k];
+    let (alpha, beta, gamma, delta) = (params.alpha, params.beta, params.gamma, params.delta);
+    for &f in row {
+        s.a.push(data.areas[f as usize]);
+    }
+    // alpha * A Q A (Q_ij = |n_i - n_j|, zero diagonal).
+    if alpha != 0.0 {
+        for i in 0..n {
+            let ni = data.normals[row[i] as usize];
+            let ai = s.a[i];
+            for j in 0..i {
+                let v = alpha * ai * s.a[j] * (ni - data.normals[row[j] as usize]).norm();
+                s.h[i * n + j] = v;
+                s.h[j * n + i] = v;
+            }
+        }
+    }
+    // gamma * G^T G with G from eq. 4-13 (+ the author's own-edge diagonal term).
+    if gamma != 0.0 {
+        s.gcol.clear();
+        s.gcol.resize(n * 4, 0);
+        s.gval.clear();
+        s.gval.resize(n * 4, 0.0);
+        s.gcnt.clear();
+        s.gcnt.resize(n, 0);
+        for i in 0..n {
+            let f = row[i] as usize;
+            let el = &data.edge_lengths[f];
+            let mut diag = match params.g_diagonal {
+                GDiagonal::Thesis => 0.0,
+                GDiagonal::OwnEdgeFirst => el[0],
+                GDiagonal::OwnEdgeMean => (el[0] + el[1] + el[2]) / 3.0,
+            };
+            let mut c = 1usize;
+            for e in 0..3 {
+                let g = data.face_neighbors[f][e];
+                if g != NONE && s.stamp[g as usize] == generation {
+                    let j = s.local[g as usize];
+                    s.gcol[i * 4 + c] = j;
+                    s.gval[i * 4 + c] = -el[e];
+                    diag += el[e];
+                    c += 1;
+                }
+            }
+            s.gcol[i * 4] = i as u32;
+            s.gval[i * 4] = diag;
+            s.gcnt[i] = c as u8;
+        }
+        // (G^T G)_pq = sum_r G_rp G_rq.
+        for r in 0..n {
+            let c = s.gcnt[r] as usize;
+            for x in 0..c {
+                let p = s.gcol[r * 4 + x] as usize;
+                let gp = gamma * s.gval[r * 4 + x];
+                for y in 0..c {
+                    let q = s.gcol[r * 4 + y] as usize;
+                    s.h[p * n + q] += gp * s.gval[r * 4 + y];
+                }
+            }
+        }
+    }
+    let mut total_area = 0.0;
+    for i in 0..n {
+        let f = row[i] as usize;
+        let ai = s.a[i];
+        total_area += ai;
+        let d = (data.centroids[f] - ck).norm();
+        let nd = (data.normals[f] - nk).norm();
+        s.b.push(beta * d * ak * ai + delta * nd * ak * ai);
+    }
+    let a0 = params.area_fraction * total_area;
+    // Starting point(s).
+    s.u.clear();
+    s.u.resize(n, 0.0);
+    initial_point(params.initial_point, &s.a, a0, &mut s.u);
+    if let Some(w) = warm
+        && k < w.neighborhoods.len()
+    {
+        {
+            s.next_warm_generation(nf);
+            let wg = s.wgen;
+            let r0 = w.neighborhoods.offsets[k] as usize;
+            for (i, &f) in w.neighborhoods.row(k).iter().enumerate() {
+                s.wstamp[f as usize] = wg;
+                s.wval[f as usize] = w.memberships[r0 + i];
+            }
+            for (i, &f) in row.iter().enumerate() {
+                if s.wstamp[f as usize] == wg {
+                    s.u[i] = s.wval[f as usize];
+                }
+            }
+        }
+    }
+    let problem = QpProblem {
+        n,
+        h: &s.h,
+        b: &s.b,
+        a: &s.a,
+        a0,
+    };
+    let mut res: QpOutcome = qp::solve_qp(&problem, &mut s.u, &params.solver, &mut s.qp)?;
+    let mut iterations = res.iterations;
+    let mut newton = res.newton_steps;
+    if params.restarts > 0 {
+        s.best.clear();
+        s.best.extend_from_slice(&s.u);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+            seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        for _ in 0..params.restarts {
+            for x in s.u.iter_mut() {
+                *x = rng.random::<f64>();
+            }
+            let r = qp::solve_qp(&problem, &mut s.u, &params.solver, &mut s.qp)?;
+            iterations += r.iterations;
+            newton += r.newton_steps;
+            if r.objective < res.objective {
+                res = r;
+                s.best.copy_from_slice(&s.u);
+            }
+        }
+        s.u.copy_from_slice(&s.best);
+    }
+    out.copy_from_slice(&s.u);
+    let nonconvex = check_convexity && !qp::is_convex_on_plane(&problem, &mut s.convex);
+    Ok(FaceQpStat {
+        n: n as u32,
+        iterations,
+        newton_steps: newton,
+        fractional: s.u.iter().filter(|&&x| x > 0.0 && x < 1.0).count() as u32,
+        kkt_residual: res.kkt_residual,
+        converged: res.converged,
+        nonconvex,
+    })
+}
+
+/// Fills `u` with the starting point `kind` for areas `a` and target `a0`.
+fn initial_point(kind: InitialPoint, a: &[f64], a0: f64, u: &mut [f64]) {
+    let total: f64 = a.iter().sum();
+    match kind {
+        InitialPoint::Uniform => {
+            let v = if total > 0.0 { a0 / total } else { 0.0 };
+            u.iter_mut().for_each(|x| *x = v);
+        }
+        InitialPoint::NearestFirst => {
+            // Rows are sorted by distance, so fill in row order.
+            let mut left = a0;
+            for (x, &ai) in u.iter_mut().zip(a) {
+                if left <= 0.0 {
+                    *x = 0.0;
+                } else if ai <= left {
+                    *x = 1.0;
+                    left -= ai;
+                } else {
+                    *x = left / ai;
+                    left = 0.0;
+                }
+            }
+        }
+    }
+}
+
+/// Patch-based normal filtering (thesis eq. 5-1, Algorithm 8), `iterations` times with the
+/// memberships fixed: `n_k <- normalise(sum_i u_i a_i n_i)` over the neighbourhood of `k`.
+pub fn patch_filter(
+    nb: &Neighborhoods,
+    memberships: &[f64],
+    areas: &[f64],
+    normals: &mut Vec<Vector3<f64>>,
+    iterations: usize,
+) {
+    let mut next = vec![Vector3::zeros(); normals.len()];
+    for _ in 0..iterations {
+        let cur = &*normals;
+        next.par_iter_mut().enumerate().for_each(|(k, out)| {
+            let o = nb.offsets[k] as usize;
+            let mut s = Vector3::zeros();
+            for (i, &f) in nb.row(k).iter().enumerate() {
+                let w = memberships[o + i] * areas[f as usize];
+                if w != 0.0 {
+                    s += cur[f as usize] * w;
+                }
+            }
+            *out = normalize_or(s, cur[k]);
+        });
+        std::mem::swap(normals, &mut next);
+    }
+}
+
+/// `v / |v|`, or `fallback` when `v` is zero or not finite.
+#[inline]
+pub(crate) fn normalize_or(v: Vector3<f64>, fallback: Vector3<f64>) -> Vector3<f64> {
+    let l = v.norm();
+    if l > 0.0 && l.is_finite() {
+        v / l
+    } else {
+        fallback
+    }
+}

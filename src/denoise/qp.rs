@@ -1,0 +1,806 @@
+//! A local solver for the small dense QPs of the adaptive patches (thesis eq. 4-17).
+//!
+//! # What it computes
+//! A first-order (KKT) point of
+//!
+//! ```text
+//! minimise   f(u) = 1/2 u^T H u + b^T u
+//! subject to 0 <= u_i <= 1,   a^T u = a0        (a_i >= 0, 0 <= a0 <= sum a_i)
+//! ```
+//!
+//! for a symmetric (possibly indefinite) dense `H` with n up to a few hundred. The problems of
+//! the denoiser are usually non-convex (`A Q A` is a Euclidean distance matrix scaled by areas),
+//! so a local optimum is what is asked for, as in the author's code.
+//!
+//! # Method
+//! 1. **Spectral projected gradient** (SPG; Birgin, Martinez & Raydan 2000, "Nonmonotone spectral
+//!    projected gradient methods on convex sets", SIAM J. Optim. 10(4)) with the Barzilai-Borwein
+//!    step and the non-monotone Armijo rule (memory 10). Because `f` is quadratic, `f` along the
+//!    search direction is known in closed form from one product `H d`, so each iteration costs one
+//!    matrix-vector product and two projections, and the line search is exact.
+//! 2. **Newton / active-set refinement**: when the set of variables at a bound is the same in two
+//!    consecutive iterations, the equality-constrained QP on the free variables is solved by
+//!    null-space elimination of the variable with the largest `a_i` and a Cholesky factorisation
+//!    of the reduced Hessian (when it is positive definite); the step is cut at the first bound
+//!    it meets (that variable is fixed and the refinement repeats). A face whose reduced Hessian
+//!    is not positive definite is left to SPG.
+//! 3. **Projection** onto `{0 <= u <= 1, a^T u = a0}`: `u_i = clip(v_i - lambda a_i, 0, 1)` with
+//!    `lambda` the root of the monotone piecewise-linear `phi(lambda) = sum a_i u_i(lambda) - a0`,
+//!    found by a bracketed Newton iteration with secant / bisection safeguards (Cominetti, Mascarenhas
+//!    & Silva 2014, "A Newton's method for the continuous quadratic knapsack problem", Math. Prog.
+//!    Comp. 6). Exact up to rounding; typically 2-4 evaluations of `phi`.
+//!
+//! # Termination and tolerance
+//! The KKT residual is `r(u) = || P(u - grad f(u)) - u ||_inf` (zero exactly at KKT points). The
+//! solver stops when `r <= tolerance` (converged) or after `max_iterations` SPG iterations; it
+//! always returns a feasible point and reports its residual and iteration counts.
+//!
+//! No allocation happens per solve once a [`QpWorkspace`] has grown to the largest `n`.
+
+// Dense numerical kernels index several arrays in lockstep; NaN-aware comparisons are
+// deliberate (`!(x > y)` is true for NaN).
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
+use serde::{Deserialize, Serialize};
+
+/// One QP: `min 1/2 u^T H u + b^T u  s.t.  0 <= u <= 1, a^T u = a0`.
+#[derive(Debug, Clone, Copy)]
+pub struct QpProblem<'a> {
+    /// Number of variables.
+    pub n: usize,
+    /// Symmetric `n x n` matrix, row-major.
+    pub h: &'a [f64],
+    /// Linear term, length `n`.
+    pub b: &'a [f64],
+    /// Equality weights (face areas), length `n`, each `>= 0`.
+    pub a: &'a [f64],
+    /// Right-hand side of the equality, `0 <= a0 <= sum a`.
+    pub a0: f64,
+}
+
+/// Options of [`solve_qp`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverParams {
+    /// KKT tolerance on `|| P(u - grad f) - u ||_inf`.
+    pub tolerance: f64,
+    /// Maximum number of SPG iterations (Newton refinements are not counted).
+    pub max_iterations: usize,
+    /// Use the Newton / active-set refinement on the free variables.
+    pub newton: bool,
+    /// Memory of the non-monotone line search (1 = monotone).
+    pub memory: usize,
+}
+
+impl Default for SolverParams {
+    fn default() -> Self {
+        SolverParams {
+            tolerance: 1e-6,
+            max_iterations: 2000,
+            newton: true,
+            memory: 10,
+        }
+    }
+}
+
+/// What [`solve_qp`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct QpOutcome {
+    /// SPG iterations.
+    pub iterations: u32,
+    /// Accepted Newton (active-set) steps.
+    pub newton_steps: u32,
+    /// Final KKT residual `|| P(u - grad f) - u ||_inf`.
+    pub kkt_residual: f64,
+    /// Final objective `1/2 u^T H u + b^T u`.
+    pub objective: f64,
+    /// `kkt_residual <= tolerance`.
+    pub converged: bool,
+}
+
+/// Malformed QP data (a programming error of the caller, never of user input in the denoiser).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum QpError {
+    /// An array has the wrong length.
+    #[error("QP array `{name}` has length {len}, expected {expected}")]
+    Dimension {
+        name: &'static str,
+        len: usize,
+        expected: usize,
+    },
+    /// A negative or non-finite equality weight.
+    #[error("QP equality weight a[{index}] = {value} must be finite and >= 0")]
+    BadWeight { index: usize, value: f64 },
+    /// `a0` outside `[0, sum a]`: the feasible set is empty.
+    #[error("QP is infeasible: a0 = {a0} is outside [0, {total}]")]
+    Infeasible { a0: f64, total: f64 },
+    /// NaN or infinity in `H` or `b`.
+    #[error("QP data `{name}` contains a non-finite value")]
+    NonFinite { name: &'static str },
+}
+
+/// Reusable buffers of [`solve_qp`] (one per thread).
+#[derive(Debug, Default, Clone)]
+pub struct QpWorkspace {
+    g: Vec<f64>,
+    d: Vec<f64>,
+    hd: Vec<f64>,
+    v: Vec<f64>,
+    t: Vec<f64>,
+    state: Vec<i8>,
+    prev_state: Vec<i8>,
+    fhist: Vec<f64>,
+    free: Vec<usize>,
+    ratio: Vec<f64>,
+    red: Vec<f64>,
+    rg: Vec<f64>,
+}
+
+impl QpWorkspace {
+    /// An empty workspace; it grows on first use.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    fn reserve(&mut self, n: usize, memory: usize) {
+        for v in [
+            &mut self.g,
+            &mut self.d,
+            &mut self.hd,
+            &mut self.v,
+            &mut self.t,
+            &mut self.ratio,
+            &mut self.rg,
+        ] {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+        self.state.clear();
+        self.state.resize(n, 0);
+        self.prev_state.clear();
+        self.prev_state.resize(n, 0);
+        self.fhist.clear();
+        self.fhist.reserve(memory.max(1));
+        self.free.clear();
+        self.free.reserve(n);
+        if self.red.len() < n * n {
+            self.red.resize(n * n, 0.0);
+        }
+    }
+}
+
+/// Euclidean projection of `v` onto `{0 <= u <= 1, a^T u = a0}`, written to `out`.
+///
+/// Returns the multiplier `lambda` with `out_i = clip(v_i - lambda a_i, 0, 1)`. `hint` is a
+/// starting guess for `lambda` (the previous multiplier is a good one). Requires
+/// `0 <= a0 <= sum a` (checked by [`solve_qp`]).
+pub fn project(v: &[f64], a: &[f64], a0: f64, out: &mut [f64], hint: f64) -> f64 {
+    let n = v.len();
+    let mut total = 0.0;
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for i in 0..n {
+        if a[i] > 0.0 {
+            total += a[i];
+            lo = lo.min((v[i] - 1.0) / a[i]);
+            hi = hi.max(v[i] / a[i]);
+        }
+    }
+    let eval = |lambda: f64, out: &mut [f64]| -> (f64, f64) {
+        let mut phi = 0.0;
+        let mut slope = 0.0;
+        for i in 0..n {
+            let w = v[i] - lambda * a[i];
+            let u = if w <= 0.0 {
+                0.0
+            } else if w >= 1.0 {
+                1.0
+            } else {
+                if a[i] > 0.0 {
+                    slope += a[i] * a[i];
+                }
+                w
+            };
+            out[i] = u;
+            phi += a[i] * u;
+        }
+        (phi, slope)
+    };
+    if total <= 0.0 {
+        eval(0.0, out);
+        return 0.0;
+    }
+    if a0 >= total {
+        eval(lo, out);
+        return lo;
+    }
+    if a0 <= 0.0 {
+        eval(hi, out);
+        return hi;
+    }
+    let (mut phi_lo, mut phi_hi) = (total, 0.0);
+    let mut lambda = if hint > lo && hint < hi {
+        hint
+    } else {
+        lo + (phi_lo - a0) * (hi - lo) / (phi_lo - phi_hi)
+    };
+    let tol = 1e-15 * total;
+    // Which end moved last (Illinois rule against one-sided regula falsi stalls).
+    let mut last_side = 0i8;
+    for it in 0..400 {
+        let (phi, slope) = eval(lambda, out);
+        let err = phi - a0;
+        if err.abs() <= tol {
+            return lambda;
+        }
+        let side = if err > 0.0 {
+            lo = lambda;
+            phi_lo = phi;
+            1
+        } else {
+            hi = lambda;
+            phi_hi = phi;
+            -1
+        };
+        if !(hi - lo > 4.0 * f64::EPSILON * (lo.abs() + hi.abs())) {
+            break;
+        }
+        let mut next = if slope > 0.0 {
+            lambda + err / slope
+        } else {
+            f64::NAN
+        };
+        if !(next > lo && next < hi) || it % 8 == 7 {
+            // Secant on the bracket, halving the weight of the end that stayed (Illinois),
+            // and plain bisection every 8th step.
+            let (mut fl, mut fh) = (phi_lo - a0, phi_hi - a0);
+            if side == last_side {
+                if side > 0 {
+                    fh *= 0.5;
+                } else {
+                    fl *= 0.5;
+                }
+            }
+            next = lo + fl * (hi - lo) / (fl - fh);
+            if !(next > lo && next < hi) || it % 8 == 7 {
+                next = 0.5 * (lo + hi);
+            }
+        }
+        last_side = side;
+        if next == lambda {
+            break;
+        }
+        lambda = next;
+    }
+    // Polish: with a long step (large |v|) lambda is only known to a relative precision of
+    // ~1e-16, i.e. an absolute error in u of |v| 1e-16; a last Newton correction on the free
+    // variables, applied to `out` directly, restores a^T u = a0 to rounding.
+    let (phi, slope) = eval(lambda, out);
+    let err = phi - a0;
+    if slope > 0.0 && err != 0.0 {
+        let c = err / slope;
+        for i in 0..n {
+            if a[i] > 0.0 && out[i] > 0.0 && out[i] < 1.0 {
+                out[i] = (out[i] - c * a[i]).clamp(0.0, 1.0);
+            }
+        }
+    }
+    lambda
+}
+
+#[inline]
+fn matvec(h: &[f64], x: &[f64], out: &mut [f64]) {
+    let n = x.len();
+    for (i, o) in out.iter_mut().enumerate() {
+        let row = &h[i * n..(i + 1) * n];
+        let mut s0 = 0.0;
+        let mut s1 = 0.0;
+        let mut s2 = 0.0;
+        let mut s3 = 0.0;
+        let mut j = 0;
+        while j + 4 <= n {
+            s0 += row[j] * x[j];
+            s1 += row[j + 1] * x[j + 1];
+            s2 += row[j + 2] * x[j + 2];
+            s3 += row[j + 3] * x[j + 3];
+            j += 4;
+        }
+        while j < n {
+            s0 += row[j] * x[j];
+            j += 1;
+        }
+        *o = (s0 + s1) + (s2 + s3);
+    }
+}
+
+#[inline]
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    x.iter().zip(y).map(|(a, b)| a * b).sum()
+}
+
+/// Validates the problem data.
+fn check(p: &QpProblem, u: &[f64]) -> Result<(), QpError> {
+    let n = p.n;
+    for (name, len, expected) in [
+        ("h", p.h.len(), n * n),
+        ("b", p.b.len(), n),
+        ("a", p.a.len(), n),
+        ("u", u.len(), n),
+    ] {
+        if len != expected {
+            return Err(QpError::Dimension {
+                name,
+                len,
+                expected,
+            });
+        }
+    }
+    let mut total = 0.0;
+    for (index, &value) in p.a.iter().enumerate() {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(QpError::BadWeight { index, value });
+        }
+        total += value;
+    }
+    if p.h.iter().any(|x| !x.is_finite()) {
+        return Err(QpError::NonFinite { name: "h" });
+    }
+    if p.b.iter().any(|x| !x.is_finite()) {
+        return Err(QpError::NonFinite { name: "b" });
+    }
+    if !(p.a0.is_finite() && p.a0 >= 0.0 && p.a0 <= total * (1.0 + 1e-12)) {
+        return Err(QpError::Infeasible { a0: p.a0, total });
+    }
+    Ok(())
+}
+
+/// Solves one QP from the starting point in `u` (projected onto the feasible set first);
+/// the result overwrites `u`.
+///
+/// # Parameters
+/// - `p`: the problem; `u`: start on entry, the KKT point on exit (always feasible);
+/// - `params`: tolerance, iteration limit, Newton refinement, line-search memory;
+/// - `ws`: reusable buffers.
+///
+/// # Errors
+/// [`QpError`] when the arrays have the wrong lengths, contain NaN, or the set is empty.
+pub fn solve_qp(
+    p: &QpProblem,
+    u: &mut [f64],
+    params: &SolverParams,
+    ws: &mut QpWorkspace,
+) -> Result<QpOutcome, QpError> {
+    check(p, u)?;
+    let n = p.n;
+    let mut out = QpOutcome::default();
+    if n == 0 {
+        out.converged = true;
+        return Ok(out);
+    }
+    let memory = params.memory.max(1);
+    ws.reserve(n, memory);
+    let (h, b, a, a0) = (p.h, p.b, p.a, p.a0);
+
+    // Feasible start.
+    ws.v.copy_from_slice(u);
+    let mut lambda = project(&ws.v, a, a0, u, 0.0);
+    let mut lambda_r = lambda;
+
+    let refresh = |u: &[f64], g: &mut [f64]| -> f64 {
+        matvec(h, u, g);
+        let mut f = 0.0;
+        for i in 0..n {
+            f += u[i] * (0.5 * g[i] + b[i]);
+            g[i] += b[i];
+        }
+        f
+    };
+    let mut f = refresh(u, &mut ws.g);
+
+    // Residual r(u) = ||P(u - g) - u||_inf, computed into ws.t.
+    macro_rules! residual {
+        () => {{
+            for i in 0..n {
+                ws.v[i] = u[i] - ws.g[i];
+            }
+            lambda_r = project(&ws.v, a, a0, &mut ws.t, lambda_r);
+            let mut r: f64 = 0.0;
+            for i in 0..n {
+                r = r.max((ws.t[i] - u[i]).abs());
+            }
+            r
+        }};
+    }
+
+    let mut r = residual!();
+    let alpha_min = 1e-12;
+    let alpha_max = 1e8;
+    let mut alpha = if r > 0.0 {
+        (1.0 / r).clamp(alpha_min, alpha_max)
+    } else {
+        1.0
+    };
+    ws.fhist.push(f);
+    let mut newton_tried_for_state = false;
+    set_state(u, &mut ws.prev_state);
+
+    let mut k = 0usize;
+    while r > params.tolerance && k < params.max_iterations {
+        k += 1;
+        // SPG direction.
+        for i in 0..n {
+            ws.v[i] = u[i] - alpha * ws.g[i];
+        }
+        lambda = project(&ws.v, a, a0, &mut ws.t, lambda);
+        for i in 0..n {
+            ws.d[i] = ws.t[i] - u[i];
+        }
+        let gd = dot(&ws.g, &ws.d);
+        if gd >= 0.0 {
+            // No descent along the projected step (rounding with a tiny or huge BB step).
+            // A unit step always descends when r > 0 (g^T d <= -|d|^2); below that the
+            // residual is rounding noise.
+            if alpha == 1.0 {
+                break;
+            }
+            alpha = 1.0;
+            continue;
+        }
+        matvec(h, &ws.d, &mut ws.hd);
+        let q = dot(&ws.d, &ws.hd);
+        let fmax = ws.fhist.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let mut step = 1.0;
+        if f + gd + 0.5 * q > fmax + 1e-4 * gd && q > 0.0 {
+            step = (-gd / q).min(1.0);
+        }
+        if step == 1.0 {
+            u.copy_from_slice(&ws.t);
+        } else {
+            for i in 0..n {
+                u[i] += step * ws.d[i];
+            }
+        }
+        for i in 0..n {
+            ws.g[i] += step * ws.hd[i];
+        }
+        f += step * gd + 0.5 * step * step * q;
+        let dd = dot(&ws.d, &ws.d);
+        alpha = if q > 0.0 {
+            (dd / q).clamp(alpha_min, alpha_max)
+        } else {
+            alpha_max
+        };
+        if ws.fhist.len() == memory {
+            ws.fhist.remove(0);
+        }
+        ws.fhist.push(f);
+        if k.is_multiple_of(32) {
+            f = refresh(u, &mut ws.g);
+        }
+        r = residual!();
+        if r <= params.tolerance {
+            break;
+        }
+        if params.newton {
+            set_state(u, &mut ws.state);
+            if ws.state != ws.prev_state {
+                std::mem::swap(&mut ws.state, &mut ws.prev_state);
+                newton_tried_for_state = false;
+            } else if !newton_tried_for_state {
+                newton_tried_for_state = true;
+                // Active-set refinement: repeat while the step is cut by a bound.
+                for _ in 0..n {
+                    match newton_face(p, u, ws) {
+                        NewtonStep::Full => {
+                            out.newton_steps += 1;
+                            break;
+                        }
+                        NewtonStep::Blocked => {
+                            out.newton_steps += 1;
+                        }
+                        NewtonStep::Failed => break,
+                    }
+                }
+                f = refresh(u, &mut ws.g);
+                r = residual!();
+                set_state(u, &mut ws.prev_state);
+                ws.fhist.clear();
+                ws.fhist.push(f);
+            }
+        }
+    }
+    let _ = lambda;
+    f = refresh(u, &mut ws.g);
+    #[allow(unused_assignments)]
+    {
+        r = residual!();
+    }
+    out.iterations = k as u32;
+    out.kkt_residual = r;
+    out.objective = f;
+    out.converged = r <= params.tolerance;
+    Ok(out)
+}
+
+/// -1 at the lower bound, 1 at the upper bound, 0 strictly inside.
+#[inline]
+fn set_state(u: &[f64], s: &mut [i8]) {
+    for (si, &ui) in s.iter_mut().zip(u) {
+        *si = if ui <= 0.0 {
+            -1
+        } else if ui >= 1.0 {
+            1
+        } else {
+            0
+        };
+    }
+}
+
+enum NewtonStep {
+    /// Full step to the stationary point of the face.
+    Full,
+    /// Step cut at a bound (that variable is now fixed).
+    Blocked,
+    /// Reduced Hessian not positive definite, or nothing to do.
+    Failed,
+}
+
+/// One Newton step on the face `{u_i fixed for i at a bound, a^T u = a0}`.
+/// Uses `ws.free`, `ws.red`, `ws.rg`, `ws.d`, `ws.hd`, `ws.ratio`; updates `u` and `ws.g`.
+fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep {
+    let n = p.n;
+    let (h, a) = (p.h, p.a);
+    ws.free.clear();
+    let mut piv = usize::MAX;
+    let mut amax = 0.0;
+    for i in 0..n {
+        if u[i] > 0.0 && u[i] < 1.0 {
+            if piv == usize::MAX || a[i] > amax {
+                piv = i;
+                amax = a[i];
+            }
+            ws.free.push(i);
+        }
+    }
+    if piv == usize::MAX {
+        return NewtonStep::Failed;
+    }
+    // Reduced variables: free minus the pivot (if it carries the equality), with
+    // u_piv = (c - sum r_j u_j) so d_piv = -sum r_j d_j, r_j = a_j / a_piv.
+    let eliminate = amax > 0.0;
+    let free = &ws.free;
+    let m = if eliminate {
+        free.len() - 1
+    } else {
+        free.len()
+    };
+    if m == 0 {
+        return NewtonStep::Failed;
+    }
+    // Reduced variable jj is free[jj], skipping the pivot; ratio[jj] = a_j / a_piv.
+    let pos = free.iter().position(|&x| x == piv).unwrap_or(0);
+    let idx = |jj: usize| -> usize {
+        if !eliminate || jj < pos {
+            free[jj]
+        } else {
+            free[jj + 1]
+        }
+    };
+    for jj in 0..m {
+        ws.ratio[jj] = if eliminate { a[idx(jj)] / amax } else { 0.0 };
+    }
+    let hpp = if eliminate { h[piv * n + piv] } else { 0.0 };
+    let gp = if eliminate { ws.g[piv] } else { 0.0 };
+    let red = &mut ws.red[..m * m];
+    for jj in 0..m {
+        let j = idx(jj);
+        let rj = ws.ratio[jj];
+        let hjp = if eliminate { h[j * n + piv] } else { 0.0 };
+        ws.rg[jj] = -(ws.g[j] - rj * gp);
+        for kk in 0..=jj {
+            let kx = idx(kk);
+            let rk = ws.ratio[kk];
+            let hkp = if eliminate { h[kx * n + piv] } else { 0.0 };
+            red[jj * m + kk] = h[j * n + kx] - rj * hkp - rk * hjp + rj * rk * hpp;
+        }
+    }
+    // Cholesky (lower) in place; fail when not clearly positive definite.
+    let mut dmax: f64 = 0.0;
+    for jj in 0..m {
+        dmax = dmax.max(red[jj * m + jj].abs());
+    }
+    let eps = 1e-11 * dmax.max(1e-300);
+    for jj in 0..m {
+        let mut s = red[jj * m + jj];
+        for kk in 0..jj {
+            s -= red[jj * m + kk] * red[jj * m + kk];
+        }
+        if s <= eps {
+            return NewtonStep::Failed;
+        }
+        let l = s.sqrt();
+        red[jj * m + jj] = l;
+        for ii in jj + 1..m {
+            let mut t = red[ii * m + jj];
+            for kk in 0..jj {
+                t -= red[ii * m + kk] * red[jj * m + kk];
+            }
+            red[ii * m + jj] = t / l;
+        }
+    }
+    // Solve L L^T dy = rg (rg holds -reduced gradient).
+    let y = &mut ws.rg[..m];
+    for ii in 0..m {
+        let mut s = y[ii];
+        for kk in 0..ii {
+            s -= red[ii * m + kk] * y[kk];
+        }
+        y[ii] = s / red[ii * m + ii];
+    }
+    for ii in (0..m).rev() {
+        let mut s = y[ii];
+        for kk in ii + 1..m {
+            s -= red[kk * m + ii] * y[kk];
+        }
+        y[ii] = s / red[ii * m + ii];
+    }
+    // Full-space direction.
+    ws.d.iter_mut().for_each(|x| *x = 0.0);
+    let mut dp = 0.0;
+    for jj in 0..m {
+        ws.d[idx(jj)] = y[jj];
+        dp -= ws.ratio[jj] * y[jj];
+    }
+    if eliminate {
+        ws.d[piv] = dp;
+    }
+    // Ratio test.
+    let mut tmax = 1.0;
+    let mut block = usize::MAX;
+    for &i in free.iter() {
+        let di = ws.d[i];
+        let t = if di > 0.0 {
+            (1.0 - u[i]) / di
+        } else if di < 0.0 {
+            -u[i] / di
+        } else {
+            f64::INFINITY
+        };
+        if t < tmax {
+            tmax = t;
+            block = i;
+        }
+    }
+    let gd = dot(&ws.g, &ws.d);
+    if !(gd < 0.0) {
+        return NewtonStep::Failed;
+    }
+    // H d over the free columns.
+    for i in 0..n {
+        let row = &h[i * n..(i + 1) * n];
+        let mut s = 0.0;
+        for &j in free.iter() {
+            s += row[j] * ws.d[j];
+        }
+        ws.hd[i] = s;
+    }
+    let t = tmax.max(0.0);
+    for &i in free.iter() {
+        u[i] = (u[i] + t * ws.d[i]).clamp(0.0, 1.0);
+    }
+    if block != usize::MAX {
+        u[block] = if ws.d[block] > 0.0 { 1.0 } else { 0.0 };
+    }
+    for i in 0..n {
+        ws.g[i] += t * ws.hd[i];
+    }
+    if block == usize::MAX {
+        NewtonStep::Full
+    } else {
+        NewtonStep::Blocked
+    }
+}
+
+/// True when `H` restricted to the plane `a^T u = 0` is positive semidefinite (tested by a
+/// Cholesky factorisation of the reduced Hessian with a small relative shift). Used for the
+/// "share of non-convex QPs" statistic; costs O(n^3 / 6).
+pub fn is_convex_on_plane(p: &QpProblem, scratch: &mut Vec<f64>) -> bool {
+    let n = p.n;
+    if n <= 1 {
+        return true;
+    }
+    let (h, a) = (p.h, p.a);
+    let mut piv = 0;
+    for i in 0..n {
+        if a[i] > a[piv] {
+            piv = i;
+        }
+    }
+    let eliminate = a[piv] > 0.0;
+    let m = if eliminate { n - 1 } else { n };
+    scratch.clear();
+    scratch.resize(m * m, 0.0);
+    let idx = |jj: usize| if !eliminate || jj < piv { jj } else { jj + 1 };
+    let ratio = |j: usize| if eliminate { a[j] / a[piv] } else { 0.0 };
+    let hpp = h[piv * n + piv];
+    for jj in 0..m {
+        let j = idx(jj);
+        let rj = ratio(j);
+        for kk in 0..=jj {
+            let k = idx(kk);
+            let rk = ratio(k);
+            let v = if eliminate {
+                h[j * n + k] - rj * h[k * n + piv] - rk * h[j * n + piv] + rj * rk * hpp
+            } else {
+                h[j * n + k]
+            };
+            scratch[jj * m + kk] = v;
+        }
+    }
+    let mut dmax: f64 = 0.0;
+    for jj in 0..m {
+        dmax = dmax.max(scratch[jj * m + jj].abs());
+    }
+    let shift = 1e-10 * dmax.max(1e-300);
+    for jj in 0..m {
+        let mut s = scratch[jj * m + jj] + shift;
+        for kk in 0..jj {
+            s -= scratch[jj * m + kk] * scratch[jj * m + kk];
+        }
+        if s <= 0.0 {
+            return false;
+        }
+        let l = s.sqrt();
+        scratch[jj * m + jj] = l;
+        for ii in jj + 1..m {
+            let mut t = scratch[ii * m + jj];
+            for kk in 0..jj {
+                t -= scratch[ii * m + kk] * scratch[jj * m + kk];
+            }
+            scratch[ii * m + jj] = t / l;
+        }
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn projection_is_feasible_and_idempotent() {
+        let v = [0.3, -2.0, 5.0, 0.7, 0.1];
+        let a = [1.0, 2.0, 0.5, 0.0, 1.5];
+        let a0 = 1.2;
+        let mut u = [0.0; 5];
+        project(&v, &a, a0, &mut u, 0.0);
+        let s: f64 = u.iter().zip(&a).map(|(x, y)| x * y).sum();
+        assert!((s - a0).abs() < 1e-13, "{s}");
+        assert!(u.iter().all(|&x| (0.0..=1.0).contains(&x)));
+        let mut w = [0.0; 5];
+        project(&u, &a, a0, &mut w, 0.0);
+        for i in 0..5 {
+            assert!((u[i] - w[i]).abs() < 1e-13);
+        }
+    }
+
+    #[test]
+    fn rejects_bad_data() {
+        let h = [1.0];
+        let mut u = [0.0];
+        let p = QpProblem {
+            n: 1,
+            h: &h,
+            b: &[0.0],
+            a: &[1.0],
+            a0: 2.0,
+        };
+        let e = solve_qp(
+            &p,
+            &mut u,
+            &SolverParams::default(),
+            &mut QpWorkspace::new(),
+        );
+        assert!(matches!(e, Err(QpError::Infeasible { .. })));
+    }
+}
