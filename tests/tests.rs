@@ -3,6 +3,7 @@
 
 mod render;
 mod surface;
+mod denoise;
 mod util;
 
 mod cli_foundation;
