@@ -349,6 +349,16 @@ fn bad_inputs_name_the_file_and_problem() {
         ),
         ("ply", "not a ply\n", "header"),
         (
+            "ply",
+            "ply\nformat binary_little_endian 1.0\nelement vertex 99999999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n\0\0\0\0",
+            "vertex",
+        ),
+        (
+            "off",
+            "OFF\n99999999999 99999999999 0\n0 0 0\n",
+            "end of file",
+        ),
+        (
             "stl",
             "solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nendloop\nendfacet\nendsolid\n",
             "at least 3",

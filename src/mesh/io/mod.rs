@@ -147,8 +147,8 @@ pub enum PositionPrecision {
 
 /// Options for [`write_mesh`].
 ///
-/// `comments`, `normals` and `colors` are written by the PLY writer only (the other formats
-/// have no place for them and ignore them, except that OBJ writes `vn` normals).
+/// PLY honours every field. OBJ writes `comments` as `#` lines and `normals` as `vn` lines;
+/// OFF and STL have no place for them and ignore them (and STL is always binary `f32`).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct WriteOptions {
     /// PLY: ASCII instead of binary little-endian.
