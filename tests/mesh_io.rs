@@ -355,9 +355,10 @@ fn bad_inputs_name_the_file_and_problem() {
         ),
         (
             "off",
-            "OFF\n99999999999 99999999999 0\n0 0 0\n",
+            "OFF\n4000000000 99999999999 0\n0 0 0\n",
             "end of file",
         ),
+        ("off", "OFF\n99999999999 1 0\n", "32-bit"),
         (
             "stl",
             "solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nendloop\nendfacet\nendsolid\n",
