@@ -30,6 +30,12 @@ enum Command {
     Noise(cli::noise::Args),
     /// The nine error metrics (Hurtado 2018, section 6.2) of a result mesh against a reference.
     Compare(cli::compare::Args),
+    /// Run a YAML pipeline: load -> threshold -> marching cubes -> denoise passes -> PLY.
+    Run(cli::run::RunArgs),
+    /// Check a pipeline file (keys, types, ranges, stage order) without reading any voxel.
+    Validate(cli::run::ValidateArgs),
+    /// List every pipeline stage kind with its parameters, defaults and documentation.
+    Stages(cli::run::StagesArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +45,9 @@ fn main() -> ExitCode {
         Command::Info(a) => cli::info::run(a),
         Command::Noise(a) => cli::noise::run(a),
         Command::Compare(a) => cli::compare::run(a),
+        Command::Run(a) => cli::run::run(a),
+        Command::Validate(a) => cli::run::validate(a),
+        Command::Stages(a) => cli::run::stages(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -10,3 +10,4 @@ mod cli_foundation;
 mod mesh_io;
 mod metrics;
 mod volume;
+mod pipeline;

@@ -55,7 +55,7 @@ pub enum DenoiseError {
 }
 
 /// How the diagonal of the edge-length gradient operator G (eq. 4-13) is formed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum GDiagonal {
     /// The thesis formula: `G_ii = sum of the lengths of the edges face i shares with the
@@ -71,7 +71,7 @@ pub enum GDiagonal {
 }
 
 /// Starting point of every QP.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum InitialPoint {
     /// `u_i = a0 / sum a = 0.2` everywhere (exactly feasible).
@@ -82,7 +82,7 @@ pub enum InitialPoint {
 }
 
 /// Neighbourhood parameters (Algorithm 2).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct NeighborhoodParams {
     /// Radius of the Euclidean ball around the reference centroid, in mean edge lengths
@@ -110,7 +110,7 @@ impl Default for NeighborhoodParams {
 /// Each QP: minimise `1/2 u^T H u + b^T u` over `0 <= u <= 1`, `a^T u = a0`, with
 /// `H = alpha A Q A + gamma G^T G`, `b_i = beta d_i a_k a_i + delta |n_i - n_k| a_k a_i`,
 /// `a0 = area_fraction * sum_i a_i`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PatchParams {
     /// alpha: weight of the normal-variation term `u^T A Q A u`, `Q_ij = |n_i - n_j|`.
@@ -157,7 +157,7 @@ impl Default for PatchParams {
 }
 
 /// Bilateral normal filtering (eq. 5-2).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct BilateralParams {
     /// Iterations per external iteration (0 = off).
@@ -180,7 +180,7 @@ impl Default for BilateralParams {
 }
 
 /// Vertex updating (eq. 5-4).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct VertexUpdateParams {
     /// Iterations per external iteration.
@@ -195,7 +195,7 @@ impl Default for VertexUpdateParams {
 
 /// Prefilter for strong noise (section 5.6): bilateral normal filtering then vertex updating,
 /// once, before the external iterations.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct PrefilterParams {
     /// Bilateral normal iterations (thesis: devil 1, fandisk and joint 3).
@@ -205,7 +205,7 @@ pub struct PrefilterParams {
 }
 
 /// All parameters of [`denoise`]. `Default` is the [`Preset::Noise`] recipe.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DenoiseParams {
     /// External iterations (neighbourhoods and QPs rebuilt each time).
@@ -231,7 +231,7 @@ impl Default for DenoiseParams {
 }
 
 /// Named parameter sets: the thesis' medical recipe (section 7.8) and one per row of Table 7.9.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
     /// Staircase removal for marching-cubes meshes (section 7.8, first pass):
@@ -427,7 +427,7 @@ impl DenoiseParams {
 
 /// Flat, all-optional overrides of [`DenoiseParams`], shared by the CLI flags and the YAML
 /// pipeline's `denoise` stage.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DenoiseOverrides {
     pub alpha: Option<f64>,

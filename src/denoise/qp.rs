@@ -59,7 +59,7 @@ pub struct QpProblem<'a> {
 }
 
 /// Options of [`solve_qp`].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SolverParams {
     /// KKT tolerance on `|| P(u - grad f) - u ||_inf`.

@@ -1,4 +1,431 @@
 //! YAML pipelines: load -> segment -> marching cubes -> denoise passes -> PLY, with
 //! volume-preservation checks and a machine-readable run report.
+//!
+//! Two layers, as ripgrep splits raw and resolved arguments: [`spec`] mirrors the YAML (every
+//! key, type and range checked with file, line and column before any voxel is read), and
+//! [`Pipeline`] is the resolved, runnable form (paths resolved against the pipeline file's
+//! folder, `--set` overrides applied, stage order checked). [`Pipeline::run`] executes it and
+//! always returns a [`report::RunReport`], also when it fails.
 
+pub mod checks;
+pub mod report;
+pub mod run;
 pub mod spec;
+pub mod stages;
+
+use serde::{Deserialize, Serialize};
+use spec::{Named, Pos, RawStage, StageParams};
+use std::path::{Path, PathBuf};
+
+pub use run::RunError;
+
+/// The stages a pipeline can hold, in the YAML as `- KIND: { ... }`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StageSpec {
+    /// Read the NIfTI input volume.
+    Load(Named<crate::volume::nifti::LoadParams>),
+    /// Segment by threshold, label or Otsu, with clean-up.
+    Threshold(Named<crate::volume::threshold::ThresholdParams>),
+    /// Extract the surface (mask: staircase iso 0.5; scalar: sub-voxel iso-surface).
+    MarchingCubes(Named<crate::surface::McParams>),
+    /// An adaptive-patch denoising pass.
+    Denoise(Named<stages::DenoiseStageParams>),
+    /// Compare the current surface's volume with a reference.
+    VolumeCheck(Named<stages::VolumeCheckParams>),
+    /// Write the current surface as PLY.
+    WritePly(Named<stages::WritePlyParams>),
+    /// Render a sheet of the surfaces so far.
+    Render(Named<stages::RenderStageParams>),
+}
+
+/// What flows between stages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Data {
+    Nothing,
+    Volume,
+    Mask,
+    Mesh,
+}
+
+impl StageSpec {
+    /// The stage kind as written in YAML.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            StageSpec::Load(_) => "load",
+            StageSpec::Threshold(_) => "threshold",
+            StageSpec::MarchingCubes(_) => "marching_cubes",
+            StageSpec::Denoise(_) => "denoise",
+            StageSpec::VolumeCheck(_) => "volume_check",
+            StageSpec::WritePly(_) => "write_ply",
+            StageSpec::Render(_) => "render",
+        }
+    }
+
+    /// The stage's name (its `name:` or its kind).
+    pub fn name(&self) -> &str {
+        let n = match self {
+            StageSpec::Load(s) => &s.name,
+            StageSpec::Threshold(s) => &s.name,
+            StageSpec::MarchingCubes(s) => &s.name,
+            StageSpec::Denoise(s) => &s.name,
+            StageSpec::VolumeCheck(s) => &s.name,
+            StageSpec::WritePly(s) => &s.name,
+            StageSpec::Render(s) => &s.name,
+        };
+        n.as_deref().unwrap_or(self.kind())
+    }
+
+    /// (needs, gives) in the data flow.
+    fn flow(&self) -> (Data, Data) {
+        match self {
+            StageSpec::Load(_) => (Data::Nothing, Data::Volume),
+            StageSpec::Threshold(_) => (Data::Volume, Data::Mask),
+            StageSpec::MarchingCubes(_) => (Data::Mask, Data::Mesh),
+            _ => (Data::Mesh, Data::Mesh),
+        }
+    }
+
+    fn check(&self) -> Result<(), String> {
+        match self {
+            StageSpec::Load(s) => s.params.check(),
+            StageSpec::Threshold(s) => s.params.check(),
+            StageSpec::MarchingCubes(s) => s.params.check(),
+            StageSpec::Denoise(s) => s.params.check(),
+            StageSpec::VolumeCheck(s) => s.params.check(),
+            StageSpec::WritePly(s) => s.params.check(),
+            StageSpec::Render(s) => s.params.check(),
+        }
+    }
+
+    fn known_keys(kind: &str) -> Option<Vec<String>> {
+        Some(match kind {
+            "load" => spec::known_keys::<crate::volume::nifti::LoadParams>(),
+            "threshold" => spec::known_keys::<crate::volume::threshold::ThresholdParams>(),
+            "marching_cubes" => spec::known_keys::<crate::surface::McParams>(),
+            "denoise" => spec::known_keys::<stages::DenoiseStageParams>(),
+            "volume_check" => spec::known_keys::<stages::VolumeCheckParams>(),
+            "write_ply" => spec::known_keys::<stages::WritePlyParams>(),
+            "render" => spec::known_keys::<stages::RenderStageParams>(),
+            _ => return None,
+        })
+    }
+
+    fn set(&mut self, key: &str, value: &str) -> Result<(), String> {
+        match self {
+            StageSpec::Load(s) => spec::set_param(s, key, value),
+            StageSpec::Threshold(s) => spec::set_param(s, key, value),
+            StageSpec::MarchingCubes(s) => spec::set_param(s, key, value),
+            StageSpec::Denoise(s) => spec::set_param(s, key, value),
+            StageSpec::VolumeCheck(s) => spec::set_param(s, key, value),
+            StageSpec::WritePly(s) => spec::set_param(s, key, value),
+            StageSpec::Render(s) => spec::set_param(s, key, value),
+        }
+    }
+}
+
+/// Every stage kind with its documentation and parameters (for `medsurf stages` and the docs).
+pub fn stage_catalog() -> Vec<(&'static str, &'static str, Vec<spec::ParamDoc>)> {
+    vec![
+        ("load", "Read the NIfTI input (.nii / .nii.gz, NIfTI-1 or -2) into world mm (RAS).", spec::param_docs::<crate::volume::nifti::LoadParams>()),
+        ("threshold", "Segment: exactly one of lower (with optional upper), label or otsu; then optional clean-up.", spec::param_docs::<crate::volume::threshold::ThresholdParams>()),
+        ("marching_cubes", "Closed, manifold, outward surface in world mm: mask (iso 0.5 of the segmentation: staircase) or scalar (iso-surface of the intensity at the threshold, inside the segmentation).", spec::param_docs::<crate::surface::McParams>()),
+        ("denoise", "An adaptive-patch denoising pass (Hurtado 2018): a preset plus overrides; staircase (delta 0) then noise (delta > 0, bilateral) is the thesis' medical recipe.", spec::param_docs::<stages::DenoiseStageParams>()),
+        ("volume_check", "Fail (exit 3) or warn when the current surface's volume differs from the reference by more than the tolerance.", spec::param_docs::<stages::VolumeCheckParams>()),
+        ("write_ply", "Write the current surface as PLY (atomically, only when the whole run succeeded).", spec::param_docs::<stages::WritePlyParams>()),
+        ("render", "Render a PNG sheet of the marching-cubes surface and each denoise pass (flat, curvature, normals).", spec::param_docs::<stages::RenderStageParams>()),
+    ]
+}
+
+/// The pipeline file as written.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PipelineSpec {
+    /// Name of the pipeline (used in the report).
+    pub name: String,
+    /// Free text.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    /// Input volume, relative to the pipeline file; `--input` overrides.
+    #[serde(default)]
+    pub input: Option<PathBuf>,
+    /// Output PLY, relative to the pipeline file; `--output` overrides.
+    #[serde(default)]
+    pub output: Option<PathBuf>,
+    /// Run report (JSON); default `<output stem>.report.json` next to the output.
+    #[serde(default)]
+    pub report: Option<PathBuf>,
+    /// The stages, in order.
+    pub stages: Vec<StageSpec>,
+}
+
+/// Why a pipeline file or its command-line overrides are invalid (exit code 2).
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error("cannot read pipeline {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Yaml { path: PathBuf, message: String },
+    #[error("{path}: {pos}: {message}{hint}")]
+    At {
+        path: PathBuf,
+        pos: Pos,
+        message: String,
+        hint: String,
+    },
+    #[error("{path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+    #[error("--set {arg}: {message}")]
+    Set { arg: String, message: String },
+}
+
+/// Command-line overrides of a pipeline file.
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    /// `--input`: replaces the file's `input` (relative to the current directory).
+    pub input: Option<PathBuf>,
+    /// `--output`.
+    pub output: Option<PathBuf>,
+    /// `--report`.
+    pub report: Option<PathBuf>,
+    /// `--set STAGE.PARAM=VALUE`, applied in order.
+    pub sets: Vec<String>,
+}
+
+/// A validated, resolved pipeline, ready to run.
+#[derive(Debug, Clone)]
+pub struct Pipeline {
+    /// The pipeline file.
+    pub file: PathBuf,
+    /// The spec with `--set` applied and paths resolved.
+    pub spec: PipelineSpec,
+    pub input: PathBuf,
+    pub output: PathBuf,
+    pub report: PathBuf,
+    /// Where each stage stands in the file.
+    pub positions: Vec<Pos>,
+}
+
+fn resolve(base: &Path, p: &Path) -> PathBuf {
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        base.join(p)
+    }
+}
+
+impl Pipeline {
+    /// Reads, checks and resolves a pipeline file. Nothing is read but the YAML.
+    pub fn load(file: &Path, ov: &Overrides) -> Result<Pipeline, PipelineError> {
+        let text = std::fs::read_to_string(file).map_err(|source| PipelineError::Read {
+            path: file.to_path_buf(),
+            source,
+        })?;
+        Self::from_str(&text, file, ov)
+    }
+
+    /// As [`Pipeline::load`], from the file's text (`file` names it in errors and anchors
+    /// relative paths).
+    pub fn from_str(text: &str, file: &Path, ov: &Overrides) -> Result<Pipeline, PipelineError> {
+        let path = file.to_path_buf();
+        let mut spec: PipelineSpec = serde_saphyr::from_str(text).map_err(|e| PipelineError::Yaml {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        let raw = spec::raw_stages(text).map_err(|message| PipelineError::Yaml {
+            path: path.clone(),
+            message,
+        })?;
+        check_keys(&path, &raw)?;
+        let positions: Vec<Pos> = raw.iter().map(|r| r.pos).collect();
+        // Unique names, so that --set and the report are unambiguous.
+        for (i, s) in spec.stages.iter().enumerate() {
+            if let Some(j) = spec.stages[..i].iter().position(|t| t.name() == s.name()) {
+                return Err(PipelineError::At {
+                    path,
+                    pos: positions.get(i).copied().unwrap_or_default(),
+                    message: format!(
+                        "two stages are called `{}` (stages {} and {})",
+                        s.name(),
+                        j + 1,
+                        i + 1
+                    ),
+                    hint: "; give one of them a `name:`".to_string(),
+                });
+            }
+        }
+        for arg in &ov.sets {
+            apply_set(&mut spec, arg)?;
+        }
+        check_stages(&path, &spec, &positions)?;
+        let base = file.parent().map(Path::to_path_buf).unwrap_or_default();
+        let input = match (&ov.input, &spec.input) {
+            (Some(p), _) => p.clone(),
+            (None, Some(p)) => resolve(&base, p),
+            (None, None) => {
+                return Err(PipelineError::Invalid {
+                    path,
+                    message: "no input volume: add `input: PATH` to the file or pass --input".into(),
+                });
+            }
+        };
+        let output = match (&ov.output, &spec.output) {
+            (Some(p), _) => p.clone(),
+            (None, Some(p)) => resolve(&base, p),
+            (None, None) => {
+                return Err(PipelineError::Invalid {
+                    path,
+                    message: "no output: add `output: PATH.ply` to the file or pass --output".into(),
+                });
+            }
+        };
+        let report = match (&ov.report, &spec.report) {
+            (Some(p), _) => p.clone(),
+            (None, Some(p)) => resolve(&base, p),
+            (None, None) => default_report_path(&output),
+        };
+        Ok(Pipeline {
+            file: path,
+            spec,
+            input,
+            output,
+            report,
+            positions,
+        })
+    }
+
+    /// SHA-256 (hex) of the resolved stage list: two runs with the same hash used the same
+    /// parameters.
+    pub fn params_hash(&self) -> String {
+        use sha2::Digest;
+        let json = serde_json::to_string(&self.spec.stages).unwrap_or_default();
+        let digest = sha2::Sha256::digest(json.as_bytes());
+        digest.iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+/// `<dir>/<stem>.report.json` for an output `<dir>/<stem>.ply`.
+pub fn default_report_path(output: &Path) -> PathBuf {
+    let stem = output
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "medsurf".into());
+    output.with_file_name(format!("{stem}.report.json"))
+}
+
+fn check_keys(path: &Path, raw: &[RawStage]) -> Result<(), PipelineError> {
+    for r in raw {
+        let Some(known) = StageSpec::known_keys(&r.kind) else {
+            continue; // the typed pass has already refused unknown kinds
+        };
+        for (key, pos) in &r.keys {
+            if !known.iter().any(|k| k == key) {
+                let hint = match spec::suggest(key, &known) {
+                    Some(s) => format!("; did you mean `{s}`?"),
+                    None => format!("; `{}` takes: {}", r.kind, known.join(", ")),
+                };
+                return Err(PipelineError::At {
+                    path: path.to_path_buf(),
+                    pos: *pos,
+                    message: format!("unknown parameter `{key}` in stage `{}`", r.kind),
+                    hint,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+fn apply_set(spec: &mut PipelineSpec, arg: &str) -> Result<(), PipelineError> {
+    let err = |message: String| PipelineError::Set {
+        arg: arg.to_string(),
+        message,
+    };
+    let (lhs, value) = arg
+        .split_once('=')
+        .ok_or_else(|| err("expected STAGE.PARAM=VALUE, e.g. threshold.lower=0.5".into()))?;
+    let (stage, key) = lhs
+        .split_once('.')
+        .ok_or_else(|| err("expected STAGE.PARAM=VALUE, e.g. noise.delta=10".into()))?;
+    let names: Vec<String> = spec.stages.iter().map(|s| s.name().to_string()).collect();
+    let Some(s) = spec.stages.iter_mut().find(|s| s.name() == stage) else {
+        let hint = spec::suggest(stage, &names)
+            .map(|s| format!(" (did you mean `{s}`?)"))
+            .unwrap_or_default();
+        return Err(err(format!(
+            "no stage is called `{stage}`{hint}; the stages are: {}",
+            names.join(", ")
+        )));
+    };
+    s.set(key.trim(), value.trim()).map_err(err)
+}
+
+fn check_stages(path: &Path, spec: &PipelineSpec, positions: &[Pos]) -> Result<(), PipelineError> {
+    let at = |i: usize, message: String, hint: &str| PipelineError::At {
+        path: path.to_path_buf(),
+        pos: positions.get(i).copied().unwrap_or_default(),
+        message,
+        hint: hint.to_string(),
+    };
+    if spec.stages.is_empty() {
+        return Err(PipelineError::Invalid {
+            path: path.to_path_buf(),
+            message: "the pipeline has no stages".into(),
+        });
+    }
+    let mut data = Data::Nothing;
+    for (i, s) in spec.stages.iter().enumerate() {
+        let (needs, gives) = s.flow();
+        if needs != data {
+            let hint = match needs {
+                Data::Nothing => "; a pipeline loads one volume, first",
+                Data::Volume => "; put `- load: {}` before it",
+                Data::Mask => "; put `- threshold: { ... }` before it",
+                Data::Mesh => "; put `- marching_cubes: {}` before it",
+            };
+            let what = match data {
+                Data::Nothing => "nothing has been loaded",
+                Data::Volume => "there is a volume but no segmentation",
+                Data::Mask => "there is a segmentation but no surface",
+                Data::Mesh => "there is already a surface",
+            };
+            return Err(at(
+                i,
+                format!("stage `{}` ({}) cannot run here: {what}", s.name(), s.kind()),
+                hint,
+            ));
+        }
+        data = gives;
+        if let Err(m) = s.check() {
+            return Err(at(i, format!("stage `{}` ({}): {m}", s.name(), s.kind()), ""));
+        }
+        if let StageSpec::MarchingCubes(m) = s
+            && m.params.space != crate::surface::Space::Ras
+        {
+            return Err(at(
+                i,
+                format!("stage `{}`: surfaces are processed in RAS", s.name()),
+                "; choose the written space with `write_ply: { space: lps }`",
+            ));
+        }
+    }
+    if !spec.stages.iter().any(|s| matches!(s, StageSpec::WritePly(_))) {
+        return Err(PipelineError::Invalid {
+            path: path.to_path_buf(),
+            message: "the pipeline writes nothing: add `- write_ply: {}` at the end".into(),
+        });
+    }
+    Ok(())
+}
+
+impl StageParams for crate::volume::nifti::LoadParams {}
+impl StageParams for crate::surface::McParams {}
+
+impl StageParams for crate::volume::threshold::ThresholdParams {
+    fn check(&self) -> Result<(), String> {
+        self.validate().map_err(|e| e.to_string())
+    }
+}

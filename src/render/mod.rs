@@ -46,7 +46,7 @@ pub const CURVATURE_QUANTILE: f64 = 0.95;
 pub const FIT_MARGIN: f64 = 0.04;
 
 /// What a panel shows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// Grey Lambert shading per face with a headlight and a little ambient light.
@@ -100,7 +100,7 @@ impl std::str::FromStr for Mode {
 ///
 /// In YAML (for example a pipeline's `render` stage) every field is optional:
 /// `{ modes: [flat, curvature, normals], width: 480, height: 360, view: [30, 20] }`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct RenderOptions {
     /// Modes, one sheet row each.
@@ -472,7 +472,7 @@ pub fn render_panels(
 }
 
 /// What [`vertex_colours`] colours by.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum ColourBy {
     /// Signed mean curvature on the diverging map (as the curvature mode).

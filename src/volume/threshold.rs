@@ -34,7 +34,7 @@ use serde::{Deserialize, Serialize};
 
 /// Parameters of the `threshold` stage. Exactly one of `lower`, `label`, `otsu` selects the
 /// threshold; `upper` is allowed only with `lower`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ThresholdParams {
     /// Inclusive lower bound: foreground `v >= lower`.

@@ -1,0 +1,172 @@
+//! The run report: one JSON object that scripts read. Keep its keys stable.
+
+use serde::Serialize;
+
+/// Area-weighted mean, 95th percentile and maximum of per-vertex distances (mm).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DistanceSummary {
+    pub mean: f64,
+    pub p95: f64,
+    pub max: f64,
+}
+
+/// Result of one `volume_check` stage.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VolumeCheckReport {
+    pub stage: String,
+    pub passed: bool,
+    /// `marching_cubes` or `voxels`.
+    pub reference: String,
+    pub reference_mm3: f64,
+    pub final_mm3: f64,
+    /// (V - V_ref) / V_ref, signed.
+    pub relative_change: f64,
+    pub tolerance: f64,
+    /// `error` or `warn`.
+    pub on_violation: String,
+}
+
+/// What a segmentation stage found.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SegmentationSummary {
+    /// The inclusive intensity range kept, `[lower, upper]` (upper `null` = no upper bound).
+    pub threshold: (f64, Option<f64>),
+    pub voxels: usize,
+    pub components_removed: usize,
+    pub holes_filled: usize,
+    /// The finite intensity range of the volume.
+    pub intensity_range: Option<(f32, f32)>,
+}
+
+/// Statistics of a denoise pass.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DenoiseSummary {
+    /// The resolved parameters of the pass.
+    pub params: serde_json::Value,
+    /// QP statistics of the whole pass.
+    pub qp: serde_json::Value,
+    pub mean_edge_length_mm: f64,
+}
+
+/// One stage of the run, in order.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StageReport {
+    pub name: String,
+    pub kind: String,
+    pub seconds: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub segmentation: Option<SegmentationSummary>,
+    /// Signed enclosed volume of the surface after the stage (mesh stages).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub volume_mm3: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub area_mm2: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub faces: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vertices: Option<usize>,
+    /// Closed, manifold and consistently oriented.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub watertight: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub components: Option<usize>,
+    /// Volume change against the previous mesh stage, (V - V_prev) / V_prev.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub relative_volume_change: Option<f64>,
+    /// Against the marching-cubes surface.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub relative_to_marching_cubes: Option<f64>,
+    /// Against the segmented voxel volume.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub relative_to_voxels: Option<f64>,
+    /// Distance of this surface's vertices to the marching-cubes surface (denoise stages).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distance_to_mc_mm: Option<DistanceSummary>,
+    /// Intersecting face pairs (denoise stages).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub self_intersections: Option<usize>,
+    /// Faces whose normal turned by more than 90 degrees in this pass (denoise stages).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub flipped_faces: Option<usize>,
+    /// Uniform normal offset applied by `restore_volume` (mm).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub restore_volume_offset_mm: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub denoise: Option<DenoiseSummary>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub volume_check: Option<VolumeCheckReport>,
+    /// File this stage wrote (committed only if the run succeeded).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub path: Option<String>,
+}
+
+impl StageReport {
+    pub fn new(name: &str, kind: &str) -> StageReport {
+        StageReport {
+            name: name.to_string(),
+            kind: kind.to_string(),
+            seconds: 0.0,
+            segmentation: None,
+            volume_mm3: None,
+            area_mm2: None,
+            faces: None,
+            vertices: None,
+            watertight: None,
+            components: None,
+            relative_volume_change: None,
+            relative_to_marching_cubes: None,
+            relative_to_voxels: None,
+            distance_to_mc_mm: None,
+            self_intersections: None,
+            flipped_faces: None,
+            restore_volume_offset_mm: None,
+            denoise: None,
+            volume_check: None,
+            path: None,
+        }
+    }
+}
+
+/// The whole run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunReport {
+    pub medsurf_version: String,
+    pub pipeline: String,
+    pub pipeline_file: String,
+    /// SHA-256 of the resolved stage parameters.
+    pub params_sha256: String,
+    pub input: String,
+    /// The written surface (`null` when the run failed: nothing was written).
+    pub output: Option<String>,
+    /// `ok` or `failed`.
+    pub status: String,
+    /// 0 ok, 1 run error, 3 volume check failed.
+    pub exit_code: u8,
+    pub error: Option<String>,
+    pub threads: usize,
+    /// The voxel -> world (RAS mm) affine used, row-major.
+    pub affine: Option<[[f64; 4]; 4]>,
+    /// `sform`, `qform` or `pixdim`.
+    pub affine_source: Option<String>,
+    pub dims: Option<[usize; 3]>,
+    /// Volume of one voxel (mm^3).
+    pub voxel_volume_mm3: Option<f64>,
+    pub segmented_voxels: Option<usize>,
+    /// Segmented voxels x voxel volume (mm^3).
+    pub segmentation_volume_mm3: Option<f64>,
+    pub warnings: Vec<String>,
+    pub stages: Vec<StageReport>,
+    /// The last volume check of the run.
+    pub volume_check: Option<VolumeCheckReport>,
+    pub total_seconds: f64,
+    /// Peak resident memory of the process (MiB), where the OS reports it.
+    pub peak_memory_mib: Option<f64>,
+}
+
+/// Peak resident set size of this process in MiB (Linux `VmHWM`).
+pub fn peak_memory_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}

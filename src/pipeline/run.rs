@@ -1,0 +1,486 @@
+//! Executing a [`Pipeline`]: the stages in order, the checks between them, the report.
+//!
+//! Outputs are staged: `write_ply` and `render` write complete files to hidden temporary paths
+//! in the destination folder, and only when every stage has succeeded are they renamed into
+//! place. A failed run (including a failed volume check) leaves nothing at the output paths and
+//! still writes the report, which says why.
+
+use super::report::{
+    DenoiseSummary, DistanceSummary, RunReport, SegmentationSummary, StageReport,
+    VolumeCheckReport, peak_memory_mib,
+};
+use super::stages::{OnViolation, VolumeReference};
+use super::{Pipeline, StageSpec, checks};
+use crate::denoise::{self, DenoiseParams};
+use crate::mesh::{self, TriMesh};
+use crate::metrics::DistanceStats;
+use crate::surface;
+use crate::volume::nifti::{LoadedVolume, load_nifti};
+use crate::volume::threshold::{Segmentation, intensity_range, segment};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("stage `{stage}` (load): {source}")]
+    Load {
+        stage: String,
+        source: crate::volume::nifti::NiftiError,
+    },
+    #[error("stage `{stage}` (threshold): {source}")]
+    Threshold {
+        stage: String,
+        source: crate::volume::threshold::ThresholdError,
+    },
+    /// The segmentation is empty: the threshold is outside the intensity range.
+    #[error(
+        "stage `{stage}` (threshold): the segmentation is empty: no voxel lies in {range}; \
+         the volume's intensities span {lo} to {hi}; choose a threshold inside that range"
+    )]
+    EmptySegmentation {
+        stage: String,
+        range: String,
+        lo: f64,
+        hi: f64,
+    },
+    #[error("stage `{stage}` (marching_cubes): {source}")]
+    Surface {
+        stage: String,
+        source: crate::surface::SurfaceError,
+    },
+    #[error("stage `{stage}` (marching_cubes): the surface is empty")]
+    EmptySurface { stage: String },
+    #[error("stage `{stage}` (denoise): {source}")]
+    Denoise {
+        stage: String,
+        source: crate::denoise::DenoiseError,
+    },
+    #[error("stage `{stage}` (denoise): restore_volume could not restore {target_mm3:.3} mm^3")]
+    RestoreVolume { stage: String, target_mm3: f64 },
+    #[error("stage `{stage}` ({kind}): {message}")]
+    Measure {
+        stage: String,
+        kind: String,
+        message: String,
+    },
+    /// The surface's volume drifted beyond the tolerance (exit code 3).
+    #[error(
+        "stage `{stage}` (volume_check): the volume changed by {change:+.3} % against {reference} \
+         ({final_mm3:.1} vs {reference_mm3:.1} mm^3), more than the tolerance of {tolerance:.3} %"
+    )]
+    VolumeCheck {
+        stage: String,
+        reference: String,
+        reference_mm3: f64,
+        final_mm3: f64,
+        change: f64,
+        tolerance: f64,
+    },
+    #[error("stage `{stage}` ({kind}): cannot write {path}: {message}")]
+    Write {
+        stage: String,
+        kind: String,
+        path: PathBuf,
+        message: String,
+    },
+}
+
+impl RunError {
+    /// Process exit code: 3 for a failed volume check, else 1.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            RunError::VolumeCheck { .. } => 3,
+            _ => 1,
+        }
+    }
+}
+
+/// A file written to a temporary path, renamed into place when the run succeeds.
+struct Staged {
+    tmp: PathBuf,
+    dest: PathBuf,
+}
+
+fn staging_path(dest: &Path) -> PathBuf {
+    let name = dest
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = dest
+        .extension()
+        .map(|e| e.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    dest.with_file_name(format!(".{name}.staged-{}.{ext}", std::process::id()))
+}
+
+fn create_parent(path: &Path) -> std::io::Result<()> {
+    match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => std::fs::create_dir_all(dir),
+        _ => Ok(()),
+    }
+}
+
+/// Everything the stages pass on.
+#[derive(Default)]
+struct State {
+    volume: Option<LoadedVolume>,
+    segmentation: Option<Segmentation>,
+    mesh: Option<TriMesh>,
+    /// The marching-cubes surface, reference for distances and volume checks.
+    mc: Option<TriMesh>,
+    mc_volume: Option<f64>,
+    voxel_volume: Option<f64>,
+    /// Surfaces after each mesh-producing stage, for `render`.
+    snapshots: Vec<(String, TriMesh)>,
+    staged: Vec<Staged>,
+}
+
+fn rel(a: f64, b: f64) -> Option<f64> {
+    (b != 0.0 && b.is_finite()).then(|| (a - b) / b)
+}
+
+impl Pipeline {
+    /// Runs the pipeline in the ambient rayon pool. Returns the report (also on failure) and
+    /// the outcome; the report is not written here (see [`Pipeline::run_and_report`]).
+    pub fn run(&self) -> (RunReport, Result<(), RunError>) {
+        let t0 = Instant::now();
+        let mut report = RunReport {
+            medsurf_version: env!("CARGO_PKG_VERSION").to_string(),
+            pipeline: self.spec.name.clone(),
+            pipeline_file: self.file.display().to_string(),
+            params_sha256: self.params_hash(),
+            input: self.input.display().to_string(),
+            output: None,
+            status: "running".into(),
+            exit_code: 0,
+            error: None,
+            threads: rayon::current_num_threads(),
+            affine: None,
+            affine_source: None,
+            dims: None,
+            voxel_volume_mm3: None,
+            segmented_voxels: None,
+            segmentation_volume_mm3: None,
+            warnings: Vec::new(),
+            stages: Vec::new(),
+            volume_check: None,
+            total_seconds: 0.0,
+            peak_memory_mib: None,
+        };
+        let mut state = State::default();
+        let mut result = Ok(());
+        for stage in &self.spec.stages {
+            let t = Instant::now();
+            let mut sr = StageReport::new(stage.name(), stage.kind());
+            tracing::info!("stage `{}` ({})", stage.name(), stage.kind());
+            let r = self.run_stage(stage, &mut state, &mut sr, &mut report);
+            sr.seconds = t.elapsed().as_secs_f64();
+            report.stages.push(sr);
+            if let Err(e) = r {
+                result = Err(e);
+                break;
+            }
+        }
+        let mut committed: Vec<&Path> = Vec::new();
+        if result.is_ok() {
+            for s in &state.staged {
+                if let Err(e) = std::fs::rename(&s.tmp, &s.dest) {
+                    result = Err(RunError::Write {
+                        stage: "commit".into(),
+                        kind: "write_ply".into(),
+                        path: s.dest.clone(),
+                        message: e.to_string(),
+                    });
+                    break;
+                }
+                committed.push(&s.dest);
+            }
+        }
+        if result.is_err() {
+            // Nothing of a failed run stays: neither staged files nor ones already renamed.
+            for s in &state.staged {
+                let _ = std::fs::remove_file(&s.tmp);
+            }
+            for d in committed {
+                let _ = std::fs::remove_file(d);
+            }
+        } else if state.staged.iter().any(|s| s.dest == self.output) {
+            report.output = Some(self.output.display().to_string());
+        }
+        match &result {
+            Ok(()) => report.status = "ok".into(),
+            Err(e) => {
+                report.status = "failed".into();
+                report.exit_code = e.exit_code();
+                report.error = Some(e.to_string());
+            }
+        }
+        report.total_seconds = t0.elapsed().as_secs_f64();
+        report.peak_memory_mib = peak_memory_mib();
+        (report, result)
+    }
+
+    /// Runs the pipeline and writes the report (JSON, atomically) to `self.report`.
+    pub fn run_and_report(&self) -> (RunReport, Result<(), RunError>) {
+        let (report, result) = self.run();
+        let json = serde_json::to_string_pretty(&report).unwrap_or_default();
+        let written = create_parent(&self.report)
+            .and_then(|_| crate::io_util::write_bytes_atomic(&self.report, json.as_bytes()));
+        if let Err(e) = written {
+            tracing::error!("cannot write the report {}: {e}", self.report.display());
+        }
+        (report, result)
+    }
+
+    fn run_stage(
+        &self,
+        stage: &StageSpec,
+        st: &mut State,
+        sr: &mut StageReport,
+        report: &mut RunReport,
+    ) -> Result<(), RunError> {
+        let name = stage.name().to_string();
+        match stage {
+            StageSpec::Load(s) => {
+                let loaded = load_nifti(&self.input, &s.params).map_err(|source| RunError::Load {
+                    stage: name.clone(),
+                    source,
+                })?;
+                let m = loaded.volume.voxel_to_world();
+                let mut a = [[0.0; 4]; 4];
+                for (r, row) in a.iter_mut().enumerate() {
+                    for (c, x) in row.iter_mut().enumerate() {
+                        *x = m[(r, c)];
+                    }
+                }
+                for w in &loaded.warnings {
+                    tracing::warn!("{}: {w}", self.input.display());
+                }
+                report.affine = Some(a);
+                report.affine_source = Some(format!("{:?}", loaded.affine_source).to_lowercase());
+                report.dims = Some(loaded.volume.dims());
+                report.voxel_volume_mm3 = Some(loaded.volume.voxel_volume());
+                report.warnings.extend(loaded.warnings.iter().cloned());
+                st.volume = Some(loaded);
+            }
+            StageSpec::Threshold(s) => {
+                let vol = &st.volume.as_ref().expect("checked order").volume;
+                let seg = segment(vol, &s.params).map_err(|source| RunError::Threshold {
+                    stage: name.clone(),
+                    source,
+                })?;
+                let range = intensity_range(vol);
+                let (lo, up) = seg.threshold_used;
+                if seg.voxels == 0 {
+                    let (a, b) = range.unwrap_or((f32::NAN, f32::NAN));
+                    let range = match up {
+                        Some(u) => format!("[{lo}, {u}]"),
+                        None => format!("[{lo}, inf)"),
+                    };
+                    return Err(RunError::EmptySegmentation {
+                        stage: name,
+                        range,
+                        lo: a as f64,
+                        hi: b as f64,
+                    });
+                }
+                let vv = vol.voxel_volume();
+                report.segmented_voxels = Some(seg.voxels);
+                report.segmentation_volume_mm3 = Some(seg.voxels as f64 * vv);
+                st.voxel_volume = Some(seg.voxels as f64 * vv);
+                sr.segmentation = Some(SegmentationSummary {
+                    threshold: (lo, up),
+                    voxels: seg.voxels,
+                    components_removed: seg.components_removed,
+                    holes_filled: seg.holes_filled,
+                    intensity_range: range,
+                });
+                st.segmentation = Some(seg);
+            }
+            StageSpec::MarchingCubes(s) => {
+                let vol = &st.volume.as_ref().expect("checked order").volume;
+                let seg = st.segmentation.as_ref().expect("checked order");
+                let level = seg.threshold_used.0 as f32;
+                let m = surface::marching_cubes(vol, &seg.mask, level, &s.params).map_err(
+                    |source| RunError::Surface {
+                        stage: name.clone(),
+                        source,
+                    },
+                )?;
+                if m.is_empty() {
+                    return Err(RunError::EmptySurface { stage: name });
+                }
+                let v = mesh::signed_volume(&m);
+                st.mc_volume = Some(v);
+                st.mc = Some(m.clone());
+                st.snapshots.push((name.clone(), m.clone()));
+                st.mesh = Some(m);
+                self.describe_mesh(st, sr, None);
+                // The raw surface is the reference, so these are its own deviations.
+                sr.relative_to_voxels = st.voxel_volume.and_then(|vv| rel(v, vv));
+                // Free what later stages do not need.
+                st.volume = None;
+                st.segmentation = None;
+            }
+            StageSpec::Denoise(s) => {
+                let params: DenoiseParams = s.params.resolve();
+                let m = st.mesh.as_mut().expect("checked order");
+                let before = m.clone();
+                let v_in = mesh::signed_volume(m);
+                let rep = denoise::denoise(m, &params).map_err(|source| RunError::Denoise {
+                    stage: name.clone(),
+                    source,
+                })?;
+                if s.params.restore_volume {
+                    let t = checks::restore_volume(m, v_in).ok_or(RunError::RestoreVolume {
+                        stage: name.clone(),
+                        target_mm3: v_in,
+                    })?;
+                    sr.restore_volume_offset_mm = Some(t);
+                }
+                sr.flipped_faces = Some(checks::flipped_faces(&before, m));
+                drop(before);
+                sr.denoise = Some(DenoiseSummary {
+                    params: serde_json::to_value(rep.params).unwrap_or_default(),
+                    qp: serde_json::to_value(&rep.qp).unwrap_or_default(),
+                    mean_edge_length_mm: rep.mean_edge_length,
+                });
+                let mc = st.mc.as_ref().expect("checked order");
+                let d = DistanceStats::of_mesh(m, mc).map_err(|e| RunError::Measure {
+                    stage: name.clone(),
+                    kind: "denoise".into(),
+                    message: e.to_string(),
+                })?;
+                sr.distance_to_mc_mm = Some(DistanceSummary {
+                    mean: d.mean,
+                    p95: d.p95,
+                    max: d.max,
+                });
+                sr.self_intersections = Some(mesh::intersect::self_intersections(m).pairs);
+                let prev = Some(v_in);
+                st.snapshots.push((name.clone(), m.clone()));
+                self.describe_mesh(st, sr, prev);
+            }
+            StageSpec::VolumeCheck(s) => {
+                let m = st.mesh.as_ref().expect("checked order");
+                let v = mesh::signed_volume(m);
+                let (reference, v_ref) = match s.params.reference {
+                    VolumeReference::MarchingCubes => ("marching_cubes", st.mc_volume),
+                    VolumeReference::Voxels => ("voxels", st.voxel_volume),
+                };
+                let v_ref = v_ref.unwrap_or(f64::NAN);
+                let change = rel(v, v_ref).unwrap_or(f64::INFINITY);
+                let passed = change.abs() <= s.params.tolerance;
+                let vc = VolumeCheckReport {
+                    stage: name.clone(),
+                    passed,
+                    reference: reference.into(),
+                    reference_mm3: v_ref,
+                    final_mm3: v,
+                    relative_change: change,
+                    tolerance: s.params.tolerance,
+                    on_violation: match s.params.on_violation {
+                        OnViolation::Error => "error".into(),
+                        OnViolation::Warn => "warn".into(),
+                    },
+                };
+                sr.volume_check = Some(vc.clone());
+                report.volume_check = Some(vc);
+                if !passed {
+                    let e = RunError::VolumeCheck {
+                        stage: name,
+                        reference: reference.into(),
+                        reference_mm3: v_ref,
+                        final_mm3: v,
+                        change: 100.0 * change,
+                        tolerance: 100.0 * s.params.tolerance,
+                    };
+                    match s.params.on_violation {
+                        OnViolation::Error => return Err(e),
+                        OnViolation::Warn => {
+                            tracing::warn!("{e}");
+                            report.warnings.push(e.to_string());
+                        }
+                    }
+                }
+            }
+            StageSpec::WritePly(s) => {
+                let dest = match &s.params.path {
+                    Some(p) => super::resolve(
+                        self.file.parent().unwrap_or(Path::new("")),
+                        p,
+                    ),
+                    None => self.output.clone(),
+                };
+                let m = st.mesh.as_ref().expect("checked order");
+                let mut out = m.clone();
+                if s.params.space == surface::Space::Lps {
+                    for p in out.positions_mut() {
+                        p.x = -p.x;
+                        p.y = -p.y;
+                    }
+                }
+                let options = mesh::io::WriteOptions {
+                    ascii: !s.params.binary,
+                    comments: vec![
+                        format!("SPACE={}", s.params.space.as_str()),
+                        format!("medsurf {} pipeline {}", env!("CARGO_PKG_VERSION"), self.spec.name),
+                    ],
+                    normals: s.params.normals.then(|| mesh::vertex_normals(&out)),
+                    ..Default::default()
+                };
+                let tmp = staging_path(&dest);
+                let werr = |message: String| RunError::Write {
+                    stage: name.clone(),
+                    kind: "write_ply".into(),
+                    path: dest.clone(),
+                    message,
+                };
+                create_parent(&dest).map_err(|e| werr(e.to_string()))?;
+                mesh::io::write_mesh(&tmp, &out, &options).map_err(|e| werr(e.to_string()))?;
+                st.staged.push(Staged {
+                    tmp,
+                    dest: dest.clone(),
+                });
+                sr.path = Some(dest.display().to_string());
+            }
+            StageSpec::Render(s) => {
+                let dest = super::resolve(self.file.parent().unwrap_or(Path::new("")), &s.params.output);
+                let werr = |message: String| RunError::Write {
+                    stage: name.clone(),
+                    kind: "render".into(),
+                    path: dest.clone(),
+                    message,
+                };
+                create_parent(&dest).map_err(|e| werr(e.to_string()))?;
+                let tmp = staging_path(&dest);
+                let panels: Vec<(String, &TriMesh)> =
+                    st.snapshots.iter().map(|(n, m)| (n.clone(), m)).collect();
+                s.params.render(&panels, &tmp).map_err(werr)?;
+                st.staged.push(Staged {
+                    tmp,
+                    dest: dest.clone(),
+                });
+                sr.path = Some(dest.display().to_string());
+            }
+        }
+        Ok(())
+    }
+
+    /// Fills the mesh fields of a stage report from the current surface.
+    fn describe_mesh(&self, st: &State, sr: &mut StageReport, previous_volume: Option<f64>) {
+        let m = st.mesh.as_ref().expect("a mesh stage has a mesh");
+        let v = mesh::signed_volume(m);
+        let integrity = checks::integrity(m);
+        sr.volume_mm3 = Some(v);
+        sr.area_mm2 = Some(mesh::total_area(m));
+        sr.faces = Some(m.n_faces());
+        sr.vertices = Some(m.n_vertices());
+        sr.watertight = Some(integrity.watertight);
+        sr.components = Some(integrity.components);
+        sr.relative_volume_change = previous_volume.and_then(|p| rel(v, p));
+        sr.relative_to_marching_cubes = st.mc_volume.and_then(|r| rel(v, r));
+        sr.relative_to_voxels = st.voxel_volume.and_then(|r| rel(v, r));
+    }
+}

@@ -1,0 +1,169 @@
+//! Parameters of the stages that exist only in pipelines (the others use the library's params
+//! structs directly).
+
+use super::spec::StageParams;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// What a `volume_check` compares the current surface's enclosed volume with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum VolumeReference {
+    /// The marching-cubes surface (before any smoothing).
+    #[default]
+    MarchingCubes,
+    /// The segmented voxel count times the voxel volume. Marching cubes itself differs from it
+    /// by a few percent on thin structures, so use a loose tolerance.
+    Voxels,
+}
+
+/// What to do when a volume check fails.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum OnViolation {
+    /// Fail the run (exit code 3); nothing is written at the output path.
+    #[default]
+    Error,
+    /// Log a warning, record it in the report and go on.
+    Warn,
+}
+
+/// `volume_check`: fails (or warns) when |V - V_ref| / V_ref > tolerance for the current surface.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct VolumeCheckParams {
+    /// The reference volume: `marching_cubes` (the raw surface) or `voxels` (count x voxel volume).
+    pub reference: VolumeReference,
+    /// Largest allowed relative change, e.g. 0.01 for 1 %.
+    pub tolerance: f64,
+    /// `error` (exit code 3, no output) or `warn`.
+    pub on_violation: OnViolation,
+}
+
+impl Default for VolumeCheckParams {
+    fn default() -> Self {
+        VolumeCheckParams {
+            reference: VolumeReference::MarchingCubes,
+            tolerance: 0.01,
+            on_violation: OnViolation::Error,
+        }
+    }
+}
+
+impl StageParams for VolumeCheckParams {
+    fn check(&self) -> Result<(), String> {
+        if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
+            return Err(format!(
+                "tolerance must be a finite number >= 0 (a fraction: 0.01 is 1 %), not {}",
+                self.tolerance
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// `write_ply`: writes the current surface as PLY, atomically, when the whole run succeeded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct WritePlyParams {
+    /// `ras` (default) or `lps`; the header gets `comment SPACE=RAS` or `SPACE=LPS`.
+    pub space: crate::surface::Space,
+    /// Binary little-endian (default) or ASCII.
+    pub binary: bool,
+    /// Also write per-vertex normals (nx, ny, nz).
+    pub normals: bool,
+    /// Where to write, relative to the pipeline file; default: the pipeline's `output`.
+    pub path: Option<PathBuf>,
+}
+
+impl Default for WritePlyParams {
+    fn default() -> Self {
+        WritePlyParams {
+            space: crate::surface::Space::Ras,
+            binary: true,
+            normals: false,
+            path: None,
+        }
+    }
+}
+
+impl StageParams for WritePlyParams {}
+
+/// `denoise`: one adaptive-patch pass, a preset plus overrides.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
+#[serde(default)]
+pub struct DenoiseStageParams {
+    /// Parameter set to start from: `staircase` (delta 0, the marching-cubes staircase),
+    /// `noise` (delta 15 + bilateral, the default) or a thesis preset (`medsurf stages`).
+    pub preset: Option<crate::denoise::Preset>,
+    /// After the pass, move every vertex by the same distance along its normal so that the
+    /// pass's input volume is restored exactly (the offset is reported in mm).
+    pub restore_volume: bool,
+    /// Any parameter of the method, overriding the preset.
+    #[serde(flatten)]
+    pub overrides: crate::denoise::DenoiseOverrides,
+}
+
+impl DenoiseStageParams {
+    /// The preset (default `noise`) with the overrides applied.
+    pub fn resolve(&self) -> crate::denoise::DenoiseParams {
+        let mut p = crate::denoise::DenoiseParams::from_preset(
+            self.preset.unwrap_or(crate::denoise::Preset::Noise),
+        );
+        self.overrides.apply(&mut p);
+        p
+    }
+}
+
+impl StageParams for DenoiseStageParams {
+    fn check(&self) -> Result<(), String> {
+        self.resolve().validate().map_err(|e| e.to_string())
+    }
+}
+
+/// `render`: a PNG sheet with one column per surface so far (the marching-cubes surface and each
+/// denoise pass) and one row per mode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(default)]
+pub struct RenderStageParams {
+    /// The PNG to write, relative to the pipeline file.
+    pub output: PathBuf,
+    /// Picture options (modes, panel width and height, view, ...).
+    #[serde(flatten)]
+    pub options: crate::render::RenderOptions,
+}
+
+impl Default for RenderStageParams {
+    fn default() -> Self {
+        RenderStageParams {
+            output: PathBuf::from("sheet.png"),
+            options: crate::render::RenderOptions {
+                modes: vec![
+                    crate::render::Mode::Flat,
+                    crate::render::Mode::Curvature,
+                    crate::render::Mode::Normals,
+                ],
+                width: 480,
+                height: 360,
+                ..Default::default()
+            },
+        }
+    }
+}
+
+impl RenderStageParams {
+    /// Renders `panels` (label, surface) into `path`.
+    pub fn render(&self, panels: &[(String, &crate::mesh::TriMesh)], path: &std::path::Path) -> Result<(), String> {
+        let panels: Vec<(&str, &crate::mesh::TriMesh)> =
+            panels.iter().map(|(l, m)| (l.as_str(), *m)).collect();
+        let image = crate::render::render_panels(&panels, &self.options).map_err(|e| e.to_string())?;
+        image.write_png(path).map_err(|e| e.to_string())
+    }
+}
+
+impl StageParams for RenderStageParams {
+    fn check(&self) -> Result<(), String> {
+        crate::render::validate(&self.options, 1).map_err(|e| e.to_string())
+    }
+}

@@ -1,0 +1,317 @@
+//! End-to-end tests of the YAML pipelines (`medsurf run | validate | stages`) on phantoms made
+//! in code, with analytic ground truth.
+
+use crate::util::{Dir, assert_exit, medsurf, stderr, stdout};
+use medsurf::mesh::{self, TriMesh, io::read_mesh};
+use medsurf::pipeline::{Overrides, Pipeline};
+use medsurf::volume::Volume;
+use medsurf::volume::nifti_write::{WriteOptions, write_nifti};
+use medsurf::volume::phantom::{PhantomParams, PhantomShape, phantom};
+use nalgebra::Matrix4;
+use std::path::Path;
+
+/// A sphere phantom (radius about a third of the field of view) written as NIfTI.
+fn write_sphere(path: &Path, dims: [usize; 3], spacing: [f64; 3]) -> medsurf::volume::phantom::Phantom {
+    let p = phantom(&PhantomParams {
+        shape: PhantomShape::Sphere,
+        dims,
+        spacing,
+        ..Default::default()
+    })
+    .unwrap();
+    write_nifti(path, &p.volume, &WriteOptions::default()).unwrap();
+    p
+}
+
+const BASIC: &str = "\
+name: basic
+input: vol.nii.gz
+output: out/surface.ply
+stages:
+  - load: {}
+  - threshold: { lower: 50, largest_component: true, fill_holes: true }
+  - marching_cubes: { surface: mask }
+  - denoise: { name: staircase, preset: staircase, max_vars: 20 }
+  - denoise: { name: noise, preset: noise, max_vars: 20, external_iterations: 1 }
+  - volume_check: { reference: marching_cubes, tolerance: 0.02 }
+  - write_ply: {}
+";
+
+fn ply_header(path: &Path) -> String {
+    let bytes = std::fs::read(path).unwrap();
+    let end = bytes.windows(10).position(|w| w == b"end_header").unwrap();
+    String::from_utf8_lossy(&bytes[..end]).into_owned()
+}
+
+fn report(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn end_to_end_on_a_phantom() {
+    let dir = Dir::new("pipe-e2e");
+    write_sphere(&dir.join("vol.nii.gz"), [32, 32, 32], [1.0, 1.0, 1.0]);
+    std::fs::write(dir.join("p.yaml"), BASIC).unwrap();
+    // Run from another directory: paths are relative to the pipeline file.
+    let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap(), "--threads", "2"]);
+    assert_exit(&out, 0);
+    let ply = dir.join("out/surface.ply");
+    let m = read_mesh(&ply).unwrap();
+    let r = mesh::Topology::build(&m).validate(&m);
+    assert!(r.is_watertight(), "{r:?}");
+    assert!(mesh::signed_volume(&m) > 0.0);
+    assert!(ply_header(&ply).contains("comment SPACE=RAS"));
+    let rep = report(&dir.join("out/surface.report.json"));
+    for key in [
+        "medsurf_version",
+        "pipeline",
+        "params_sha256",
+        "input",
+        "affine",
+        "affine_source",
+        "voxel_volume_mm3",
+        "stages",
+        "volume_check",
+    ] {
+        assert!(rep.get(key).is_some(), "report lacks {key}: {rep}");
+    }
+    assert_eq!(rep["status"], "ok");
+    assert_eq!(rep["volume_check"]["passed"], true);
+    let stages = rep["stages"].as_array().unwrap();
+    assert_eq!(stages.len(), 7);
+    let noise = &stages[4];
+    assert_eq!(noise["name"], "noise");
+    for key in [
+        "volume_mm3",
+        "area_mm2",
+        "faces",
+        "vertices",
+        "watertight",
+        "relative_volume_change",
+        "distance_to_mc_mm",
+        "self_intersections",
+        "flipped_faces",
+    ] {
+        assert!(noise.get(key).is_some(), "denoise stage lacks {key}: {noise}");
+    }
+    assert_eq!(noise["watertight"], true);
+    assert_eq!(noise["self_intersections"], 0);
+    let rel = rep["volume_check"]["relative_change"].as_f64().unwrap();
+    assert!(rel.abs() < 0.02);
+}
+
+#[test]
+fn validate_and_stages_commands() {
+    let dir = Dir::new("pipe-validate");
+    std::fs::write(dir.join("p.yaml"), BASIC).unwrap();
+    let out = medsurf(["validate", dir.join("p.yaml").to_str().unwrap()]);
+    assert_exit(&out, 0);
+    assert!(stdout(&out).contains("staircase -> noise"), "{}", stdout(&out));
+    let out = medsurf(["stages"]);
+    assert_exit(&out, 0);
+    let s = stdout(&out);
+    for kind in ["load", "threshold", "marching_cubes", "denoise", "volume_check", "write_ply", "render"] {
+        assert!(s.contains(&format!("{kind}:")), "stages lacks {kind}");
+    }
+    assert!(s.contains("largest_component") && s.contains("restore_volume") && s.contains("tolerance"));
+}
+
+/// Runs `validate` on `yaml` and returns stderr, asserting exit code 2.
+fn invalid(name: &str, yaml: &str, extra: &[&str]) -> String {
+    let dir = Dir::new(name);
+    std::fs::write(dir.join("p.yaml"), yaml).unwrap();
+    let mut args = vec!["validate".to_string(), dir.join("p.yaml").display().to_string()];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let out = medsurf(&args);
+    assert_exit(&out, 2);
+    stderr(&out)
+}
+
+#[test]
+fn bad_pipelines_name_the_line() {
+    let e = invalid("bad-key", &BASIC.replace("largest_component", "largest_componet"), &[]);
+    assert!(e.contains("line 6") && e.contains("did you mean `largest_component`"), "{e}");
+    let e = invalid("bad-type", &BASIC.replace("lower: 50", "lower: fifty"), &[]);
+    assert!(e.contains("line 6"), "{e}");
+    let e = invalid("bad-kind", &BASIC.replace("- load: {}", "- lod: {}"), &[]);
+    assert!(e.contains("line 5") && e.contains("lod"), "{e}");
+    let e = invalid("bad-order", &BASIC.replace("  - marching_cubes: { surface: mask }\n", ""), &[]);
+    assert!(e.contains("cannot run here") && e.contains("marching_cubes"), "{e}");
+    let e = invalid("bad-range", &BASIC.replace("tolerance: 0.02", "tolerance: -1"), &[]);
+    assert!(e.contains("line 10") && e.contains("tolerance"), "{e}");
+    let e = invalid("bad-dup", &BASIC.replace("name: noise, ", ""), &[]);
+    assert!(e.contains("denoise") && e.contains("name:"), "{e}");
+    let e = invalid("bad-vars", &BASIC.replace("max_vars: 20 }", "max_vars: 0 }"), &[]);
+    assert!(e.contains("max_vars"), "{e}");
+    let e = invalid("bad-set", BASIC, &["--set", "noize.delta=3"]);
+    assert!(e.contains("did you mean `noise`"), "{e}");
+    let e = invalid("bad-set2", BASIC, &["--set", "noise.delat=3"]);
+    assert!(e.contains("did you mean `delta`"), "{e}");
+    let e = invalid("no-write", &BASIC.replace("  - write_ply: {}\n", ""), &[]);
+    assert!(e.contains("write_ply"), "{e}");
+}
+
+#[test]
+fn set_overrides_reach_the_stages() {
+    let file = Path::new("/nonexistent/p.yaml");
+    let ov = Overrides {
+        sets: vec!["threshold.lower=0.5".into(), "noise.delta=10".into(), "noise.restore_volume=true".into()],
+        ..Default::default()
+    };
+    let p = Pipeline::from_str(BASIC, file, &ov).unwrap();
+    let plain = Pipeline::from_str(BASIC, file, &Overrides::default()).unwrap();
+    assert_ne!(p.params_hash(), plain.params_hash());
+    let json = serde_json::to_value(&p.spec.stages).unwrap();
+    assert_eq!(json[1]["threshold"]["lower"], 0.5);
+    assert_eq!(json[4]["denoise"]["delta"], 10.0);
+    assert_eq!(json[4]["denoise"]["restore_volume"], true);
+    // Relative paths are resolved against the pipeline file's folder.
+    assert_eq!(p.input, Path::new("/nonexistent/vol.nii.gz"));
+    assert_eq!(p.output, Path::new("/nonexistent/out/surface.ply"));
+    assert_eq!(p.report, Path::new("/nonexistent/out/surface.report.json"));
+}
+
+#[test]
+fn empty_segmentation_fails_cleanly() {
+    let dir = Dir::new("pipe-empty");
+    write_sphere(&dir.join("vol.nii.gz"), [16, 16, 16], [1.0; 3]);
+    std::fs::write(dir.join("p.yaml"), BASIC).unwrap();
+    let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap(), "--set", "threshold.lower=1000"]);
+    assert_exit(&out, 1);
+    let e = stderr(&out);
+    assert!(e.contains("empty") && e.contains("1000"), "{e}");
+    assert!(!dir.join("out/surface.ply").exists());
+    let rep = report(&dir.join("out/surface.report.json"));
+    assert_eq!(rep["status"], "failed");
+    assert!(rep["error"].as_str().unwrap().contains("intensities span"));
+    // Nothing but the report is left in the output folder.
+    assert_eq!(std::fs::read_dir(dir.join("out")).unwrap().count(), 1);
+}
+
+#[test]
+fn failed_volume_check_exits_3_and_writes_nothing() {
+    let dir = Dir::new("pipe-vcheck");
+    write_sphere(&dir.join("vol.nii.gz"), [20, 20, 20], [1.0; 3]);
+    let yaml = "\
+name: strict
+input: vol.nii.gz
+output: out.ply
+stages:
+  - load: {}
+  - threshold: { lower: 50 }
+  - marching_cubes: {}
+  - write_ply: {}
+  - volume_check: { reference: voxels, tolerance: 0.00001 }
+";
+    std::fs::write(dir.join("p.yaml"), yaml).unwrap();
+    let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap()]);
+    assert_exit(&out, 3);
+    assert!(!dir.join("out.ply").exists());
+    let rep = report(&dir.join("out.report.json"));
+    assert_eq!(rep["volume_check"]["passed"], false);
+    assert_eq!(rep["exit_code"], 3);
+    // The same with `warn` passes and writes.
+    std::fs::write(dir.join("p.yaml"), yaml.replace("0.00001 }", "0.00001, on_violation: warn }")).unwrap();
+    assert_exit(&medsurf(["run", dir.join("p.yaml").to_str().unwrap()]), 0);
+    assert!(dir.join("out.ply").exists());
+    assert!(dir.listing().iter().all(|f| !f.contains("staged")));
+}
+
+/// The same mask stored RAS and stored LAS (mirrored i axis, det < 0) gives the same positive
+/// volume and the same world bounding box.
+#[test]
+fn mirrored_affine_gives_the_same_surface() {
+    let dir = Dir::new("pipe-mirror");
+    let p = write_sphere(&dir.join("ras.nii.gz"), [24, 20, 16], [1.0, 1.5, 2.0]);
+    let v = &p.volume;
+    let [nx, ny, nz] = v.dims();
+    let mut flipped = Vec::with_capacity(v.len());
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                flipped.push(*v.get(nx - 1 - i, j, k));
+            }
+        }
+    }
+    // World of voxel i' = world of voxel nx-1-i: x' = A (nx-1-i', j, k).
+    let mut flip = Matrix4::identity();
+    flip[(0, 0)] = -1.0;
+    flip[(0, 3)] = (nx - 1) as f64;
+    let las = Volume::new(v.dims(), flipped, v.voxel_to_world() * flip).unwrap();
+    write_nifti(&dir.join("las.nii.gz"), &las, &WriteOptions::default()).unwrap();
+    let yaml = "\
+name: mirror
+input: ras.nii.gz
+output: ras.ply
+stages:
+  - load: {}
+  - threshold: { lower: 50 }
+  - marching_cubes: { surface: mask }
+  - denoise: { name: staircase, preset: staircase, max_vars: 20 }
+  - write_ply: {}
+";
+    std::fs::write(dir.join("p.yaml"), yaml).unwrap();
+    let run = |input: &str, output: &str| -> TriMesh {
+        let out = medsurf([
+            "run",
+            dir.join("p.yaml").to_str().unwrap(),
+            "--input",
+            dir.join(input).to_str().unwrap(),
+            "--output",
+            dir.join(output).to_str().unwrap(),
+        ]);
+        assert_exit(&out, 0);
+        read_mesh(dir.join(output)).unwrap()
+    };
+    let (a, b) = (run("ras.nii.gz", "a.ply"), run("las.nii.gz", "b.ply"));
+    let (va, vb) = (mesh::signed_volume(&a), mesh::signed_volume(&b));
+    assert!(va > 0.0 && vb > 0.0);
+    assert!((va / vb - 1.0).abs() < 1e-4, "{va} vs {vb}");
+    let (ba, bb) = (mesh::bounding_box(&a).unwrap(), mesh::bounding_box(&b).unwrap());
+    assert!((ba.0 - bb.0).norm() < 1e-2 && (ba.1 - bb.1).norm() < 1e-2, "{ba:?} vs {bb:?}");
+}
+
+/// The thesis' two-pass recipe on an ultrasound-like phantom (thick slices, speckle) brings the
+/// surface closer to the analytic truth than raw marching cubes.
+#[test]
+fn two_passes_approach_the_truth() {
+    let dir = Dir::new("pipe-truth");
+    let ph = phantom(&PhantomParams {
+        shape: PhantomShape::Ellipsoid,
+        dims: [48, 48, 14],
+        spacing: [0.5, 0.5, 2.0],
+        speckle: 0.3,
+        blur: 1.0,
+        seed: 3,
+    })
+    .unwrap();
+    let input = dir.join("us.nii.gz");
+    write_nifti(&input, &ph.volume, &WriteOptions::default()).unwrap();
+    let yaml = "\
+name: us
+input: us.nii.gz
+output: us.ply
+stages:
+  - load: {}
+  - threshold: { lower: 50, largest_component: true, fill_holes: true }
+  - marching_cubes: { surface: mask }
+  - write_ply: { name: raw, path: raw.ply }
+  - denoise: { name: staircase, preset: staircase }
+  - denoise: { name: noise, preset: noise }
+  - write_ply: {}
+";
+    let p = Pipeline::from_str(yaml, &dir.join("p.yaml"), &Overrides::default()).unwrap();
+    let (_, result) = p.run();
+    result.unwrap();
+    let raw = read_mesh(dir.join("raw.ply")).unwrap();
+    let smooth = read_mesh(dir.join("us.ply")).unwrap();
+    let m_raw = medsurf::metrics::compare(&raw, &ph.truth).unwrap();
+    let m_smooth = medsurf::metrics::compare(&smooth, &ph.truth).unwrap();
+    assert!(
+        m_smooth.mean_vertex_distance < m_raw.mean_vertex_distance,
+        "distance {} -> {}",
+        m_raw.mean_vertex_distance,
+        m_smooth.mean_vertex_distance
+    );
+    assert!(m_smooth.msae_deg < m_raw.msae_deg, "MSAE {} -> {}", m_raw.msae_deg, m_smooth.msae_deg);
+}
