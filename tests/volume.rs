@@ -678,3 +678,211 @@ mod writer {
         );
     }
 }
+
+mod phantoms {
+    use super::*;
+    use medsurf::mesh::{Topology, signed_volume};
+    use medsurf::volume::Volume;
+    use medsurf::volume::phantom::{PhantomParams, PhantomShape, phantom};
+    use nalgebra::Point3;
+
+    /// Trilinear interpolation at a fractional voxel position (clamped to the grid).
+    fn trilinear(v: &Volume<f32>, p: Point3<f64>) -> f64 {
+        let d = v.dims();
+        let c = |x: f64, n: usize| x.clamp(0.0, (n - 1) as f64);
+        let (x, y, z) = (c(p.x, d[0]), c(p.y, d[1]), c(p.z, d[2]));
+        let (i, j, k) = (
+            (x.floor() as usize).min(d[0] - 2),
+            (y.floor() as usize).min(d[1] - 2),
+            (z.floor() as usize).min(d[2] - 2),
+        );
+        let (fx, fy, fz) = (x - i as f64, y - j as f64, z - k as f64);
+        let mut acc = 0.0;
+        for (dk, wz) in [(0, 1.0 - fz), (1, fz)] {
+            for (dj, wy) in [(0, 1.0 - fy), (1, fy)] {
+                for (di, wx) in [(0, 1.0 - fx), (1, fx)] {
+                    acc += wx * wy * wz * *v.get(i + di, j + dj, k + dk) as f64;
+                }
+            }
+        }
+        acc
+    }
+
+    fn params(shape: PhantomShape, dims: [usize; 3], spacing: [f64; 3]) -> PhantomParams {
+        PhantomParams {
+            shape,
+            dims,
+            spacing,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn iso50_volume_and_truth_placement() {
+        for shape in [
+            PhantomShape::Sphere,
+            PhantomShape::Ellipsoid,
+            PhantomShape::Torus,
+            PhantomShape::TwoSpheres,
+        ] {
+            for (dims, spacing) in [
+                ([48, 48, 48], [1.0, 1.0, 1.0]),
+                ([80, 60, 40], [0.75, 1.0, 1.5]),
+            ] {
+                let ph = phantom(&params(shape, dims, spacing)).unwrap();
+                let v = &ph.volume;
+                let inside = v.data().iter().filter(|&&x| x > 50.0).count();
+                let vox_vol = inside as f64 * v.voxel_volume();
+                let rel = (vox_vol - ph.analytic_volume).abs() / ph.analytic_volume;
+                assert!(
+                    rel < 0.03,
+                    "{shape} {dims:?}: voxels {vox_vol} analytic {} ({rel})",
+                    ph.analytic_volume
+                );
+                // the truth mesh: closed, outward, with the analytic volume
+                let topo = Topology::build(&ph.truth).validate(&ph.truth);
+                assert!(topo.is_watertight(), "{shape}");
+                let mv = signed_volume(&ph.truth);
+                assert!((mv - ph.analytic_volume).abs() / ph.analytic_volume < 0.005);
+                // the truth lies on the iso-50 surface of the voxels (world -> voxel)
+                let inv = v.voxel_to_world().try_inverse().unwrap();
+                let mut worst = 0.0f64;
+                for p in ph.truth.positions().iter().step_by(7) {
+                    let ijk = inv.transform_point(p);
+                    worst = worst.max((trilinear(v, ijk) - 50.0).abs());
+                }
+                // the ramp is 2 coarse voxels wide: 50 +- 10 is within a fifth of a voxel
+                assert!(worst < 10.0, "{shape} {dims:?}: iso error {worst}");
+            }
+        }
+        // centred on the origin: the grid centre maps to 0
+        let ph = phantom(&params(PhantomShape::Sphere, [20, 30, 40], [1.0, 2.0, 0.5])).unwrap();
+        let c = ph.volume.voxel_to_world_point(Point3::new(9.5, 14.5, 19.5));
+        assert!(c.coords.norm() < 1e-12);
+        assert_eq!(*ph.volume.get(10, 15, 20), 100.0);
+        assert_eq!(*ph.volume.get(0, 0, 0), 0.0);
+    }
+
+    #[test]
+    fn speckle_blur_and_determinism() {
+        let p = PhantomParams {
+            shape: PhantomShape::Sphere,
+            dims: [40, 40, 40],
+            spacing: [1.0; 3],
+            speckle: 0.3,
+            blur: 0.0,
+            seed: 7,
+        };
+        let a = phantom(&p).unwrap();
+        let clean = phantom(&PhantomParams { speckle: 0.0, ..p }).unwrap();
+        let ratios: Vec<f64> = a
+            .volume
+            .data()
+            .iter()
+            .zip(clean.volume.data())
+            .filter(|&(_, &c)| c == 100.0)
+            .map(|(&n, _)| n as f64 / 100.0)
+            .collect();
+        let n = ratios.len() as f64;
+        let mean = ratios.iter().sum::<f64>() / n;
+        let sd = (ratios.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+        assert!(ratios.len() > 5000);
+        assert!((mean - 1.0).abs() < 0.02, "mean {mean}");
+        assert!((sd - 0.3).abs() < 0.02, "sd {sd}");
+        // same seed, same bytes (through the writer); another seed differs
+        let dir = Dir::new("volume-phantom");
+        let pb = PhantomParams { blur: 1.2, ..p };
+        let write = |params: &PhantomParams, name: &str| {
+            let path = dir.join(name);
+            let ph = phantom(params).unwrap();
+            medsurf::volume::write_nifti(&path, &ph.volume, &Default::default()).unwrap();
+            std::fs::read(path).unwrap()
+        };
+        let b1 = write(&pb, "1.nii.gz");
+        let b2 = write(&pb, "2.nii.gz");
+        assert_eq!(b1, b2);
+        let b3 = write(&PhantomParams { seed: 8, ..pb }, "3.nii.gz");
+        assert_ne!(b1, b3);
+        // blur smooths the speckle: the interior spread drops
+        let blurred = phantom(&pb).unwrap();
+        let var = |v: &Volume<f32>| {
+            let xs: Vec<f64> = v
+                .data()
+                .iter()
+                .zip(clean.volume.data())
+                .filter(|&(_, &c)| c == 100.0)
+                .map(|(&x, _)| x as f64)
+                .collect();
+            let m = xs.iter().sum::<f64>() / xs.len() as f64;
+            xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / xs.len() as f64
+        };
+        assert!(var(&blurred.volume) < 0.3 * var(&a.volume));
+        // invalid parameters
+        for bad in [
+            PhantomParams {
+                dims: [8, 64, 64],
+                ..p
+            },
+            PhantomParams {
+                spacing: [1.0, 0.0, 1.0],
+                ..p
+            },
+            PhantomParams { speckle: -0.1, ..p },
+            PhantomParams {
+                blur: f64::NAN,
+                ..p
+            },
+        ] {
+            assert!(phantom(&bad).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn phantom_cli() {
+        let dir = Dir::new("volume-phantom-cli");
+        let vol = dir.join("torus.nii.gz");
+        let truth = dir.join("torus.ply");
+        let out = crate::util::medsurf([
+            "phantom",
+            "--shape",
+            "torus",
+            "--dims",
+            "40,40,20",
+            "--spacing",
+            "1,1,2",
+            "--speckle",
+            "0.1",
+            "--seed",
+            "3",
+            "-o",
+            vol.to_str().unwrap(),
+            "--truth",
+            truth.to_str().unwrap(),
+        ]);
+        crate::util::assert_exit(&out, 0);
+        assert!(crate::util::stdout(&out).contains("analytic volume"));
+        let l = load_nifti(&vol, &LoadParams::default()).unwrap();
+        assert_eq!(l.volume.dims(), [40, 40, 20]);
+        assert_eq!(l.header.datatype_name, "float32");
+        assert!((l.volume.voxel_volume() - 2.0).abs() < 1e-9);
+        let mesh = medsurf::mesh::io::read_mesh(&truth).unwrap();
+        let topo = Topology::build(&mesh).validate(&mesh);
+        assert!(topo.is_watertight());
+        assert_eq!(topo.genus(), Some(1));
+        // bad input: a clear message and exit code 1
+        let out = crate::util::medsurf(["phantom", "--shape", "cube", "-o", vol.to_str().unwrap()]);
+        assert_ne!(out.status.code(), Some(0));
+        assert!(crate::util::stderr(&out).contains("two-spheres"));
+        let out = crate::util::medsurf([
+            "phantom",
+            "--shape",
+            "sphere",
+            "--dims",
+            "4,64,64",
+            "-o",
+            vol.to_str().unwrap(),
+        ]);
+        crate::util::assert_exit(&out, 1);
+        assert!(crate::util::stderr(&out).contains("16..=1024"));
+    }
+}

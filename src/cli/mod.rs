@@ -3,6 +3,7 @@
 pub mod compare;
 pub mod info;
 pub mod noise;
+pub mod phantom;
 
 /// Sets up `tracing` on stderr: warnings by default, `-v` info, `-vv` debug, `-q` errors only;
 /// `RUST_LOG` overrides.

@@ -7,12 +7,14 @@
 
 pub mod nifti;
 pub mod nifti_write;
+pub mod phantom;
 pub mod threshold;
 
 pub use nifti::{
     AffineSource, HeaderSummary, LoadParams, LoadedVolume, NiftiError, XformChoice, load_nifti,
 };
 pub use nifti_write::{NiftiWriteError, WriteOptions, write_nifti};
+pub use phantom::{Phantom, PhantomError, PhantomParams, PhantomShape, phantom};
 pub use threshold::{
     Segmentation, ThresholdError, ThresholdParams, intensity_range, otsu_threshold, segment,
 };
