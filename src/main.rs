@@ -36,6 +36,8 @@ enum Command {
     Validate(cli::run::ValidateArgs),
     /// List every pipeline stage kind with its parameters, defaults and documentation.
     Stages(cli::run::StagesArgs),
+    /// A synthetic volume of an analytic shape (NIfTI) and its true surface mesh.
+    Phantom(cli::phantom::Args),
 }
 
 fn main() -> ExitCode {
@@ -48,6 +50,7 @@ fn main() -> ExitCode {
         Command::Run(a) => cli::run::run(a),
         Command::Validate(a) => cli::run::validate(a),
         Command::Stages(a) => cli::run::stages(a),
+        Command::Phantom(a) => cli::phantom::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
