@@ -30,6 +30,8 @@ enum Command {
     Noise(cli::noise::Args),
     /// The nine error metrics (Hurtado 2018, section 6.2) of a result mesh against a reference.
     Compare(cli::compare::Args),
+    /// Segment a NIfTI volume and extract its closed, outward surface with marching cubes.
+    Extract(cli::extract::Args),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +41,7 @@ fn main() -> ExitCode {
         Command::Info(a) => cli::info::run(a),
         Command::Noise(a) => cli::noise::run(a),
         Command::Compare(a) => cli::compare::run(a),
+        Command::Extract(a) => cli::extract::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -275,10 +275,19 @@ fn single_voxel_border_and_empty() {
         (lo, hi),
         (Point3::new(-0.5, -0.5, -0.5), Point3::new(3.5, 2.5, 4.5))
     );
-    // A scalar field above the level everywhere: the same box.
+    // A scalar field above the level everywhere: the same connectivity, capped at the border
+    // voxel centres (0.001 voxel outside them).
     let fv = Volume::new([4, 3, 5], vec![3.0f32; 60], Matrix4::identity()).unwrap();
     let ms = marching_cubes_scalar(&fv, 1.0, None, &ras()).unwrap();
-    assert_eq!(m, ms);
+    assert_watertight(&ms, "scalar block");
+    assert_eq!(m.faces(), ms.faces());
+    let (lo, hi) = bounding_box(&ms).unwrap();
+    let e = medsurf::surface::T_MIN;
+    assert!((lo - Point3::new(-e, -e, -e)).norm() < 1e-12, "{lo}");
+    assert!(
+        (hi - Point3::new(3.0 + e, 2.0 + e, 4.0 + e)).norm() < 1e-12,
+        "{hi}"
+    );
 
     let empty = Volume::new([5, 5, 5], vec![0u8; 125], Matrix4::identity()).unwrap();
     assert!(marching_cubes_mask(&empty, &ras()).unwrap().is_empty());
@@ -448,5 +457,190 @@ proptest! {
             prop_assert!(r.is_watertight(), "{:?}", r);
             prop_assert!(signed_volume(&ms) > 0.0);
         }
+    }
+}
+
+// ---- Real data and the `medsurf extract` command ----
+
+mod extract {
+    use super::*;
+    use crate::util::{Dir, assert_exit, medsurf, repo_path, stderr};
+    use medsurf::mesh::io::read_mesh;
+    use medsurf::volume::nifti::{LoadParams, load_nifti};
+    use medsurf::volume::threshold::{ThresholdParams, segment};
+
+    const MNI: &str = "samples/mni_icbm152_t1_tal_nlin_sym_09a_converted.nii.gz";
+
+    fn run_extract(dir: &Dir, surface: &str, extra: &[&str]) -> (TriMesh, serde_json::Value) {
+        let out = dir.join(&format!("{surface}.ply"));
+        let rep = dir.join(&format!("{surface}.json"));
+        let mut args = vec![
+            "extract".to_string(),
+            repo_path(MNI).display().to_string(),
+            "-o".into(),
+            out.display().to_string(),
+            "--lower".into(),
+            "20".into(),
+            "--surface".into(),
+            surface.into(),
+            "--report".into(),
+            rep.display().to_string(),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let o = medsurf(&args);
+        assert_exit(&o, 0);
+        let header = std::fs::read(&out).unwrap();
+        let text = String::from_utf8_lossy(&header[..200]);
+        let space = if extra.contains(&"lps") { "LPS" } else { "RAS" };
+        assert!(text.contains(&format!("comment SPACE={space}")), "{text}");
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&rep).unwrap()).unwrap();
+        (read_mesh(&out).unwrap(), report)
+    }
+
+    #[test]
+    fn mni_scalar_surface() {
+        let dir = Dir::new("mc-mni-scalar");
+        let (m, r) = run_extract(&dir, "scalar", &[]);
+        assert_watertight(&m, "MNI scalar");
+        let v = Topology::build(&m).validate(&m);
+        assert_eq!((v.components, v.genus()), (1, Some(0)));
+        // scikit-image at level 20: 261,792 faces enclosing 1,907,117 mm^3.
+        assert!(rel(m.n_faces() as f64, 261_792.0) < 0.01, "{}", m.n_faces());
+        assert!(
+            rel(signed_volume(&m), 1_907_117.0) < 0.005,
+            "{}",
+            signed_volume(&m)
+        );
+        // Inside the sampled extent (the cap where the brain meets the bottom slice lies 0.001 mm
+        // below it).
+        let (lo, hi) = bounding_box(&m).unwrap();
+        let e = 1.01e-3;
+        assert!(lo.x >= -98.0 - e && hi.x <= 98.0 + e, "{lo} {hi}");
+        assert!(lo.y >= -134.0 - e && hi.y <= 98.0 + e, "{lo} {hi}");
+        assert!(lo.z >= -72.0 - e && hi.z <= 116.0 + e, "{lo} {hi}");
+        assert_eq!(r["watertight"], true);
+        assert_eq!(r["faces"], m.n_faces());
+        assert_eq!(r["voxels"], 1_886_539);
+        assert_eq!(r["affine_source"], "sform");
+        assert_eq!(r["affine"][0][3], -98.0);
+        assert!(r["timings_ms"]["marching_cubes"].as_f64().unwrap() > 0.0);
+    }
+
+    #[test]
+    fn mni_mask_surface_and_lps() {
+        let dir = Dir::new("mc-mni-mask");
+        let (m, r) = run_extract(&dir, "mask", &[]);
+        assert_watertight(&m, "MNI mask");
+        assert!(
+            rel(signed_volume(&m), 1_886_539.0) < 0.002,
+            "{}",
+            signed_volume(&m)
+        );
+        assert!(rel(r["mesh_volume_mm3"].as_f64().unwrap(), signed_volume(&m)) < 1e-9);
+        let (l, _) = run_extract(&dir, "mask", &["--space", "lps"]);
+        assert_eq!(l.faces(), m.faces());
+        for (p, q) in m.positions().iter().zip(l.positions()) {
+            assert_eq!((q.x, q.y, q.z), (-p.x, -p.y, p.z));
+        }
+        assert!(rel(signed_volume(&l), signed_volume(&m)) < 1e-12);
+    }
+
+    #[test]
+    fn las_big_endian_volume_matches_its_ras_restorage() {
+        let path = repo_path("tests/data/volumes/anatomical.nii");
+        let las = load_nifti(&path, &LoadParams::default()).unwrap().volume;
+        assert!(las.voxel_to_world()[(0, 0)] < 0.0, "the file is LAS");
+        let tp = ThresholdParams {
+            otsu: true,
+            ..Default::default()
+        };
+        let mask = segment(&las, &tp).unwrap().mask;
+        // Re-store RAS: reverse the x axis of the data, move the origin to the other end.
+        let [nx, ny, nz] = mask.dims();
+        let mut data = vec![0u8; mask.len()];
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    data[i + nx * (j + ny * k)] = *mask.get(nx - 1 - i, j, k);
+                }
+            }
+        }
+        let mut flip = Matrix4::identity();
+        flip[(0, 0)] = -1.0;
+        flip[(0, 3)] = (nx - 1) as f64;
+        let ras_mask = Volume::new(mask.dims(), data, mask.voxel_to_world() * flip).unwrap();
+        assert!(ras_mask.voxel_to_world()[(0, 0)] > 0.0);
+        let a = marching_cubes_mask(&mask, &ras()).unwrap();
+        let b = marching_cubes_mask(&ras_mask, &ras()).unwrap();
+        assert_watertight(&a, "LAS");
+        assert_watertight(&b, "RAS");
+        let (va, vb) = (signed_volume(&a), signed_volume(&b));
+        assert!(va > 0.0 && rel(vb, va) < 1e-12, "{va} {vb}");
+        let (la, ha) = bounding_box(&a).unwrap();
+        let (lb, hb) = bounding_box(&b).unwrap();
+        assert!((la - lb).norm() < 1e-9 && (ha - hb).norm() < 1e-9);
+        assert_eq!(a.n_faces(), b.n_faces());
+    }
+
+    #[test]
+    fn empty_segmentation_is_an_error_without_output() {
+        let dir = Dir::new("mc-empty");
+        let out = dir.join("x.ply");
+        let o = medsurf([
+            "extract",
+            &repo_path(MNI).display().to_string(),
+            "-o",
+            &out.display().to_string(),
+            "--lower",
+            "1000",
+        ]);
+        assert_exit(&o, 1);
+        let e = stderr(&o);
+        assert!(
+            e.contains(">= 1000") && e.contains("range from 0 to"),
+            "{e}"
+        );
+        assert!(!out.exists());
+        assert!(dir.listing().is_empty(), "{:?}", dir.listing());
+    }
+
+    #[test]
+    fn bad_arguments_exit_2() {
+        let dir = Dir::new("mc-badargs");
+        let out = dir.join("x.ply").display().to_string();
+        let mni = repo_path(MNI).display().to_string();
+        for args in [
+            vec!["extract", &mni, "-o", &out],
+            vec!["extract", &mni, "-o", &out, "--lower", "1", "--otsu"],
+            vec![
+                "extract",
+                &mni,
+                "-o",
+                &out,
+                "--label",
+                "3",
+                "--surface",
+                "scalar",
+            ],
+            vec![
+                "extract",
+                &mni,
+                "-o",
+                &out,
+                "--lower",
+                "1",
+                "--surface",
+                "smooth",
+            ],
+        ] {
+            let o = medsurf(&args);
+            assert_exit(&o, 2);
+            assert!(!stderr(&o).is_empty());
+        }
+        let o = medsurf(["extract", "/nonexistent.nii", "-o", &out, "--lower", "1"]);
+        assert_exit(&o, 1);
+        assert!(stderr(&o).contains("nonexistent.nii"), "{}", stderr(&o));
+        assert!(dir.listing().is_empty());
     }
 }

@@ -40,6 +40,9 @@ pub(crate) trait Field: Sync {
     /// Fraction of the way from voxel `a` to voxel `b` (linear indices, exactly one of them
     /// inside) where the surface crosses, in `[T_MIN, 1 - T_MIN]`.
     fn crossing(&self, a: usize, b: usize) -> f64;
+    /// Distance, as a fraction of the edge, from an inside border voxel to the vertex on its
+    /// edge to the padding outside the grid.
+    fn pad_offset(&self) -> f64;
 }
 
 /// A binary mask: inside where the value is non-zero, crossings at edge midpoints.
@@ -60,10 +63,16 @@ impl Field for MaskField<'_> {
     fn crossing(&self, _a: usize, _b: usize) -> f64 {
         0.5
     }
+
+    #[inline]
+    fn pad_offset(&self) -> f64 {
+        0.5
+    }
 }
 
 /// An intensity field: inside where `value > level` (or where the support is non-zero, when
-/// given); crossings interpolated linearly where the two values straddle `level`.
+/// given); crossings interpolated linearly where the two values straddle `level` (`va <= level
+/// <= vb` or the reverse, so supports from an inclusive threshold `v >= level` interpolate too).
 pub(crate) struct ScalarField<'a> {
     pub data: &'a [f32],
     pub support: Option<&'a [u8]>,
@@ -92,18 +101,20 @@ impl Field for ScalarField<'_> {
 
     #[inline]
     fn crossing(&self, a: usize, b: usize) -> f64 {
-        let (va, vb) = (self.data[a], self.data[b]);
-        if (va > self.level) == (vb > self.level) {
-            // The support disagrees with the intensity on this edge: no crossing of `level`.
-            return 0.5;
-        }
-        let l = self.level as f64;
-        let t = (l - va as f64) / (vb as f64 - va as f64);
-        if t.is_finite() {
+        let (va, vb) = (self.data[a] as f64, self.data[b] as f64);
+        let t = (self.level as f64 - va) / (vb - va);
+        if (0.0..=1.0).contains(&t) {
             t.clamp(T_MIN, 1.0 - T_MIN)
         } else {
+            // The values do not straddle `level` (the support disagrees with the intensity on
+            // this edge), or they are not finite: the midpoint.
             0.5
         }
+    }
+
+    #[inline]
+    fn pad_offset(&self) -> f64 {
+        T_MIN
     }
 }
 
@@ -266,7 +277,10 @@ impl<F: Field> Grid<'_, F> {
         base: u32,
     ) {
         let (nx, ny, nz, w) = (self.nx, self.ny, self.nz, self.w);
-        let kin = k >= 1 && k <= nz;
+        if k == 0 || k == nz + 1 {
+            // Padding planes have no inside voxel, hence no crossed x- or y-edge.
+            return;
+        }
         let zc = k as f64 - 1.0;
         // x-edges: between padded columns ii and ii + 1 of row jj.
         for (jj, &(lo, hi)) in spans.iter().enumerate().take(ny + 1).skip(1) {
@@ -277,11 +291,13 @@ impl<F: Field> Grid<'_, F> {
             let diff = |i: usize| word(cls, row + i) ^ word(cls, row + i + 1);
             for_each_set(lo as usize - 1, hi as usize, diff, |ii| {
                 ids_x[row + ii] = base + positions.len() as u32;
-                let t = if kin && ii >= 1 && ii < nx {
+                let t = if ii == 0 {
+                    1.0 - self.field.pad_offset()
+                } else if ii == nx {
+                    self.field.pad_offset()
+                } else {
                     let a = self.lin(ii - 1, jj - 1, k - 1);
                     self.field.crossing(a, a + 1)
-                } else {
-                    0.5
                 };
                 positions.push(self.point(ii as f64 - 1.0 + t, jj as f64 - 1.0, zc));
             });
@@ -296,11 +312,13 @@ impl<F: Field> Grid<'_, F> {
             let diff = |i: usize| word(cls, row + i) ^ word(cls, row + w + i);
             for_each_set(lo as usize, hi as usize, diff, |ii| {
                 ids_y[row + ii] = base + positions.len() as u32;
-                let t = if kin && jj >= 1 && jj < ny {
+                let t = if jj == 0 {
+                    1.0 - self.field.pad_offset()
+                } else if jj == ny {
+                    self.field.pad_offset()
+                } else {
                     let a = self.lin(ii - 1, jj - 1, k - 1);
                     self.field.crossing(a, a + nx)
-                } else {
-                    0.5
                 };
                 positions.push(self.point(ii as f64 - 1.0, jj as f64 - 1.0 + t, zc));
             });
@@ -320,7 +338,6 @@ impl<F: Field> Grid<'_, F> {
         positions: &mut Vec<Point3<f64>>,
     ) {
         let (nx, ny, nz, w) = (self.nx, self.ny, self.nz, self.w);
-        let interior = k >= 1 && k < nz;
         let plane = nx * ny;
         for jj in 1..=ny {
             let (lo, hi) = span_union(span_a[jj], span_b[jj]);
@@ -331,11 +348,13 @@ impl<F: Field> Grid<'_, F> {
             let diff = |i: usize| word(cls_a, row + i) ^ word(cls_b, row + i);
             for_each_set(lo as usize, hi as usize, diff, |ii| {
                 ids_z[row + ii] = positions.len() as u32;
-                let t = if interior {
+                let t = if k == 0 {
+                    1.0 - self.field.pad_offset()
+                } else if k == nz {
+                    self.field.pad_offset()
+                } else {
                     let a = self.lin(ii - 1, jj - 1, k - 1);
                     self.field.crossing(a, a + plane)
-                } else {
-                    0.5
                 };
                 positions.push(self.point(ii as f64 - 1.0, jj as f64 - 1.0, k as f64 - 1.0 + t));
             });

@@ -20,7 +20,10 @@
 //!   (see [`tables`] for the construction and its argument). Two inside voxels that touch only
 //!   along an edge or at a corner give two separate surfaces that share no vertex.
 //! - The grid is padded (virtually, without copying) by one voxel of background, so surfaces that
-//!   touch the volume border are closed there, half a voxel outside the border voxels.
+//!   touch the volume border are closed there: in mask mode half a voxel outside the border voxel
+//!   centres (the staircase of whole voxels), in scalar mode [`T_MIN`] (0.001) of a voxel outside
+//!   them (nothing is known beyond the last sample, so the cap is not extrapolated; the mesh stays
+//!   within the sampled extent up to 0.001 voxel).
 //! - The mesh is built in voxel index space (voxel `(i, j, k)` at `(i, j, k)`) and mapped through
 //!   the volume's voxel -> world affine; when its determinant is negative (a mirror, e.g. LAS
 //!   storage) the winding is reversed, so the surface stays outward and its volume positive.
@@ -33,9 +36,9 @@
 //! - Without support, inside is `value > level`; a voxel equal to `level` is outside.
 //! - With a support mask, the support decides inside/outside (so the topology is exactly that of
 //!   [`marching_cubes_mask`] of the support, closed and manifold), and the intensity places each
-//!   vertex: where the edge's two values straddle `level` consistently with the support (inside
-//!   value `> level >=` outside value) the vertex is at the linear crossing, else at the edge
-//!   midpoint. With the support `{value > level}` (a plain threshold at `level`) this is exactly the
+//!   vertex: where the edge's two values straddle `level` (one `<= level`, the other `>= level`)
+//!   the vertex is at the linear crossing, else (the support disagrees with the intensity there)
+//!   at the edge midpoint. With the support `{value > level}` (a plain threshold at `level`) this is exactly the
 //!   unrestricted iso-surface; after largest-component selection it keeps only the kept
 //!   components' surfaces, and holes filled in the support stay filled.
 //! - A vertex is never closer than [`T_MIN`] (1e-3) of an edge to a grid corner: where a voxel

@@ -1,0 +1,271 @@
+//! `medsurf extract VOLUME -o OUT.ply`: load a NIfTI volume, segment it, run marching cubes and
+//! write a closed, outward surface mesh (PLY with `comment SPACE=RAS|LPS`), with an optional
+//! JSON report.
+
+use super::ExitError;
+use anyhow::{Context, Result};
+use medsurf::mesh::io::{WriteOptions, write_mesh};
+use medsurf::mesh::{Topology, signed_volume, total_area};
+use medsurf::surface::{McParams, Space, SurfaceKind, marching_cubes};
+use medsurf::volume::nifti::{LoadParams, XformChoice, load_nifti};
+use medsurf::volume::threshold::{ThresholdParams, intensity_range, segment};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum SurfaceArg {
+    /// Staircase iso-surface of the binary mask (vertices at edge midpoints).
+    Mask,
+    /// Sub-voxel iso-surface of the intensity at the threshold, restricted to the mask.
+    Scalar,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum SpaceArg {
+    /// NIfTI world coordinates (x Right, y Anterior, z Superior).
+    Ras,
+    /// DICOM/ITK coordinates (x Left, y Posterior, z Superior).
+    Lps,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum XformArg {
+    /// sform if set, else qform, else pixdim.
+    Auto,
+    /// The sform (an error when sform_code is 0).
+    Sform,
+    /// The qform (an error when qform_code is 0).
+    Qform,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Input volume (.nii or .nii.gz).
+    pub volume: PathBuf,
+    /// Output mesh (.ply, .obj, .off, .stl; PLY gets `comment SPACE=...`).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Foreground is `value >= LOWER` (scaled intensity units).
+    #[arg(long)]
+    pub lower: Option<f64>,
+    /// With --lower: foreground also needs `value <= UPPER`.
+    #[arg(long)]
+    pub upper: Option<f64>,
+    /// Foreground is one integer label of a label map.
+    #[arg(long)]
+    pub label: Option<f64>,
+    /// Otsu's automatic threshold.
+    #[arg(long)]
+    pub otsu: bool,
+    /// Keep only the largest 6-connected component.
+    #[arg(long)]
+    pub largest_component: bool,
+    /// Fill enclosed background cavities.
+    #[arg(long)]
+    pub fill_holes: bool,
+    /// Mask (staircase) or scalar (sub-voxel, needs --lower or --otsu) surface.
+    #[arg(long, value_enum, default_value = "mask")]
+    pub surface: SurfaceArg,
+    /// Output coordinates.
+    #[arg(long, value_enum, default_value = "ras")]
+    pub space: SpaceArg,
+    /// Which header affine places the voxels.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub xform: XformArg,
+    /// Frame of a 4D volume (from 0).
+    #[arg(long, default_value_t = 0)]
+    pub frame: usize,
+    /// Write a JSON report (affine, counts, volume, area, flags, timings).
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+/// The JSON report of one extraction.
+#[derive(Debug, Serialize)]
+struct Report {
+    input: String,
+    output: String,
+    dims: [usize; 3],
+    /// Voxel -> world (RAS mm) affine, row-major 4x4.
+    affine: [[f64; 4]; 4],
+    affine_source: String,
+    space: &'static str,
+    surface: SurfaceKind,
+    /// `(lower, upper)` bounds applied by the segmentation.
+    threshold: (f64, Option<f64>),
+    /// Iso-level of the scalar surface (None in mask mode).
+    level: Option<f32>,
+    voxels: usize,
+    voxel_volume_mm3: f64,
+    segmented_volume_mm3: f64,
+    components_removed: usize,
+    holes_filled: usize,
+    mesh_volume_mm3: f64,
+    mesh_area_mm2: f64,
+    faces: usize,
+    vertices: usize,
+    components: usize,
+    closed: bool,
+    manifold: bool,
+    oriented: bool,
+    watertight: bool,
+    genus: Option<i64>,
+    warnings: Vec<String>,
+    timings_ms: Timings,
+}
+
+#[derive(Debug, Serialize, Default)]
+struct Timings {
+    load: f64,
+    segment: f64,
+    marching_cubes: f64,
+    validate: f64,
+    write: f64,
+    total: f64,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+fn bad_args(message: String) -> anyhow::Error {
+    ExitError { code: 2, message }.into()
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let t_total = Instant::now();
+    let tp = ThresholdParams {
+        lower: args.lower,
+        upper: args.upper,
+        label: args.label,
+        otsu: args.otsu,
+        largest_component: args.largest_component,
+        fill_holes: args.fill_holes,
+    };
+    tp.validate().map_err(|e| bad_args(e.to_string()))?;
+    let surface = match args.surface {
+        SurfaceArg::Mask => SurfaceKind::Mask,
+        SurfaceArg::Scalar => SurfaceKind::Scalar,
+    };
+    if surface == SurfaceKind::Scalar && tp.label.is_some() {
+        return Err(bad_args(
+            "--surface scalar needs an intensity threshold (--lower or --otsu); \
+             a label map has no intensity to interpolate, use --surface mask"
+                .into(),
+        ));
+    }
+    let space = match args.space {
+        SpaceArg::Ras => Space::Ras,
+        SpaceArg::Lps => Space::Lps,
+    };
+    let lp = LoadParams {
+        xform: match args.xform {
+            XformArg::Auto => XformChoice::Auto,
+            XformArg::Sform => XformChoice::Sform,
+            XformArg::Qform => XformChoice::Qform,
+        },
+        frame: args.frame,
+    };
+    let mut timings = Timings::default();
+
+    let t = Instant::now();
+    let loaded = load_nifti(&args.volume, &lp)?;
+    timings.load = ms(t);
+    for w in &loaded.warnings {
+        tracing::warn!("{}: {w}", args.volume.display());
+    }
+    let vol = &loaded.volume;
+
+    let t = Instant::now();
+    let seg =
+        segment(vol, &tp).with_context(|| format!("cannot segment {}", args.volume.display()))?;
+    timings.segment = ms(t);
+    if seg.voxels == 0 {
+        let range = match intensity_range(vol) {
+            Some((lo, hi)) => format!("the intensities range from {lo} to {hi}"),
+            None => "the volume has no finite intensity".into(),
+        };
+        let (lo, hi) = seg.threshold_used;
+        let bounds = match hi {
+            Some(hi) => format!("[{lo}, {hi}]"),
+            None => format!(">= {lo}"),
+        };
+        anyhow::bail!(
+            "no voxel of {} passes the threshold {bounds}: {range}; choose another threshold \
+             (nothing written)",
+            args.volume.display()
+        );
+    }
+
+    let level = match surface {
+        SurfaceKind::Scalar => Some(seg.threshold_used.0 as f32),
+        SurfaceKind::Mask => None,
+    };
+    let t = Instant::now();
+    let mesh = marching_cubes(
+        vol,
+        &seg.mask,
+        level.unwrap_or(0.5),
+        &McParams { surface, space },
+    )
+    .with_context(|| format!("marching cubes on {}", args.volume.display()))?;
+    timings.marching_cubes = ms(t);
+
+    let t = Instant::now();
+    let val = Topology::build(&mesh).validate(&mesh);
+    let (mesh_volume, mesh_area) = (signed_volume(&mesh), total_area(&mesh));
+    timings.validate = ms(t);
+
+    let t = Instant::now();
+    let opts = WriteOptions::with_comments([format!("SPACE={}", space.as_str())]);
+    write_mesh(&args.output, &mesh, &opts)
+        .with_context(|| format!("cannot write {}", args.output.display()))?;
+    timings.write = ms(t);
+    timings.total = ms(t_total);
+
+    let m = vol.voxel_to_world();
+    let affine = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
+    let report = Report {
+        input: args.volume.display().to_string(),
+        output: args.output.display().to_string(),
+        dims: vol.dims(),
+        affine,
+        affine_source: format!("{:?}", loaded.affine_source).to_lowercase(),
+        space: space.as_str(),
+        surface,
+        threshold: seg.threshold_used,
+        level,
+        voxels: seg.voxels,
+        voxel_volume_mm3: vol.voxel_volume(),
+        segmented_volume_mm3: seg.voxels as f64 * vol.voxel_volume(),
+        components_removed: seg.components_removed,
+        holes_filled: seg.holes_filled,
+        mesh_volume_mm3: mesh_volume,
+        mesh_area_mm2: mesh_area,
+        faces: mesh.n_faces(),
+        vertices: mesh.n_vertices(),
+        components: val.components,
+        closed: val.is_closed(),
+        manifold: val.is_manifold(),
+        oriented: val.is_oriented(),
+        watertight: val.is_watertight(),
+        genus: val.genus(),
+        warnings: loaded.warnings.clone(),
+        timings_ms: timings,
+    };
+    tracing::info!(
+        "{}: {} faces, {} vertices, volume {:.1} mm^3, watertight {}",
+        args.output.display(),
+        report.faces,
+        report.vertices,
+        report.mesh_volume_mm3,
+        report.watertight
+    );
+    if let Some(path) = &args.report {
+        let json = serde_json::to_vec_pretty(&report)?;
+        medsurf::io_util::write_bytes_atomic(path, &json)
+            .with_context(|| format!("cannot write the report {}", path.display()))?;
+    }
+    Ok(())
+}
