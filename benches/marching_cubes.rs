@@ -19,31 +19,12 @@ fn main() {
     divan::main();
 }
 
-/// The MNI template as `f32` with its sform.
+/// The MNI template as `f32` with its sform, through medsurf's loader.
 fn load(path: &str) -> Volume<f32> {
-    use nifti::{NiftiObject, NiftiVolume, RandomAccessNiftiVolume, ReaderOptions};
-    let obj = ReaderOptions::new()
-        .read_file(path)
-        .expect("read MNI sample");
-    let h = obj.header().clone();
-    let vol = obj.into_volume();
-    let d = vol.dim();
-    let dims = [d[0] as usize, d[1] as usize, d[2] as usize];
-    let mut data = Vec::with_capacity(dims.iter().product());
-    for k in 0..d[2] {
-        for j in 0..d[1] {
-            for i in 0..d[0] {
-                data.push(vol.get_f32(&[i, j, k]).expect("voxel"));
-            }
-        }
-    }
-    let mut m = Matrix4::identity();
-    for (row, s) in [h.srow_x, h.srow_y, h.srow_z].iter().enumerate() {
-        for (col, &x) in s.iter().enumerate() {
-            m[(row, col)] = x as f64;
-        }
-    }
-    Volume::new(dims, data, m).expect("volume")
+    let p = medsurf::volume::nifti::LoadParams::default();
+    medsurf::volume::nifti::load_nifti(std::path::Path::new(path), &p)
+        .expect("read the MNI sample")
+        .volume
 }
 
 /// 2x trilinear upsampling (new voxel spacing half the old; `2n - 1` samples per axis).
