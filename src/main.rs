@@ -38,6 +38,8 @@ enum Command {
     Stages(cli::run::StagesArgs),
     /// A synthetic volume of an analytic shape (NIfTI) and its true surface mesh.
     Phantom(cli::phantom::Args),
+    /// Segment a NIfTI volume and extract its closed, outward surface with marching cubes.
+    Extract(cli::extract::Args),
 }
 
 fn main() -> ExitCode {
@@ -51,6 +53,7 @@ fn main() -> ExitCode {
         Command::Validate(a) => cli::run::validate(a),
         Command::Stages(a) => cli::run::stages(a),
         Command::Phantom(a) => cli::phantom::run(a),
+        Command::Extract(a) => cli::extract::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
