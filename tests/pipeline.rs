@@ -139,7 +139,7 @@ fn bad_pipelines_name_the_line() {
     assert!(e.contains("cannot run here") && e.contains("marching_cubes"), "{e}");
     let e = invalid("bad-range", &BASIC.replace("tolerance: 0.02", "tolerance: -1"), &[]);
     assert!(e.contains("line 10") && e.contains("tolerance"), "{e}");
-    let e = invalid("bad-dup", &BASIC.replace("name: noise, ", ""), &[]);
+    let e = invalid("bad-dup", &BASIC.replace("name: noise, ", "").replace("name: staircase, ", ""), &[]);
     assert!(e.contains("denoise") && e.contains("name:"), "{e}");
     let e = invalid("bad-vars", &BASIC.replace("max_vars: 20 }", "max_vars: 0 }"), &[]);
     assert!(e.contains("max_vars"), "{e}");
@@ -278,7 +278,7 @@ fn two_passes_approach_the_truth() {
     let dir = Dir::new("pipe-truth");
     let ph = phantom(&PhantomParams {
         shape: PhantomShape::Ellipsoid,
-        dims: [48, 48, 14],
+        dims: [48, 48, 16],
         spacing: [0.5, 0.5, 2.0],
         speckle: 0.3,
         blur: 1.0,
