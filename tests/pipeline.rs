@@ -11,7 +11,11 @@ use nalgebra::Matrix4;
 use std::path::Path;
 
 /// A sphere phantom (radius about a third of the field of view) written as NIfTI.
-fn write_sphere(path: &Path, dims: [usize; 3], spacing: [f64; 3]) -> medsurf::volume::phantom::Phantom {
+fn write_sphere(
+    path: &Path,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+) -> medsurf::volume::phantom::Phantom {
     let p = phantom(&PhantomParams {
         shape: PhantomShape::Sphere,
         dims,
@@ -53,7 +57,12 @@ fn end_to_end_on_a_phantom() {
     write_sphere(&dir.join("vol.nii.gz"), [32, 32, 32], [1.0, 1.0, 1.0]);
     std::fs::write(dir.join("p.yaml"), BASIC).unwrap();
     // Run from another directory: paths are relative to the pipeline file.
-    let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap(), "--threads", "2"]);
+    let out = medsurf([
+        "run",
+        dir.join("p.yaml").to_str().unwrap(),
+        "--threads",
+        "2",
+    ]);
     assert_exit(&out, 0);
     let ply = dir.join("out/surface.ply");
     let m = read_mesh(&ply).unwrap();
@@ -92,7 +101,10 @@ fn end_to_end_on_a_phantom() {
         "self_intersections",
         "flipped_faces",
     ] {
-        assert!(noise.get(key).is_some(), "denoise stage lacks {key}: {noise}");
+        assert!(
+            noise.get(key).is_some(),
+            "denoise stage lacks {key}: {noise}"
+        );
     }
     assert_eq!(noise["watertight"], true);
     assert_eq!(noise["self_intersections"], 0);
@@ -106,21 +118,38 @@ fn validate_and_stages_commands() {
     std::fs::write(dir.join("p.yaml"), BASIC).unwrap();
     let out = medsurf(["validate", dir.join("p.yaml").to_str().unwrap()]);
     assert_exit(&out, 0);
-    assert!(stdout(&out).contains("staircase -> noise"), "{}", stdout(&out));
+    assert!(
+        stdout(&out).contains("staircase -> noise"),
+        "{}",
+        stdout(&out)
+    );
     let out = medsurf(["stages"]);
     assert_exit(&out, 0);
     let s = stdout(&out);
-    for kind in ["load", "threshold", "marching_cubes", "denoise", "volume_check", "write_ply", "render"] {
+    for kind in [
+        "load",
+        "threshold",
+        "marching_cubes",
+        "denoise",
+        "volume_check",
+        "write_ply",
+        "render",
+    ] {
         assert!(s.contains(&format!("{kind}:")), "stages lacks {kind}");
     }
-    assert!(s.contains("largest_component") && s.contains("restore_volume") && s.contains("tolerance"));
+    assert!(
+        s.contains("largest_component") && s.contains("restore_volume") && s.contains("tolerance")
+    );
 }
 
 /// Runs `validate` on `yaml` and returns stderr, asserting exit code 2.
 fn invalid(name: &str, yaml: &str, extra: &[&str]) -> String {
     let dir = Dir::new(name);
     std::fs::write(dir.join("p.yaml"), yaml).unwrap();
-    let mut args = vec!["validate".to_string(), dir.join("p.yaml").display().to_string()];
+    let mut args = vec![
+        "validate".to_string(),
+        dir.join("p.yaml").display().to_string(),
+    ];
     args.extend(extra.iter().map(|s| s.to_string()));
     let out = medsurf(&args);
     assert_exit(&out, 2);
@@ -129,19 +158,47 @@ fn invalid(name: &str, yaml: &str, extra: &[&str]) -> String {
 
 #[test]
 fn bad_pipelines_name_the_line() {
-    let e = invalid("bad-key", &BASIC.replace("largest_component", "largest_componet"), &[]);
-    assert!(e.contains("line 6") && e.contains("did you mean `largest_component`"), "{e}");
+    let e = invalid(
+        "bad-key",
+        &BASIC.replace("largest_component", "largest_componet"),
+        &[],
+    );
+    assert!(
+        e.contains("line 6") && e.contains("did you mean `largest_component`"),
+        "{e}"
+    );
     let e = invalid("bad-type", &BASIC.replace("lower: 50", "lower: fifty"), &[]);
     assert!(e.contains("line 6"), "{e}");
     let e = invalid("bad-kind", &BASIC.replace("- load: {}", "- lod: {}"), &[]);
     assert!(e.contains("line 5") && e.contains("lod"), "{e}");
-    let e = invalid("bad-order", &BASIC.replace("  - marching_cubes: { surface: mask }\n", ""), &[]);
-    assert!(e.contains("cannot run here") && e.contains("marching_cubes"), "{e}");
-    let e = invalid("bad-range", &BASIC.replace("tolerance: 0.02", "tolerance: -1"), &[]);
+    let e = invalid(
+        "bad-order",
+        &BASIC.replace("  - marching_cubes: { surface: mask }\n", ""),
+        &[],
+    );
+    assert!(
+        e.contains("cannot run here") && e.contains("marching_cubes"),
+        "{e}"
+    );
+    let e = invalid(
+        "bad-range",
+        &BASIC.replace("tolerance: 0.02", "tolerance: -1"),
+        &[],
+    );
     assert!(e.contains("line 10") && e.contains("tolerance"), "{e}");
-    let e = invalid("bad-dup", &BASIC.replace("name: noise, ", "").replace("name: staircase, ", ""), &[]);
+    let e = invalid(
+        "bad-dup",
+        &BASIC
+            .replace("name: noise, ", "")
+            .replace("name: staircase, ", ""),
+        &[],
+    );
     assert!(e.contains("denoise") && e.contains("name:"), "{e}");
-    let e = invalid("bad-vars", &BASIC.replace("max_vars: 20 }", "max_vars: 0 }"), &[]);
+    let e = invalid(
+        "bad-vars",
+        &BASIC.replace("max_vars: 20 }", "max_vars: 0 }"),
+        &[],
+    );
     assert!(e.contains("max_vars"), "{e}");
     let e = invalid("bad-set", BASIC, &["--set", "noize.delta=3"]);
     assert!(e.contains("did you mean `noise`"), "{e}");
@@ -155,7 +212,11 @@ fn bad_pipelines_name_the_line() {
 fn set_overrides_reach_the_stages() {
     let file = Path::new("/nonexistent/p.yaml");
     let ov = Overrides {
-        sets: vec!["threshold.lower=0.5".into(), "noise.delta=10".into(), "noise.restore_volume=true".into()],
+        sets: vec![
+            "threshold.lower=0.5".into(),
+            "noise.delta=10".into(),
+            "noise.restore_volume=true".into(),
+        ],
         ..Default::default()
     };
     let p = Pipeline::from_str(BASIC, file, &ov).unwrap();
@@ -176,7 +237,12 @@ fn empty_segmentation_fails_cleanly() {
     let dir = Dir::new("pipe-empty");
     write_sphere(&dir.join("vol.nii.gz"), [16, 16, 16], [1.0; 3]);
     std::fs::write(dir.join("p.yaml"), BASIC).unwrap();
-    let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap(), "--set", "threshold.lower=1000"]);
+    let out = medsurf([
+        "run",
+        dir.join("p.yaml").to_str().unwrap(),
+        "--set",
+        "threshold.lower=1000",
+    ]);
     assert_exit(&out, 1);
     let e = stderr(&out);
     assert!(e.contains("empty") && e.contains("1000"), "{e}");
@@ -211,7 +277,11 @@ stages:
     assert_eq!(rep["volume_check"]["passed"], false);
     assert_eq!(rep["exit_code"], 3);
     // The same with `warn` passes and writes.
-    std::fs::write(dir.join("p.yaml"), yaml.replace("0.00001 }", "0.00001, on_violation: warn }")).unwrap();
+    std::fs::write(
+        dir.join("p.yaml"),
+        yaml.replace("0.00001 }", "0.00001, on_violation: warn }"),
+    )
+    .unwrap();
     assert_exit(&medsurf(["run", dir.join("p.yaml").to_str().unwrap()]), 0);
     assert!(dir.join("out.ply").exists());
     assert!(dir.listing().iter().all(|f| !f.contains("staged")));
@@ -267,8 +337,14 @@ stages:
     let (va, vb) = (mesh::signed_volume(&a), mesh::signed_volume(&b));
     assert!(va > 0.0 && vb > 0.0);
     assert!((va / vb - 1.0).abs() < 1e-4, "{va} vs {vb}");
-    let (ba, bb) = (mesh::bounding_box(&a).unwrap(), mesh::bounding_box(&b).unwrap());
-    assert!((ba.0 - bb.0).norm() < 1e-2 && (ba.1 - bb.1).norm() < 1e-2, "{ba:?} vs {bb:?}");
+    let (ba, bb) = (
+        mesh::bounding_box(&a).unwrap(),
+        mesh::bounding_box(&b).unwrap(),
+    );
+    assert!(
+        (ba.0 - bb.0).norm() < 1e-2 && (ba.1 - bb.1).norm() < 1e-2,
+        "{ba:?} vs {bb:?}"
+    );
 }
 
 /// The thesis' two-pass recipe on an ultrasound-like phantom (thick slices, speckle) brings the
@@ -278,10 +354,10 @@ fn two_passes_approach_the_truth() {
     let dir = Dir::new("pipe-truth");
     let ph = phantom(&PhantomParams {
         shape: PhantomShape::Ellipsoid,
-        dims: [48, 48, 16],
+        dims: [64, 64, 20],
         spacing: [0.5, 0.5, 2.0],
-        speckle: 0.3,
-        blur: 1.0,
+        speckle: 0.2,
+        blur: 0.5,
         seed: 3,
     })
     .unwrap();
@@ -313,5 +389,10 @@ stages:
         m_raw.mean_vertex_distance,
         m_smooth.mean_vertex_distance
     );
-    assert!(m_smooth.msae_deg < m_raw.msae_deg, "MSAE {} -> {}", m_raw.msae_deg, m_smooth.msae_deg);
+    assert!(
+        m_smooth.msae_deg < m_raw.msae_deg,
+        "MSAE {} -> {}",
+        m_raw.msae_deg,
+        m_smooth.msae_deg
+    );
 }

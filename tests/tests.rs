@@ -1,13 +1,13 @@
 //! medsurf's integration tests, built as one binary (as ripgrep does). Each module tests one
 //! stage or the CLI; `util` is the harness for running the `medsurf` binary.
 
+mod denoise;
 mod render;
 mod surface;
-mod denoise;
 mod util;
 
 mod cli_foundation;
 mod mesh_io;
 mod metrics;
-mod volume;
 mod pipeline;
+mod volume;

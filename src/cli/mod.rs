@@ -4,8 +4,8 @@ pub mod compare;
 pub mod extract;
 pub mod info;
 pub mod noise;
-pub mod run;
 pub mod phantom;
+pub mod run;
 
 /// Sets up `tracing` on stderr: warnings by default, `-v` info, `-vv` debug, `-q` errors only;
 /// `RUST_LOG` overrides.

@@ -108,13 +108,19 @@ pub fn stages(args: StagesArgs) -> Result<()> {
             println!("### `{kind}`\n\n{doc}\n");
             println!("| key | type | default | meaning |\n|---|---|---|---|");
             for p in params {
-                println!("| `{}` | {} | `{}` | {} |", p.name, p.kind, p.default, p.doc);
+                println!(
+                    "| `{}` | {} | `{}` | {} |",
+                    p.name, p.kind, p.default, p.doc
+                );
             }
             println!();
         } else {
             println!("{kind}: {doc}");
             for p in params {
-                println!("  {:<28} {:<24} default {:<12} {}", p.name, p.kind, p.default, p.doc);
+                println!(
+                    "  {:<28} {:<24} default {:<12} {}",
+                    p.name, p.kind, p.default, p.doc
+                );
             }
             println!();
         }

@@ -55,7 +55,9 @@ pub enum DenoiseError {
 }
 
 /// How the diagonal of the edge-length gradient operator G (eq. 4-13) is formed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, Default,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum GDiagonal {
     /// The thesis formula: `G_ii = sum of the lengths of the edges face i shares with the
@@ -71,7 +73,9 @@ pub enum GDiagonal {
 }
 
 /// Starting point of every QP.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, Default,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum InitialPoint {
     /// `u_i = a0 / sum a = 0.2` everywhere (exactly feasible).

@@ -127,13 +127,41 @@ impl StageSpec {
 /// Every stage kind with its documentation and parameters (for `medsurf stages` and the docs).
 pub fn stage_catalog() -> Vec<(&'static str, &'static str, Vec<spec::ParamDoc>)> {
     vec![
-        ("load", "Read the NIfTI input (.nii / .nii.gz, NIfTI-1 or -2) into world mm (RAS).", spec::param_docs::<crate::volume::nifti::LoadParams>()),
-        ("threshold", "Segment: exactly one of lower (with optional upper), label or otsu; then optional clean-up.", spec::param_docs::<crate::volume::threshold::ThresholdParams>()),
-        ("marching_cubes", "Closed, manifold, outward surface in world mm: mask (iso 0.5 of the segmentation: staircase) or scalar (iso-surface of the intensity at the threshold, inside the segmentation).", spec::param_docs::<crate::surface::McParams>()),
-        ("denoise", "An adaptive-patch denoising pass (Hurtado 2018): a preset plus overrides; staircase (delta 0) then noise (delta > 0, bilateral) is the thesis' medical recipe.", spec::param_docs::<stages::DenoiseStageParams>()),
-        ("volume_check", "Fail (exit 3) or warn when the current surface's volume differs from the reference by more than the tolerance.", spec::param_docs::<stages::VolumeCheckParams>()),
-        ("write_ply", "Write the current surface as PLY (atomically, only when the whole run succeeded).", spec::param_docs::<stages::WritePlyParams>()),
-        ("render", "Render a PNG sheet of the marching-cubes surface and each denoise pass (flat, curvature, normals).", spec::param_docs::<stages::RenderStageParams>()),
+        (
+            "load",
+            "Read the NIfTI input (.nii / .nii.gz, NIfTI-1 or -2) into world mm (RAS).",
+            spec::param_docs::<crate::volume::nifti::LoadParams>(),
+        ),
+        (
+            "threshold",
+            "Segment: exactly one of lower (with optional upper), label or otsu; then optional clean-up.",
+            spec::param_docs::<crate::volume::threshold::ThresholdParams>(),
+        ),
+        (
+            "marching_cubes",
+            "Closed, manifold, outward surface in world mm: mask (iso 0.5 of the segmentation: staircase) or scalar (iso-surface of the intensity at the threshold, inside the segmentation).",
+            spec::param_docs::<crate::surface::McParams>(),
+        ),
+        (
+            "denoise",
+            "An adaptive-patch denoising pass (Hurtado 2018): a preset plus overrides; staircase (delta 0) then noise (delta > 0, bilateral) is the thesis' medical recipe.",
+            spec::param_docs::<stages::DenoiseStageParams>(),
+        ),
+        (
+            "volume_check",
+            "Fail (exit 3) or warn when the current surface's volume differs from the reference by more than the tolerance.",
+            spec::param_docs::<stages::VolumeCheckParams>(),
+        ),
+        (
+            "write_ply",
+            "Write the current surface as PLY (atomically, only when the whole run succeeded).",
+            spec::param_docs::<stages::WritePlyParams>(),
+        ),
+        (
+            "render",
+            "Render a PNG sheet of the marching-cubes surface and each denoise pass (flat, curvature, normals).",
+            spec::param_docs::<stages::RenderStageParams>(),
+        ),
     ]
 }
 
@@ -209,11 +237,34 @@ pub struct Pipeline {
     pub positions: Vec<Pos>,
 }
 
+/// `p` relative to `base` (unless absolute), with `.` and `name/..` removed lexically (no
+/// file-system access, so the path need not exist yet).
 fn resolve(base: &Path, p: &Path) -> PathBuf {
-    if p.is_absolute() {
+    use std::path::Component;
+    let joined = if p.is_absolute() {
         p.to_path_buf()
     } else {
         base.join(p)
+    };
+    let mut out = PathBuf::new();
+    for c in joined.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                let last = out.components().next_back();
+                if matches!(last, Some(Component::Normal(_))) {
+                    out.pop();
+                } else if !matches!(last, Some(Component::RootDir)) {
+                    out.push("..");
+                }
+            }
+            other => out.push(other),
+        }
+    }
+    if out.as_os_str().is_empty() {
+        PathBuf::from(".")
+    } else {
+        out
     }
 }
 
@@ -231,10 +282,11 @@ impl Pipeline {
     /// relative paths).
     pub fn from_str(text: &str, file: &Path, ov: &Overrides) -> Result<Pipeline, PipelineError> {
         let path = file.to_path_buf();
-        let mut spec: PipelineSpec = serde_saphyr::from_str(text).map_err(|e| PipelineError::Yaml {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
+        let mut spec: PipelineSpec =
+            serde_saphyr::from_str(text).map_err(|e| PipelineError::Yaml {
+                path: path.clone(),
+                message: e.to_string(),
+            })?;
         let raw = spec::raw_stages(text).map_err(|message| PipelineError::Yaml {
             path: path.clone(),
             message,
@@ -268,7 +320,8 @@ impl Pipeline {
             (None, None) => {
                 return Err(PipelineError::Invalid {
                     path,
-                    message: "no input volume: add `input: PATH` to the file or pass --input".into(),
+                    message: "no input volume: add `input: PATH` to the file or pass --input"
+                        .into(),
                 });
             }
         };
@@ -278,7 +331,8 @@ impl Pipeline {
             (None, None) => {
                 return Err(PipelineError::Invalid {
                     path,
-                    message: "no output: add `output: PATH.ply` to the file or pass --output".into(),
+                    message: "no output: add `output: PATH.ply` to the file or pass --output"
+                        .into(),
                 });
             }
         };
@@ -394,13 +448,21 @@ fn check_stages(path: &Path, spec: &PipelineSpec, positions: &[Pos]) -> Result<(
             };
             return Err(at(
                 i,
-                format!("stage `{}` ({}) cannot run here: {what}", s.name(), s.kind()),
+                format!(
+                    "stage `{}` ({}) cannot run here: {what}",
+                    s.name(),
+                    s.kind()
+                ),
                 hint,
             ));
         }
         data = gives;
         if let Err(m) = s.check() {
-            return Err(at(i, format!("stage `{}` ({}): {m}", s.name(), s.kind()), ""));
+            return Err(at(
+                i,
+                format!("stage `{}` ({}): {m}", s.name(), s.kind()),
+                "",
+            ));
         }
         if let StageSpec::MarchingCubes(m) = s
             && m.params.space != crate::surface::Space::Ras
@@ -412,7 +474,11 @@ fn check_stages(path: &Path, spec: &PipelineSpec, positions: &[Pos]) -> Result<(
             ));
         }
     }
-    if !spec.stages.iter().any(|s| matches!(s, StageSpec::WritePly(_))) {
+    if !spec
+        .stages
+        .iter()
+        .any(|s| matches!(s, StageSpec::WritePly(_)))
+    {
         return Err(PipelineError::Invalid {
             path: path.to_path_buf(),
             message: "the pipeline writes nothing: add `- write_ply: {}` at the end".into(),

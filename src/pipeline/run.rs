@@ -243,10 +243,11 @@ impl Pipeline {
         let name = stage.name().to_string();
         match stage {
             StageSpec::Load(s) => {
-                let loaded = load_nifti(&self.input, &s.params).map_err(|source| RunError::Load {
-                    stage: name.clone(),
-                    source,
-                })?;
+                let loaded =
+                    load_nifti(&self.input, &s.params).map_err(|source| RunError::Load {
+                        stage: name.clone(),
+                        source,
+                    })?;
                 let m = loaded.volume.voxel_to_world();
                 let mut a = [[0.0; 4]; 4];
                 for (r, row) in a.iter_mut().enumerate() {
@@ -407,10 +408,7 @@ impl Pipeline {
             }
             StageSpec::WritePly(s) => {
                 let dest = match &s.params.path {
-                    Some(p) => super::resolve(
-                        self.file.parent().unwrap_or(Path::new("")),
-                        p,
-                    ),
+                    Some(p) => super::resolve(self.file.parent().unwrap_or(Path::new("")), p),
                     None => self.output.clone(),
                 };
                 let m = st.mesh.as_ref().expect("checked order");
@@ -425,7 +423,11 @@ impl Pipeline {
                     ascii: !s.params.binary,
                     comments: vec![
                         format!("SPACE={}", s.params.space.as_str()),
-                        format!("medsurf {} pipeline {}", env!("CARGO_PKG_VERSION"), self.spec.name),
+                        format!(
+                            "medsurf {} pipeline {}",
+                            env!("CARGO_PKG_VERSION"),
+                            self.spec.name
+                        ),
                     ],
                     normals: s.params.normals.then(|| mesh::vertex_normals(&out)),
                     ..Default::default()
@@ -446,7 +448,10 @@ impl Pipeline {
                 sr.path = Some(dest.display().to_string());
             }
             StageSpec::Render(s) => {
-                let dest = super::resolve(self.file.parent().unwrap_or(Path::new("")), &s.params.output);
+                let dest = super::resolve(
+                    self.file.parent().unwrap_or(Path::new("")),
+                    &s.params.output,
+                );
                 let werr = |message: String| RunError::Write {
                     stage: name.clone(),
                     kind: "render".into(),

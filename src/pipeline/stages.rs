@@ -154,10 +154,15 @@ impl Default for RenderStageParams {
 
 impl RenderStageParams {
     /// Renders `panels` (label, surface) into `path`.
-    pub fn render(&self, panels: &[(String, &crate::mesh::TriMesh)], path: &std::path::Path) -> Result<(), String> {
+    pub fn render(
+        &self,
+        panels: &[(String, &crate::mesh::TriMesh)],
+        path: &std::path::Path,
+    ) -> Result<(), String> {
         let panels: Vec<(&str, &crate::mesh::TriMesh)> =
             panels.iter().map(|(l, m)| (l.as_str(), *m)).collect();
-        let image = crate::render::render_panels(&panels, &self.options).map_err(|e| e.to_string())?;
+        let image =
+            crate::render::render_panels(&panels, &self.options).map_err(|e| e.to_string())?;
         image.write_png(path).map_err(|e| e.to_string())
     }
 }

@@ -46,7 +46,19 @@ pub const CURVATURE_QUANTILE: f64 = 0.95;
 pub const FIT_MARGIN: f64 = 0.04;
 
 /// What a panel shows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// Grey Lambert shading per face with a headlight and a little ambient light.

@@ -29,7 +29,17 @@ const HALF: i64 = ONE / 2;
 const BAND: usize = 16;
 
 /// Camera projection.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Projection {
     /// Parallel projection: sizes do not depend on depth (default; areas can be measured).

@@ -68,7 +68,9 @@ use serde::{Deserialize, Serialize};
 pub use marching_cubes::T_MIN;
 
 /// Which surface to extract (YAML / CLI: `mask` or `scalar`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum SurfaceKind {
     /// The iso-surface at 0.5 of the binary mask (staircase, vertices at edge midpoints).
@@ -79,7 +81,9 @@ pub enum SurfaceKind {
 }
 
 /// The coordinate frame of the output vertices (YAML / CLI: `ras` or `lps`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Space {
     /// NIfTI world coordinates: x to the Right, y Anterior, z Superior.
@@ -103,7 +107,9 @@ impl Space {
 /// Parameters of the `marching_cubes` stage.
 ///
 /// YAML: `marching_cubes: { surface: mask|scalar, space: ras|lps }`; both default (mask, ras).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(deny_unknown_fields, default)]
 pub struct McParams {
     /// Mask (staircase) or scalar (sub-voxel) surface; used by [`marching_cubes`].

@@ -41,7 +41,9 @@ use std::path::{Path, PathBuf};
 pub const MAX_VOXELS: u64 = 1 << 31;
 
 /// Which affine to use for the voxel -> world mapping.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum XformChoice {
     /// sform if `sform_code > 0`, else qform if `qform_code > 0`, else `diag(pixdim)`
@@ -55,7 +57,9 @@ pub enum XformChoice {
 }
 
 /// Parameters of the `load` stage (YAML keys `xform: auto|sform|qform`, `frame: 0`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(deny_unknown_fields, default)]
 pub struct LoadParams {
     /// Affine choice (default `auto`).
