@@ -370,3 +370,90 @@ fn sharpsphere_table_7_10() {
     assert_eq!(report.qp.count, 3 * 20_882);
     assert_eq!(report.qp.not_converged, 0);
 }
+
+/// Thesis Table 7.13 protocol on Block (needs /work/shared; run with `--ignored`).
+#[test]
+#[ignore]
+fn block_table_7_13() {
+    let path =
+        std::path::Path::new("/work/shared/data/meshes/guided_denoising/Block0.4/Original.obj");
+    if !path.exists() {
+        eprintln!("skipped: {} not found", path.display());
+        return;
+    }
+    let clean = load_obj(path);
+    let noisy = add_noise(&clean, 0.1, 42);
+    let mut m = noisy.clone();
+    let params = DenoiseParams::from_preset(Preset::ThesisBlock);
+    let report = denoise::denoise(&mut m, &params).unwrap();
+    let after = msae(&clean, &m);
+    let v0 = mesh::signed_volume(&clean);
+    let dv = (mesh::signed_volume(&m) - v0).abs() / v0;
+    eprintln!(
+        "Block ({} faces): MSAE noisy {:.3}, denoised {after:.3}, volume error {dv:.5}\n{}",
+        clean.n_faces(),
+        msae(&clean, &noisy),
+        serde_json::to_string_pretty(&report.iterations).unwrap()
+    );
+    assert!(after <= 2.0, "MSAE {after}");
+}
+
+/// QP throughput probe (run with `--ignored --nocapture`, ideally with RAYON_NUM_THREADS=1).
+#[test]
+#[ignore]
+fn qp_throughput() {
+    use medsurf::denoise::patches;
+    let clean = mesh::shapes::icosphere(5, 1.0);
+    let mut m = add_noise(&clean, 0.1, 7);
+    let mel = mesh::mean_edge_length(&m);
+    m.scale(1.0 / mel);
+    let topo = medsurf::Topology::build(&m);
+    let (ro, rl) = topo.face_vertex_rings(&m);
+    let areas = mesh::face_areas(&m);
+    let centroids = mesh::face_centroids(&m);
+    let normals = mesh::face_normals(&m);
+    let el: Vec<[f64; 3]> = (0..m.n_faces())
+        .map(|f| {
+            let t = m.triangle(f);
+            [
+                (t[1] - t[0]).norm(),
+                (t[2] - t[1]).norm(),
+                (t[0] - t[2]).norm(),
+            ]
+        })
+        .collect();
+    let data = patches::FaceData {
+        areas: &areas,
+        centroids: &centroids,
+        normals: &normals,
+        face_neighbors: &topo.face_neighbors,
+        edge_lengths: &el,
+    };
+    for (mv, md) in [(20usize, 2.0f64), (40, 5.0), (100, 5.0)] {
+        let nb = patches::build_neighborhoods(&ro, &rl, &centroids, md, mv, 10);
+        let params = DenoiseParams::from_preset(Preset::ThesisDragon).patches;
+        let cpu = || -> f64 {
+            // Process CPU time (utime + stime, clock ticks of 10 ms).
+            let t = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+            let f: Vec<&str> = t
+                .rsplit(')')
+                .next()
+                .unwrap_or("")
+                .split_whitespace()
+                .collect();
+            (f[11].parse::<f64>().unwrap_or(0.0) + f[12].parse::<f64>().unwrap_or(0.0)) / 100.0
+        };
+        let c0 = cpu();
+        let (_, st) = patches::solve_patches(&data, &nb, &params, None, 1, false, &|_| {}).unwrap();
+        let s = cpu() - c0;
+        let mean_n = st.iter().map(|x| x.n as f64).sum::<f64>() / st.len() as f64;
+        let mean_it = st.iter().map(|x| x.iterations as f64).sum::<f64>() / st.len() as f64;
+        let mean_nt = st.iter().map(|x| x.newton_steps as f64).sum::<f64>() / st.len() as f64;
+        eprintln!(
+            "max_vars {mv}: {} QPs, mean n {mean_n:.1}, mean it {mean_it:.1}, newton {mean_nt:.2}, {:.0} QPs/s per core (process CPU time; {} threads)",
+            st.len(),
+            st.len() as f64 / s,
+            rayon::current_num_threads()
+        );
+    }
+}

@@ -68,6 +68,9 @@ pub struct SolverParams {
     pub max_iterations: usize,
     /// Use the Newton / active-set refinement on the free variables.
     pub newton: bool,
+    /// Try the Newton refinement only once the KKT residual is below this (an earlier try
+    /// usually has the wrong active set and wastes a factorisation).
+    pub newton_threshold: f64,
     /// Memory of the non-monotone line search (1 = monotone).
     pub memory: usize,
 }
@@ -78,6 +81,7 @@ impl Default for SolverParams {
             tolerance: 1e-6,
             max_iterations: 2000,
             newton: true,
+            newton_threshold: 0.05,
             memory: 10,
         }
     }
@@ -131,6 +135,8 @@ pub struct QpWorkspace {
     prev_state: Vec<i8>,
     fhist: Vec<f64>,
     free: Vec<usize>,
+    ridx: Vec<usize>,
+    hp: Vec<f64>,
     ratio: Vec<f64>,
     red: Vec<f64>,
     rg: Vec<f64>,
@@ -163,6 +169,10 @@ impl QpWorkspace {
         self.fhist.reserve(memory.max(1));
         self.free.clear();
         self.free.reserve(n);
+        self.ridx.clear();
+        self.ridx.reserve(n);
+        self.hp.clear();
+        self.hp.reserve(n);
         if self.red.len() < n * n {
             self.red.resize(n * n, 0.0);
         }
@@ -291,25 +301,8 @@ pub fn project(v: &[f64], a: &[f64], a0: f64, out: &mut [f64], hint: f64) -> f64
 #[inline]
 fn matvec(h: &[f64], x: &[f64], out: &mut [f64]) {
     let n = x.len();
-    for (i, o) in out.iter_mut().enumerate() {
-        let row = &h[i * n..(i + 1) * n];
-        let mut s0 = 0.0;
-        let mut s1 = 0.0;
-        let mut s2 = 0.0;
-        let mut s3 = 0.0;
-        let mut j = 0;
-        while j + 4 <= n {
-            s0 += row[j] * x[j];
-            s1 += row[j + 1] * x[j + 1];
-            s2 += row[j + 2] * x[j + 2];
-            s3 += row[j + 3] * x[j + 3];
-            j += 4;
-        }
-        while j < n {
-            s0 += row[j] * x[j];
-            j += 1;
-        }
-        *o = (s0 + s1) + (s2 + s3);
+    for (o, row) in out.iter_mut().zip(h.chunks_exact(n)) {
+        *o = dot4(row, x);
     }
 }
 
@@ -486,7 +479,7 @@ pub fn solve_qp(
             if ws.state != ws.prev_state {
                 std::mem::swap(&mut ws.state, &mut ws.prev_state);
                 newton_tried_for_state = false;
-            } else if !newton_tried_for_state {
+            } else if !newton_tried_for_state && r < params.newton_threshold {
                 newton_tried_for_state = true;
                 // Active-set refinement: repeat while the step is cut by a bound.
                 for _ in 0..n {
@@ -568,73 +561,41 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
     // Reduced variables: free minus the pivot (if it carries the equality), with
     // u_piv = (c - sum r_j u_j) so d_piv = -sum r_j d_j, r_j = a_j / a_piv.
     let eliminate = amax > 0.0;
-    let free = &ws.free;
-    let m = if eliminate {
-        free.len() - 1
-    } else {
-        free.len()
-    };
+    ws.ridx.clear();
+    ws.ridx
+        .extend(ws.free.iter().copied().filter(|&i| !eliminate || i != piv));
+    let m = ws.ridx.len();
     if m == 0 {
         return NewtonStep::Failed;
     }
-    // Reduced variable jj is free[jj], skipping the pivot; ratio[jj] = a_j / a_piv.
-    let pos = free.iter().position(|&x| x == piv).unwrap_or(0);
-    let idx = |jj: usize| -> usize {
-        if !eliminate || jj < pos {
-            free[jj]
-        } else {
-            free[jj + 1]
-        }
-    };
-    for jj in 0..m {
-        ws.ratio[jj] = if eliminate { a[idx(jj)] / amax } else { 0.0 };
-    }
+    let ridx = &ws.ridx;
     let hpp = if eliminate { h[piv * n + piv] } else { 0.0 };
     let gp = if eliminate { ws.g[piv] } else { 0.0 };
+    ws.hp.clear();
+    for (jj, &j) in ridx.iter().enumerate() {
+        ws.ratio[jj] = if eliminate { a[j] / amax } else { 0.0 };
+        ws.hp.push(if eliminate { h[piv * n + j] } else { 0.0 });
+    }
+    let (ratio, hp) = (&ws.ratio[..m], &ws.hp[..m]);
     let red = &mut ws.red[..m * m];
-    for jj in 0..m {
-        let j = idx(jj);
-        let rj = ws.ratio[jj];
-        let hjp = if eliminate { h[j * n + piv] } else { 0.0 };
+    for (jj, &j) in ridx.iter().enumerate() {
+        let (rj, hjp) = (ratio[jj], hp[jj]);
         ws.rg[jj] = -(ws.g[j] - rj * gp);
-        for kk in 0..=jj {
-            let kx = idx(kk);
-            let rk = ws.ratio[kk];
-            let hkp = if eliminate { h[kx * n + piv] } else { 0.0 };
-            red[jj * m + kk] = h[j * n + kx] - rj * hkp - rk * hjp + rj * rk * hpp;
+        let hrow = &h[j * n..(j + 1) * n];
+        let out = &mut red[jj * m..jj * m + jj + 1];
+        for (kk, o) in out.iter_mut().enumerate() {
+            let rk = ratio[kk];
+            *o = hrow[ridx[kk]] - rj * hp[kk] - rk * hjp + rj * rk * hpp;
         }
     }
     // Cholesky (lower) in place; fail when not clearly positive definite.
-    let mut dmax: f64 = 0.0;
-    for jj in 0..m {
-        dmax = dmax.max(red[jj * m + jj].abs());
-    }
-    let eps = 1e-11 * dmax.max(1e-300);
-    for jj in 0..m {
-        let mut s = red[jj * m + jj];
-        for kk in 0..jj {
-            s -= red[jj * m + kk] * red[jj * m + kk];
-        }
-        if s <= eps {
-            return NewtonStep::Failed;
-        }
-        let l = s.sqrt();
-        red[jj * m + jj] = l;
-        for ii in jj + 1..m {
-            let mut t = red[ii * m + jj];
-            for kk in 0..jj {
-                t -= red[ii * m + kk] * red[jj * m + kk];
-            }
-            red[ii * m + jj] = t / l;
-        }
+    if !cholesky(red, m, 1e-11, 0.0) {
+        return NewtonStep::Failed;
     }
     // Solve L L^T dy = rg (rg holds -reduced gradient).
     let y = &mut ws.rg[..m];
     for ii in 0..m {
-        let mut s = y[ii];
-        for kk in 0..ii {
-            s -= red[ii * m + kk] * y[kk];
-        }
+        let s = y[ii] - dot4(&red[ii * m..ii * m + ii], &y[..ii]);
         y[ii] = s / red[ii * m + ii];
     }
     for ii in (0..m).rev() {
@@ -648,13 +609,14 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
     ws.d.iter_mut().for_each(|x| *x = 0.0);
     let mut dp = 0.0;
     for jj in 0..m {
-        ws.d[idx(jj)] = y[jj];
+        ws.d[ws.ridx[jj]] = y[jj];
         dp -= ws.ratio[jj] * y[jj];
     }
     if eliminate {
         ws.d[piv] = dp;
     }
     // Ratio test.
+    let free = &ws.free;
     let mut tmax = 1.0;
     let mut block = usize::MAX;
     for &i in free.iter() {
@@ -675,15 +637,8 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
     if !(gd < 0.0) {
         return NewtonStep::Failed;
     }
-    // H d over the free columns.
-    for i in 0..n {
-        let row = &h[i * n..(i + 1) * n];
-        let mut s = 0.0;
-        for &j in free.iter() {
-            s += row[j] * ws.d[j];
-        }
-        ws.hd[i] = s;
-    }
+    // H d (d is zero off the free set; the dense product vectorises better than a gather).
+    matvec(h, &ws.d, &mut ws.hd);
     let t = tmax.max(0.0);
     for &i in free.iter() {
         u[i] = (u[i] + t * ws.d[i]).clamp(0.0, 1.0);
@@ -737,30 +692,55 @@ pub fn is_convex_on_plane(p: &QpProblem, scratch: &mut Vec<f64>) -> bool {
             scratch[jj * m + kk] = v;
         }
     }
+    cholesky(scratch, m, 0.0, 1e-10)
+}
+
+/// In-place Cholesky factorisation (lower, row-major, rows contiguous) of the symmetric `m x m`
+/// matrix whose lower triangle is in `l`. Fails (false) when a pivot is `<= rel_min * max|diag|`;
+/// `rel_shift * max|diag|` is added to the diagonal first.
+fn cholesky(l: &mut [f64], m: usize, rel_min: f64, rel_shift: f64) -> bool {
     let mut dmax: f64 = 0.0;
-    for jj in 0..m {
-        dmax = dmax.max(scratch[jj * m + jj].abs());
+    for j in 0..m {
+        dmax = dmax.max(l[j * m + j].abs());
     }
-    let shift = 1e-10 * dmax.max(1e-300);
-    for jj in 0..m {
-        let mut s = scratch[jj * m + jj] + shift;
-        for kk in 0..jj {
-            s -= scratch[jj * m + kk] * scratch[jj * m + kk];
+    let dmax = dmax.max(1e-300);
+    let (min_pivot, shift) = (rel_min * dmax, rel_shift * dmax);
+    for i in 0..m {
+        let (done, rest) = l.split_at_mut(i * m);
+        let row_i = &mut rest[..m];
+        for j in 0..i {
+            let row_j = &done[j * m..j * m + j + 1];
+            let s = row_i[j] - dot4(&row_i[..j], &row_j[..j]);
+            row_i[j] = s / row_j[j];
         }
-        if s <= 0.0 {
+        let s = row_i[i] + shift - dot4(&row_i[..i], &row_i[..i]);
+        if !(s > min_pivot) {
             return false;
         }
-        let l = s.sqrt();
-        scratch[jj * m + jj] = l;
-        for ii in jj + 1..m {
-            let mut t = scratch[ii * m + jj];
-            for kk in 0..jj {
-                t -= scratch[ii * m + kk] * scratch[jj * m + kk];
-            }
-            scratch[ii * m + jj] = t / l;
-        }
+        row_i[i] = s.sqrt();
     }
     true
+}
+
+/// Dot product with four accumulators (vectorises; fixed summation order).
+#[inline]
+fn dot4(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len().min(y.len());
+    let (x, y) = (&x[..n], &y[..n]);
+    let mut acc = [0.0f64; 4];
+    let mut xc = x.chunks_exact(4);
+    let mut yc = y.chunks_exact(4);
+    for (a, b) in (&mut xc).zip(&mut yc) {
+        acc[0] += a[0] * b[0];
+        acc[1] += a[1] * b[1];
+        acc[2] += a[2] * b[2];
+        acc[3] += a[3] * b[3];
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for (a, b) in xc.remainder().iter().zip(yc.remainder()) {
+        s += a * b;
+    }
+    s
 }
 
 #[cfg(test)]
