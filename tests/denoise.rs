@@ -4,48 +4,25 @@
 use medsurf::denoise::qp::{self, QpProblem, QpWorkspace, SolverParams};
 use medsurf::denoise::{self, DenoiseOverrides, DenoiseParams, Preset};
 use medsurf::mesh::{self, TriMesh};
-use nalgebra::{Point3, Vector3};
+use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 
-/// Test-only OBJ reader for `v x y z` / `f a b c` lines (the library reader lives in
-/// `mesh::io`).
 fn load_obj(path: &std::path::Path) -> TriMesh {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut p = Vec::new();
-    let mut f = Vec::new();
-    for line in text.lines() {
-        let mut it = line.split_whitespace();
-        match it.next() {
-            Some("v") => {
-                let c: Vec<f64> = it.take(3).map(|x| x.parse().unwrap()).collect();
-                p.push(Point3::new(c[0], c[1], c[2]));
-            }
-            Some("f") => {
-                let c: Vec<u32> = it
-                    .take(3)
-                    .map(|x| x.split('/').next().unwrap().parse::<u32>().unwrap() - 1)
-                    .collect();
-                f.push([c[0], c[1], c[2]]);
-            }
-            _ => {}
-        }
-    }
-    TriMesh::new(p, f).unwrap()
+    mesh::io::read_mesh(path).unwrap()
 }
 
 /// Gaussian noise of `sigma` mean edge lengths along the area-weighted vertex normals.
 fn add_noise(m: &TriMesh, sigma: f64, seed: u64) -> TriMesh {
-    let mut out = m.clone();
-    let mel = mesh::mean_edge_length(m);
-    let vn = mesh::vertex_normals(m);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let normal = Normal::new(0.0, sigma * mel).unwrap();
-    for (p, n) in out.positions_mut().iter_mut().zip(&vn) {
-        *p += n * normal.sample(&mut rng);
-    }
-    out
+    mesh::noise::add_noise(
+        m,
+        &mesh::noise::NoiseParams {
+            sigma,
+            seed,
+            ..Default::default()
+        },
+    )
+    .unwrap()
 }
 
 /// Mean angle (degrees) between corresponding face normals.
@@ -456,4 +433,91 @@ fn qp_throughput() {
             rayon::current_num_threads()
         );
     }
+}
+
+// ---------------------------------------------------------------- CLI and determinism
+
+#[test]
+fn cli_denoise_is_deterministic_across_threads() {
+    use crate::util::{Dir, assert_exit, medsurf, repo_path};
+    let dir = Dir::new("denoise-cli");
+    let input = repo_path("tests/data/meshes/fandisk_noisy0.1.off");
+    let mut outs = Vec::new();
+    for threads in ["1", "2"] {
+        let out = dir.join(&format!("out{threads}.ply"));
+        let report = dir.join(&format!("report{threads}.json"));
+        let o = medsurf([
+            "denoise".as_ref(),
+            input.as_os_str(),
+            "-o".as_ref(),
+            out.as_os_str(),
+            "--preset".as_ref(),
+            "thesis-fandisk".as_ref(),
+            "--external-iterations".as_ref(),
+            "2".as_ref(),
+            "--threads".as_ref(),
+            threads.as_ref(),
+            "--report".as_ref(),
+            report.as_os_str(),
+        ]);
+        assert_exit(&o, 0);
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+        assert_eq!(r["iterations"].as_array().unwrap().len(), 2);
+        assert!(r["qp"]["count"].as_u64().unwrap() > 0);
+        outs.push(std::fs::read(&out).unwrap());
+    }
+    assert_eq!(outs[0], outs[1], "output differs between 1 and 2 threads");
+    // The mesh moved and stayed a valid mesh with the input's connectivity.
+    let a = mesh::io::read_mesh(&input).unwrap();
+    let b = mesh::io::read_mesh(dir.join("out1.ply")).unwrap();
+    assert_eq!(a.faces(), b.faces());
+    assert_ne!(a.positions(), b.positions());
+}
+
+#[test]
+fn cli_denoise_rejects_bad_parameters() {
+    use crate::util::{Dir, assert_exit, medsurf, repo_path, stderr};
+    let dir = Dir::new("denoise-bad");
+    let input = repo_path("tests/data/meshes/fandisk.off");
+    let out = dir.join("o.ply");
+    for (flag, value, word) in [
+        ("--max-vars", "0", "max_vars"),
+        ("--gamma", "-1", "gamma"),
+        ("--delta", "NaN", "delta"),
+        ("--preset", "smooth", "preset"),
+    ] {
+        let o = medsurf([
+            "denoise".as_ref(),
+            input.as_os_str(),
+            "-o".as_ref(),
+            out.as_os_str(),
+            flag.as_ref(),
+            value.as_ref(),
+        ]);
+        assert_exit(&o, 1);
+        assert!(stderr(&o).contains(word), "{flag} {value}: {}", stderr(&o));
+        assert!(!out.exists());
+    }
+}
+
+#[test]
+fn denoise_library_determinism_and_closed_output() {
+    // Same bytes for 1 and 2 threads, directly through the library (torus: genus 1).
+    let clean = mesh::shapes::torus(1.0, 0.4, 48, 24);
+    let noisy = add_noise(&clean, 0.1, 3);
+    let params = DenoiseParams::from_preset(Preset::Noise);
+    let run = |threads: usize| {
+        let mut m = noisy.clone();
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| denoise::denoise(&mut m, &params).unwrap());
+        m
+    };
+    let (a, b) = (run(1), run(2));
+    assert_eq!(a.positions(), b.positions());
+    assert!(msae(&clean, &a) < msae(&clean, &noisy));
+    assert!(medsurf::Topology::build(&a).validate(&a).is_closed());
 }

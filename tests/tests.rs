@@ -1,9 +1,9 @@
 //! medsurf's integration tests, built as one binary (as ripgrep does). Each module tests one
 //! stage or the CLI; `util` is the harness for running the `medsurf` binary.
 
+mod denoise;
 mod render;
 mod surface;
-mod denoise;
 mod util;
 
 mod cli_foundation;

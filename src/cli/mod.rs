@@ -1,6 +1,7 @@
 //! Subcommands of the `medsurf` binary, one file each.
 
 pub mod compare;
+pub mod denoise;
 pub mod info;
 pub mod noise;
 
