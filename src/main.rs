@@ -31,7 +31,7 @@ enum Command {
     /// The nine error metrics (Hurtado 2018, section 6.2) of a result mesh against a reference.
     Compare(cli::compare::Args),
     /// Hurtado's adaptive-patch denoising (presets + per-parameter overrides).
-    Denoise(cli::denoise::Args),
+    Denoise(Box<cli::denoise::Args>),
 }
 
 fn main() -> ExitCode {
@@ -41,7 +41,7 @@ fn main() -> ExitCode {
         Command::Info(a) => cli::info::run(a),
         Command::Noise(a) => cli::noise::run(a),
         Command::Compare(a) => cli::compare::run(a),
-        Command::Denoise(a) => cli::denoise::run(a),
+        Command::Denoise(a) => cli::denoise::run(*a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
