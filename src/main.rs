@@ -40,6 +40,8 @@ enum Command {
     Phantom(cli::phantom::Args),
     /// Segment a NIfTI volume and extract its closed, outward surface with marching cubes.
     Extract(cli::extract::Args),
+    /// Hurtado's adaptive-patch denoising (presets + per-parameter overrides).
+    Denoise(Box<cli::denoise::Args>),
 }
 
 fn main() -> ExitCode {
@@ -54,6 +56,7 @@ fn main() -> ExitCode {
         Command::Stages(a) => cli::run::stages(a),
         Command::Phantom(a) => cli::phantom::run(a),
         Command::Extract(a) => cli::extract::run(a),
+        Command::Denoise(a) => cli::denoise::run(*a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

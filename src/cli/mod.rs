@@ -2,6 +2,7 @@
 
 pub mod compare;
 pub mod extract;
+pub mod denoise;
 pub mod info;
 pub mod noise;
 pub mod phantom;
