@@ -30,6 +30,10 @@ enum Command {
     Noise(cli::noise::Args),
     /// The nine error metrics (Hurtado 2018, section 6.2) of a result mesh against a reference.
     Compare(cli::compare::Args),
+    /// Headless PNG pictures (flat, curvature, normals) of meshes, or a comparison sheet.
+    Render(cli::render::Args),
+    /// Write a PLY with per-vertex colours (curvature or normals) for mesh viewers.
+    Colorize(cli::colorize::Args),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +43,8 @@ fn main() -> ExitCode {
         Command::Info(a) => cli::info::run(a),
         Command::Noise(a) => cli::noise::run(a),
         Command::Compare(a) => cli::compare::run(a),
+        Command::Render(a) => cli::render::run(a),
+        Command::Colorize(a) => cli::colorize::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

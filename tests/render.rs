@@ -343,3 +343,193 @@ fn vertex_colours_by_curvature_and_normals() {
     assert!(n[top][2] >= 254 && (n[top][0] as i32 - 128).abs() < 3);
     assert!(render::vertex_colours(&m, render::ColourBy::Curvature, Some((2.0, 1.0))).is_err());
 }
+
+// ---- the `medsurf render` and `medsurf colorize` commands ----
+
+use crate::util::{Dir, assert_exit, medsurf, repo_path, stderr};
+
+fn png_of(path: &std::path::Path) -> (u32, u32, Vec<u8>) {
+    decode_png(&std::fs::read(path).unwrap())
+}
+
+#[test]
+fn cli_render_single_image_and_sheet() {
+    let dir = Dir::new("render-cli");
+    let fandisk = repo_path("tests/data/meshes/fandisk.off");
+    let noisy = repo_path("tests/data/meshes/fandisk_noisy0.1.off");
+    let mut imgs = Vec::new();
+    for mode in ["flat", "curvature", "normals"] {
+        let out = dir.join(&format!("{mode}.png"));
+        let o = medsurf([
+            "render".as_ref(),
+            fandisk.as_os_str(),
+            "-o".as_ref(),
+            out.as_os_str(),
+            "--mode".as_ref(),
+            mode.as_ref(),
+            "--width".as_ref(),
+            "160".as_ref(),
+            "--height".as_ref(),
+            "120".as_ref(),
+            "--supersample".as_ref(),
+            "2".as_ref(),
+        ]);
+        assert_exit(&o, 0);
+        let (w, h, data) = png_of(&out);
+        assert_eq!((w, h), (160, 120));
+        // The mesh is there: a good share of the pixels is not white.
+        let ink = data.chunks(3).filter(|p| p != &[255, 255, 255]).count();
+        assert!(ink > 160 * 120 / 5, "{mode}: {ink}");
+        imgs.push(data);
+    }
+    assert_ne!(imgs[0], imgs[1]);
+    assert_ne!(imgs[1], imgs[2]);
+    assert_ne!(imgs[0], imgs[2]);
+    // The two-mesh, three-mode sheet; the same command gives the same bytes.
+    let sheet = dir.join("sheet.png");
+    let args = |out: &std::path::Path| {
+        let mut a: Vec<std::ffi::OsString> = vec![
+            "render".into(),
+            fandisk.clone().into(),
+            noisy.clone().into(),
+        ];
+        for s in [
+            "--mode",
+            "flat,curvature,normals",
+            "--width",
+            "120",
+            "--height",
+            "90",
+            "--view",
+            "-40,25",
+            "-o",
+        ] {
+            a.push(s.into());
+        }
+        a.push(out.into());
+        a
+    };
+    assert_exit(&medsurf(args(&sheet)), 0);
+    let (w, h, _) = png_of(&sheet);
+    assert_eq!((w, h), (240, 270));
+    let again = dir.join("again.png");
+    assert_exit(&medsurf(args(&again)), 0);
+    assert_eq!(
+        std::fs::read(&sheet).unwrap(),
+        std::fs::read(&again).unwrap()
+    );
+}
+
+#[test]
+fn cli_render_errors_are_clear() {
+    let dir = Dir::new("render-cli-errors");
+    let fandisk = repo_path("tests/data/meshes/fandisk.off");
+    let f = fandisk.to_str().unwrap();
+    let out = dir.join("x.png");
+    let o = out.to_str().unwrap();
+    // Missing file.
+    let r = medsurf(["render", "no/such/mesh.off", "-o", o]);
+    assert_exit(&r, 1);
+    assert!(stderr(&r).contains("no/such/mesh.off"), "{}", stderr(&r));
+    // Malformed file.
+    let bad = dir.join("bad.off");
+    std::fs::write(&bad, "OFF\n3 1 0\n0 0 0\n1 x 0\n").unwrap();
+    let r = medsurf(["render", bad.to_str().unwrap(), "-o", o]);
+    assert_exit(&r, 1);
+    assert!(stderr(&r).contains("bad.off"), "{}", stderr(&r));
+    // Impossible sizes.
+    for (w, h) in [("0", "10"), ("20000", "10")] {
+        let r = medsurf(["render", f, "-o", o, "--width", w, "--height", h]);
+        assert_exit(&r, 1);
+        assert!(stderr(&r).contains("impossible"), "{}", stderr(&r));
+    }
+    let r = medsurf([
+        "render", f, "-o", o, "--width", "16000", "--height", "16000",
+    ]);
+    assert_exit(&r, 1);
+    assert!(stderr(&r).contains("MiB"), "{}", stderr(&r));
+    // Bad mode, bad view, wrong output extension, label count.
+    assert_exit(&medsurf(["render", f, "-o", o, "--mode", "flat,shiny"]), 2);
+    let r = medsurf(["render", f, "-o", o, "--view", "0,95"]);
+    assert_exit(&r, 1);
+    assert!(stderr(&r).contains("elevation"), "{}", stderr(&r));
+    let r = medsurf(["render", f, "-o", dir.join("x.jpg").to_str().unwrap()]);
+    assert_exit(&r, 1);
+    assert!(stderr(&r).contains(".png"), "{}", stderr(&r));
+    let r = medsurf(["render", f, f, "-o", o, "--label", "only-one"]);
+    assert_exit(&r, 1);
+    assert!(
+        stderr(&r).contains("1 label(s) for 2 mesh(es)"),
+        "{}",
+        stderr(&r)
+    );
+    assert!(!out.exists());
+    assert_eq!(dir.listing(), vec!["bad.off".to_string()]);
+}
+
+#[test]
+fn cli_colorize_writes_vertex_colours() {
+    let dir = Dir::new("colorize-cli");
+    let fandisk = repo_path("tests/data/meshes/fandisk.off");
+    let f = fandisk.to_str().unwrap();
+    let out = dir.join("c.ply");
+    let r = medsurf([
+        "colorize",
+        f,
+        "-o",
+        out.to_str().unwrap(),
+        "--by",
+        "curvature",
+        "--ascii",
+    ]);
+    assert_exit(&r, 0);
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.contains("property uchar red") && text.contains("property uchar blue"));
+    assert!(text.contains("comment curvature range"));
+    // Same geometry as the input.
+    let back = medsurf::mesh::io::read_mesh(&out).unwrap();
+    let orig = medsurf::mesh::io::read_mesh(&fandisk).unwrap();
+    assert_eq!(back.faces(), orig.faces());
+    // Colours vary (red edges, blue grooves, near-white planes), with both ends of the map.
+    let body = text.split("end_header").nth(1).unwrap();
+    let colours: std::collections::BTreeSet<Vec<u8>> = body
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .take(orig.n_vertices())
+        .map(|l| {
+            let t: Vec<&str> = l.split_whitespace().collect();
+            t[t.len() - 3..]
+                .iter()
+                .map(|x| x.parse().unwrap())
+                .collect()
+        })
+        .collect();
+    assert!(colours.len() > 50, "{} colours", colours.len());
+    assert!(colours.iter().any(|c| c[0] > c[2] + 100), "no red");
+    assert!(colours.iter().any(|c| c[2] > c[0] + 100), "no blue");
+    let n = dir.join("n.ply");
+    let r = medsurf([
+        "colorize",
+        f,
+        "-o",
+        n.to_str().unwrap(),
+        "--by",
+        "normals",
+        "--range",
+        "-1,1",
+    ]);
+    assert_exit(&r, 0);
+    let r = medsurf(["colorize", f, "-o", dir.join("c.obj").to_str().unwrap()]);
+    assert_exit(&r, 1);
+    assert!(stderr(&r).contains(".ply"), "{}", stderr(&r));
+    let r = medsurf([
+        "colorize",
+        f,
+        "-o",
+        out.to_str().unwrap(),
+        "--range",
+        "1,-1",
+    ]);
+    assert_exit(&r, 1);
+    assert!(stderr(&r).contains("range"), "{}", stderr(&r));
+}

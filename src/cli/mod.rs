@@ -1,8 +1,10 @@
 //! Subcommands of the `medsurf` binary, one file each.
 
+pub mod colorize;
 pub mod compare;
 pub mod info;
 pub mod noise;
+pub mod render;
 
 /// Sets up `tracing` on stderr: warnings by default, `-v` info, `-vv` debug, `-q` errors only;
 /// `RUST_LOG` overrides.
