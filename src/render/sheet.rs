@@ -27,7 +27,7 @@ impl Layout {
     /// Layout of a `width x height` panel, with a label strip if `labels`, and room for a
     /// colour bar whose tick labels are `ticks` if given.
     pub fn new(width: u32, height: u32, labels: bool, ticks: Option<&[String; 3]>) -> Layout {
-        let text_scale = ((width.min(height) + 120) / 240).max(1);
+        let text_scale = ((width.min(height) + 30) / 160).max(1);
         let pad = 3 * text_scale;
         let label_h = if labels {
             font::GLYPH_HEIGHT * text_scale + 2 * pad
