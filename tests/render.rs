@@ -243,6 +243,43 @@ fn modes_differ_and_bytes_are_deterministic() {
 }
 
 #[test]
+fn shared_camera_keeps_relative_sizes() {
+    // A sphere of radius 1 next to one of radius 0.25: with the shared camera the small one
+    // covers about 1/16 of the big one's pixels; fitted alone, it fills its panel alike.
+    let big = shapes::icosphere(4, 1.0);
+    let mut small = shapes::icosphere(4, 0.25);
+    small.translate(nalgebra::Vector3::new(0.1, 0.0, 0.0));
+    let o = opts(&[Mode::Normals], 100, 100);
+    let img = render::render(&[&big, &small], &o).unwrap();
+    let ink = |x0: u32| {
+        let mut n = 0;
+        for y in 0..100 {
+            for x in x0..x0 + 99 {
+                if img.pixel(x, y) != WHITE {
+                    n += 1;
+                }
+            }
+        }
+        n as f64
+    };
+    let ratio = ink(100) / ink(0);
+    assert!((ratio - 1.0 / 16.0).abs() < 0.02, "{ratio}");
+    let o = RenderOptions {
+        shared_camera: false,
+        ..o
+    };
+    let each = render::render(&[&big, &small], &o).unwrap();
+    let mut differ = 0;
+    for y in 0..100 {
+        for x in 0..99 {
+            differ += ((each.pixel(x, y) == WHITE) != (each.pixel(x + 100, y) == WHITE)) as usize;
+        }
+    }
+    // Same silhouette up to sub-pixel rounding on the outline.
+    assert!(differ < 20, "{differ} pixels differ");
+}
+
+#[test]
 fn back_faces_are_tinted_or_culled() {
     // An inside-out sphere shows its back faces (brown) unless they are culled.
     let mut m = shapes::icosphere(3, 1.0);

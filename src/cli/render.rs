@@ -48,6 +48,10 @@ pub struct Args {
     /// No colour bar in curvature panels.
     #[arg(long)]
     pub no_colour_bar: bool,
+    /// Fit the camera to each mesh alone (default: one camera for all panels, so that they
+    /// compare).
+    #[arg(long)]
+    pub fit_each: bool,
 }
 
 /// Parses `A,B` into two finite numbers.
@@ -113,6 +117,7 @@ pub fn run(args: Args) -> Result<()> {
         },
         cull_back_faces: args.cull_back_faces,
         colour_bar: !args.no_colour_bar,
+        shared_camera: !args.fit_each,
         ..Default::default()
     };
     // Fail on impossible options before reading any mesh.

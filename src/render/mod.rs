@@ -127,6 +127,9 @@ pub struct RenderOptions {
     pub cull_back_faces: bool,
     /// Draw the colour bar in curvature panels.
     pub colour_bar: bool,
+    /// One camera for all panels (default), so that sizes and positions compare; when off,
+    /// each mesh's column gets a camera fitted to that mesh alone.
+    pub shared_camera: bool,
 }
 
 impl Default for RenderOptions {
@@ -143,6 +146,7 @@ impl Default for RenderOptions {
             fov_deg: 30.0,
             cull_back_faces: false,
             colour_bar: true,
+            shared_camera: true,
         }
     }
 }
@@ -416,15 +420,22 @@ pub fn render_panels(
         (want_curv && opts.colour_bar).then_some(&ticks),
     );
     let meshes: Vec<&TriMesh> = panels.iter().map(|(_, m)| *m).collect();
-    let cam = Camera::fit(
-        &meshes,
-        opts.view,
-        opts.projection,
-        opts.fov_deg,
-        layout.viewport(),
-        FIT_MARGIN,
-    )
-    .ok_or(RenderError::NoMeshes)?;
+    let fit = |ms: &[&TriMesh]| {
+        Camera::fit(
+            ms,
+            opts.view,
+            opts.projection,
+            opts.fov_deg,
+            layout.viewport(),
+            FIT_MARGIN,
+        )
+        .ok_or(RenderError::NoMeshes)
+    };
+    let shared = if opts.shared_camera {
+        Some(fit(&meshes)?)
+    } else {
+        None
+    };
     let perspective = opts.projection == Projection::Perspective;
 
     let (cols, rows) = (panels.len() as u32, opts.modes.len() as u32);
@@ -432,6 +443,10 @@ pub fn render_panels(
     let (sw, sh) = (w as usize * ss as usize, h as usize * ss as usize);
     let mut panel = vec![255u8; w as usize * h as usize * 3];
     for (col, mesh) in meshes.iter().enumerate() {
+        let cam = match &shared {
+            Some(c) => c.clone(),
+            None => fit(&[mesh])?,
+        };
         let proj = raster::project(mesh, &cam, ss);
         let vis = raster::rasterize(mesh, &proj, sw, sh, opts.cull_back_faces);
         for (row, &mode) in opts.modes.iter().enumerate() {
