@@ -42,6 +42,10 @@ enum Command {
     Extract(cli::extract::Args),
     /// Hurtado's adaptive-patch denoising (presets + per-parameter overrides).
     Denoise(Box<cli::denoise::Args>),
+    /// Headless PNG pictures (flat, curvature, normals) of meshes, or a comparison sheet.
+    Render(cli::render::Args),
+    /// Write a PLY with per-vertex colours (curvature or normals) for mesh viewers.
+    Colorize(cli::colorize::Args),
 }
 
 fn main() -> ExitCode {
@@ -57,6 +61,8 @@ fn main() -> ExitCode {
         Command::Phantom(a) => cli::phantom::run(a),
         Command::Extract(a) => cli::extract::run(a),
         Command::Denoise(a) => cli::denoise::run(*a),
+        Command::Render(a) => cli::render::run(a),
+        Command::Colorize(a) => cli::colorize::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,5 +1,6 @@
 //! Subcommands of the `medsurf` binary, one file each.
 
+pub mod colorize;
 pub mod compare;
 pub mod extract;
 pub mod denoise;
@@ -7,6 +8,7 @@ pub mod info;
 pub mod noise;
 pub mod phantom;
 pub mod run;
+pub mod render;
 
 /// Sets up `tracing` on stderr: warnings by default, `-v` info, `-vv` debug, `-q` errors only;
 /// `RUST_LOG` overrides.
