@@ -26,6 +26,10 @@ struct Cli {
 enum Command {
     /// Counts, bounding box, area, volume and a validation report of a mesh.
     Info(cli::info::Args),
+    /// Smooth a mesh with one of the peer denoisers (laplacian, taubin, sun, guided, l0, ...).
+    Smooth(cli::smooth::Args),
+    /// Run denoisers on the same noisy mesh and print the comparison table of the thesis.
+    Bench(cli::bench::Args),
 }
 
 fn main() -> ExitCode {
@@ -33,6 +37,8 @@ fn main() -> ExitCode {
     cli::init_logging(cli.verbose, cli.quiet);
     let result = match cli.command {
         Command::Info(a) => cli::info::run(a),
+        Command::Smooth(a) => cli::smooth::run(a),
+        Command::Bench(a) => cli::bench::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,6 +1,8 @@
 //! Subcommands of the `medsurf` binary, one file each.
 
+pub mod bench;
 pub mod info;
+pub mod smooth;
 
 /// Sets up `tracing` on stderr: warnings by default, `-v` info, `-vv` debug, `-q` errors only;
 /// `RUST_LOG` overrides.

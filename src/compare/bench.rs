@@ -171,10 +171,14 @@ impl BenchTable {
         let best = best_per_column(&self.rows);
         let row = |s: &mut String, r: &BenchRow, idx: Option<usize>| {
             *s += &format!("| {} |", r.method);
-            for c in 0..10 {
+            for (c, &b) in best.iter().enumerate() {
                 let v = if c < 9 { r.metrics[c] } else { r.seconds };
-                let text = if c == 9 { format!("{v:.3}") } else { fmt_value(v) };
-                if idx.is_some() && best[c] == idx {
+                let text = if c == 9 {
+                    format!("{v:.3}")
+                } else {
+                    fmt_value(v)
+                };
+                if idx.is_some() && b == idx {
                     *s += &format!(" **{text}** |");
                 } else {
                     *s += &format!(" {text} |");
@@ -242,11 +246,18 @@ impl BenchTable {
             for (k, v) in METRIC_KEYS.iter().zip(r.metrics) {
                 m.insert(
                     (*k).into(),
-                    if v.is_finite() { v.into() } else { serde_json::Value::Null },
+                    if v.is_finite() {
+                        v.into()
+                    } else {
+                        serde_json::Value::Null
+                    },
                 );
             }
             m.insert("error".into(), r.error.clone().into());
-            m.insert("params".into(), serde_json::to_value(&r.params).unwrap_or_default());
+            m.insert(
+                "params".into(),
+                serde_json::to_value(&r.params).unwrap_or_default(),
+            );
             serde_json::Value::Object(m)
         };
         let v = serde_json::json!({

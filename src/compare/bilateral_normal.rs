@@ -27,7 +27,13 @@ use rayon::prelude::*;
 pub struct BilateralNormal;
 
 static PARAMS: &[ParamSpec] = &[
-    ParamSpec::real("sigma_s", 0.35, 1e-6, 10.0, "range sigma on normal differences"),
+    ParamSpec::real(
+        "sigma_s",
+        0.35,
+        1e-6,
+        10.0,
+        "range sigma on normal differences",
+    ),
     ParamSpec::real(
         "sigma_c",
         1.0,
@@ -35,8 +41,18 @@ static PARAMS: &[ParamSpec] = &[
         100.0,
         "spatial sigma, in mean distances between adjacent face centroids",
     ),
-    ParamSpec::count("normal_iterations", 25, 10_000, "normal filtering iterations"),
-    ParamSpec::count("vertex_iterations", 20, 10_000, "vertex updating iterations"),
+    ParamSpec::count(
+        "normal_iterations",
+        25,
+        10_000,
+        "normal filtering iterations",
+    ),
+    ParamSpec::count(
+        "vertex_iterations",
+        20,
+        10_000,
+        "vertex updating iterations",
+    ),
 ];
 
 impl Method for BilateralNormal {

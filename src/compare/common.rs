@@ -56,7 +56,10 @@ pub fn check_mesh(mesh: &TriMesh, method: &str) -> Result<(), CompareError> {
 
 /// Error for a result that is not finite (degenerate input such as zero-area faces).
 pub fn check_finite(points: &[Point3<f64>], method: &str) -> Result<(), CompareError> {
-    if let Some(i) = points.iter().position(|p| !p.coords.iter().all(|x| x.is_finite())) {
+    if let Some(i) = points
+        .iter()
+        .position(|p| !p.coords.iter().all(|x| x.is_finite()))
+    {
         return Err(CompareError::Failed {
             method: method.to_string(),
             message: format!(

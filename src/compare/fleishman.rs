@@ -113,7 +113,11 @@ impl Method for Fleishman {
                         sum += w * h;
                         norm += w;
                     }
-                    if norm > 0.0 { pi + ni * (sum / norm) } else { pi }
+                    if norm > 0.0 {
+                        pi + ni * (sum / norm)
+                    } else {
+                        pi
+                    }
                 },
             );
             check_finite(&next, self.name())?;

@@ -45,9 +45,25 @@ static PARAMS: &[ParamSpec] = &[
         100.0,
         "neighbourhood radius, in mean distances between adjacent face centroids",
     ),
-    ParamSpec::real("sigma_s", 0.25, 1e-6, 10.0, "range sigma on guidance-normal differences"),
-    ParamSpec::count("normal_iterations", 25, 10_000, "normal filtering iterations"),
-    ParamSpec::count("vertex_iterations", 20, 10_000, "vertex updating iterations"),
+    ParamSpec::real(
+        "sigma_s",
+        0.25,
+        1e-6,
+        10.0,
+        "range sigma on guidance-normal differences",
+    ),
+    ParamSpec::count(
+        "normal_iterations",
+        25,
+        10_000,
+        "normal filtering iterations",
+    ),
+    ParamSpec::count(
+        "vertex_iterations",
+        20,
+        10_000,
+        "vertex updating iterations",
+    ),
 ];
 
 /// Patch consistency `H(P) = D(P) R(P)` of the patch `patch` (sorted face indices).

@@ -23,8 +23,20 @@ use rayon::prelude::*;
 pub struct HcLaplacian;
 
 static PARAMS: &[ParamSpec] = &[
-    ParamSpec::real("alpha", 0.1, 0.0, 1.0, "weight of the original points in the correction"),
-    ParamSpec::real("beta", 0.6, 0.0, 1.0, "weight of a vertex's own correction vs. its neighbours'"),
+    ParamSpec::real(
+        "alpha",
+        0.1,
+        0.0,
+        1.0,
+        "weight of the original points in the correction",
+    ),
+    ParamSpec::real(
+        "beta",
+        0.6,
+        0.0,
+        1.0,
+        "weight of a vertex's own correction vs. its neighbours'",
+    ),
     ParamSpec::count("iterations", 10, 100_000, "number of HC iterations"),
 ];
 

@@ -25,8 +25,20 @@ use nalgebra::Point3;
 pub struct Jones;
 
 static PARAMS: &[ParamSpec] = &[
-    ParamSpec::real("sigma_f", 1.3, 1e-3, 100.0, "spatial sigma, in mean edge lengths"),
-    ParamSpec::real("sigma_g", 1.4, 1e-3, 100.0, "influence sigma, in mean edge lengths"),
+    ParamSpec::real(
+        "sigma_f",
+        1.3,
+        1e-3,
+        100.0,
+        "spatial sigma, in mean edge lengths",
+    ),
+    ParamSpec::real(
+        "sigma_g",
+        1.4,
+        1e-3,
+        100.0,
+        "influence sigma, in mean edge lengths",
+    ),
 ];
 
 impl Method for Jones {
@@ -97,15 +109,18 @@ impl Method for Jones {
                     acc += wf * c.coords;
                     w += wf;
                 }
-                if w > 0.0 { Point3::from(acc / w) } else { pos[v] }
+                if w > 0.0 {
+                    Point3::from(acc / w)
+                } else {
+                    pos[v]
+                }
             },
         );
-        let moll_mesh = TriMesh::new(moll, mesh.faces().to_vec()).map_err(|err| {
-            CompareError::Failed {
+        let moll_mesh =
+            TriMesh::new(moll, mesh.faces().to_vec()).map_err(|err| CompareError::Failed {
                 method: self.name().into(),
                 message: format!("mollified mesh is invalid: {err}"),
-            }
-        })?;
+            })?;
         let mn = face_normals(&moll_mesh);
         let mut out = vec![Point3::origin(); n];
         par_map_scratch(

@@ -36,12 +36,30 @@ use nalgebra::{Point3, Vector3};
 pub struct L0;
 
 static PARAMS: &[ParamSpec] = &[
-    ParamSpec::real("lambda", 0.01, 0.0, 1e12, "weight of the L0 term (absolute units)"),
+    ParamSpec::real(
+        "lambda",
+        0.01,
+        0.0,
+        1e12,
+        "weight of the L0 term (absolute units)",
+    ),
     ParamSpec::real("alpha", 0.00346, 0.0, 1e12, "initial regularisation weight"),
-    ParamSpec::real("beta", 0.001, 1e-12, 1e12, "initial weight of the auxiliary coupling"),
+    ParamSpec::real(
+        "beta",
+        0.001,
+        1e-12,
+        1e12,
+        "initial weight of the auxiliary coupling",
+    ),
     ParamSpec::real("mu_alpha", 0.5, 0.0, 0.9999, "alpha multiplier per step"),
     ParamSpec::real("mu_beta", 1.414, 1.001, 1e4, "beta multiplier per step"),
-    ParamSpec::real("beta_max", 1000.0, 1e-9, 1e12, "stop when beta reaches this"),
+    ParamSpec::real(
+        "beta_max",
+        1000.0,
+        1e-9,
+        1e12,
+        "stop when beta reaches this",
+    ),
     ParamSpec::count(
         "auto",
         0,
@@ -98,10 +116,17 @@ fn mean_dihedral(mesh: &TriMesh, topo: &Topology) -> f64 {
     for e in 0..topo.n_edges() {
         let fs = topo.edge_faces(e);
         if fs.len() == 2 {
-            s += n[fs[0] as usize].dot(&n[fs[1] as usize]).clamp(-1.0, 1.0).acos();
+            s += n[fs[0] as usize]
+                .dot(&n[fs[1] as usize])
+                .clamp(-1.0, 1.0)
+                .acos();
         }
     }
-    if topo.n_edges() == 0 { 0.0 } else { s / topo.n_edges() as f64 }
+    if topo.n_edges() == 0 {
+        0.0
+    } else {
+        s / topo.n_edges() as f64
+    }
 }
 
 impl Method for L0 {

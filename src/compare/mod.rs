@@ -88,7 +88,13 @@ pub struct ParamSpec {
 }
 
 impl ParamSpec {
-    const fn real(name: &'static str, default: f64, min: f64, max: f64, help: &'static str) -> Self {
+    const fn real(
+        name: &'static str,
+        default: f64,
+        min: f64,
+        max: f64,
+        help: &'static str,
+    ) -> Self {
         ParamSpec {
             name,
             default: Some(default),

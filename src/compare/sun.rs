@@ -29,9 +29,25 @@ use rayon::prelude::*;
 pub struct Sun;
 
 static PARAMS: &[ParamSpec] = &[
-    ParamSpec::real("threshold", 0.55, 0.0, 0.999_999, "T: smallest normal cosine that mixes"),
-    ParamSpec::count("normal_iterations", 20, 10_000, "normal filtering iterations"),
-    ParamSpec::count("vertex_iterations", 40, 10_000, "vertex updating iterations"),
+    ParamSpec::real(
+        "threshold",
+        0.55,
+        0.0,
+        0.999_999,
+        "T: smallest normal cosine that mixes",
+    ),
+    ParamSpec::count(
+        "normal_iterations",
+        20,
+        10_000,
+        "normal filtering iterations",
+    ),
+    ParamSpec::count(
+        "vertex_iterations",
+        40,
+        10_000,
+        "vertex updating iterations",
+    ),
 ];
 
 impl Method for Sun {

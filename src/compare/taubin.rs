@@ -19,7 +19,13 @@ pub struct Taubin;
 
 static PARAMS: &[ParamSpec] = &[
     ParamSpec::real("lambda", 0.5, 0.0, 1.0, "positive (shrinking) step"),
-    ParamSpec::real("mu", -0.53, -1.0, 0.0, "negative (inflating) step; |mu| > lambda"),
+    ParamSpec::real(
+        "mu",
+        -0.53,
+        -1.0,
+        0.0,
+        "negative (inflating) step; |mu| > lambda",
+    ),
     ParamSpec::count("iterations", 10, 100_000, "number of lambda|mu step pairs"),
 ];
 
