@@ -3,4 +3,5 @@
 
 mod util;
 
+mod compare;
 mod mesh_io;
