@@ -30,6 +30,7 @@ use super::{CompareError, Method, ParamSpec, Params};
 use crate::mesh::{Topology, TriMesh, geometry};
 use faer::Mat;
 use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{SparseColMat, Triplet};
 use nalgebra::{Point3, Vector3};
 
@@ -164,6 +165,8 @@ impl Method for L0 {
         let mut trips: Vec<(u32, u32, f64)> = Vec::with_capacity(nv + 16 * quads.len());
         let r = [1.0, -1.0, 1.0, -1.0];
         let mut steps = 0usize;
+        // The sparsity pattern is the same at every step: one symbolic factorisation.
+        let mut symbolic: Option<SymbolicLlt<u32>> = None;
         while beta < beta_max {
             steps += 1;
             if steps > 100_000 {
@@ -215,8 +218,16 @@ impl Method for L0 {
             }
             let a = SparseColMat::<u32, f64>::try_new_from_triplets(nv, nv, &merged)
                 .map_err(|e| fail(format!("sparse matrix assembly: {e:?}")))?;
-            let llt = a
-                .sp_cholesky(faer::Side::Lower)
+            let sym = match &symbolic {
+                Some(s) => s.clone(),
+                None => {
+                    let s = SymbolicLlt::try_new(a.symbolic(), faer::Side::Lower)
+                        .map_err(|e| fail(format!("symbolic Cholesky failed: {e:?}")))?;
+                    symbolic = Some(s.clone());
+                    s
+                }
+            };
+            let llt = Llt::try_new_with_symbolic(sym, a.as_ref(), faer::Side::Lower)
                 .map_err(|e| fail(format!("Cholesky factorisation failed: {e:?}")))?;
             llt.solve_in_place(rhs.as_mut());
             for (i, pt) in pos.iter_mut().enumerate() {
