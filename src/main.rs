@@ -30,6 +30,20 @@ enum Command {
     Smooth(cli::smooth::Args),
     /// Run denoisers on the same noisy mesh and print the comparison table of the thesis.
     Bench(cli::bench::Args),
+    /// Add seeded Gaussian or impulsive noise to a mesh.
+    Noise(cli::noise::Args),
+    /// The nine error metrics (Hurtado 2018, section 6.2) of a result mesh against a reference.
+    Compare(cli::compare::Args),
+    /// Run a YAML pipeline: load -> threshold -> marching cubes -> denoise passes -> PLY.
+    Run(cli::run::RunArgs),
+    /// Check a pipeline file (keys, types, ranges, stage order) without reading any voxel.
+    Validate(cli::run::ValidateArgs),
+    /// List every pipeline stage kind with its parameters, defaults and documentation.
+    Stages(cli::run::StagesArgs),
+    /// A synthetic volume of an analytic shape (NIfTI) and its true surface mesh.
+    Phantom(cli::phantom::Args),
+    /// Segment a NIfTI volume and extract its closed, outward surface with marching cubes.
+    Extract(cli::extract::Args),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +53,13 @@ fn main() -> ExitCode {
         Command::Info(a) => cli::info::run(a),
         Command::Smooth(a) => cli::smooth::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Noise(a) => cli::noise::run(a),
+        Command::Compare(a) => cli::compare::run(a),
+        Command::Run(a) => cli::run::run(a),
+        Command::Validate(a) => cli::run::validate(a),
+        Command::Stages(a) => cli::run::stages(a),
+        Command::Phantom(a) => cli::phantom::run(a),
+        Command::Extract(a) => cli::extract::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

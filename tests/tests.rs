@@ -1,7 +1,14 @@
 //! medsurf's integration tests, built as one binary (as ripgrep does). Each module tests one
 //! stage or the CLI; `util` is the harness for running the `medsurf` binary.
 
+mod denoise;
+mod render;
+mod surface;
 mod util;
 
+mod cli_foundation;
 mod compare;
 mod mesh_io;
+mod metrics;
+mod pipeline;
+mod volume;

@@ -8,6 +8,9 @@
 //!    and `c_j` the centroid of face `j`, `N_f(i)` the faces sharing a vertex with `i`.
 //! 2. `vertex_iterations` of vertex updating (Sun et al. 2007, thesis eq. 5-4).
 //!
+//! Both stages call the adaptive denoiser's implementations
+//! ([`crate::denoise::bilateral::bilateral_filter`], [`crate::denoise::vertex_update`]).
+//!
 //! Parameters: `sigma_s` (range, thesis Table 7.4; Fandisk 0.35), `sigma_c` (spatial, in
 //! mean distances between adjacent face centroids; default 1, as Zheng et al. set it),
 //! `normal_iterations` (Fandisk 25), `vertex_iterations` (Fandisk 20).
@@ -17,12 +20,12 @@
 
 use super::common::{
     check_finite, check_mesh, closed_face_rings, face_normals, mean_adjacent_centroid_distance,
-    normalize_or, vertex_update,
+    vertex_update,
 };
 use super::{CompareError, Method, ParamSpec, Params};
+use crate::denoise::bilateral::bilateral_filter;
+use crate::denoise::patches::Neighborhoods;
 use crate::mesh::{Topology, TriMesh, geometry};
-use nalgebra::Vector3;
-use rayon::prelude::*;
 
 pub struct BilateralNormal;
 
@@ -73,26 +76,34 @@ impl Method for BilateralNormal {
         let cents = geometry::face_centroids(mesh);
         let sc = p.get("sigma_c") * mean_adjacent_centroid_distance(&topo, &cents);
         let ss = p.get("sigma_s");
-        let (ic, is) = (
-            if sc > 0.0 { 0.5 / (sc * sc) } else { 0.0 },
-            0.5 / (ss * ss),
-        );
+        // The denoiser's bilateral filter (shared), over rows "face first, then its ring".
+        let mut rows = Vec::with_capacity(ring.len());
+        let mut offsets = Vec::with_capacity(off.len());
+        offsets.push(0u32);
+        for i in 0..mesh.n_faces() {
+            rows.push(i as u32);
+            rows.extend(
+                ring[off[i] as usize..off[i + 1] as usize]
+                    .iter()
+                    .filter(|&&j| j as usize != i),
+            );
+            offsets.push(rows.len() as u32);
+        }
+        let nb = Neighborhoods {
+            offsets,
+            faces: rows,
+        };
         let mut n = face_normals(mesh);
-        let mut next = n.clone();
-        for _ in 0..p.count("normal_iterations") {
-            next.par_iter_mut().enumerate().for_each(|(i, o)| {
-                let ni = n[i];
-                let mut acc = Vector3::zeros();
-                for &j in &ring[off[i] as usize..off[i + 1] as usize] {
-                    let j = j as usize;
-                    let w = areas[j]
-                        * (-(cents[i] - cents[j]).norm_squared() * ic).exp()
-                        * (-(ni - n[j]).norm_squared() * is).exp();
-                    acc += w * n[j];
-                }
-                *o = normalize_or(acc, ni);
-            });
-            std::mem::swap(&mut n, &mut next);
+        if sc > 0.0 {
+            bilateral_filter(
+                &nb,
+                &areas,
+                &cents,
+                &mut n,
+                sc,
+                ss,
+                p.count("normal_iterations"),
+            );
         }
         let mut work = mesh.clone();
         vertex_update(&mut work, &topo, &n, p.count("vertex_iterations"));

@@ -153,43 +153,25 @@ pub fn mean_adjacent_centroid_distance(topo: &Topology, centroids: &[Point3<f64>
 }
 
 /// Vertex updating from a target face-normal field (Sun et al. 2007, eq. 7; thesis eq. 5-4):
-/// `iterations` Jacobi steps `x_i <- x_i + 1/|F_i| sum_{f in F_i} n_f <n_f, c_f - x_i>` with the
-/// face centroids `c_f` of the current positions. Vertices without faces stay.
-///
-/// Temporary: replaced by `crate::denoise::vertex_update` once the denoiser lands.
+/// a thin adapter over [`crate::denoise::vertex_update::update_vertices`] (the denoiser's
+/// implementation, shared), with no vertex held fixed, as the peers' papers do.
 pub fn vertex_update(
     mesh: &mut TriMesh,
     topo: &Topology,
     normals: &[Vector3<f64>],
     iterations: usize,
 ) {
-    let n = mesh.n_vertices();
-    let mut next = vec![Point3::origin(); n];
-    let mut cents = vec![Point3::origin(); mesh.n_faces()];
-    for _ in 0..iterations {
-        {
-            let m = &*mesh;
-            cents
-                .par_iter_mut()
-                .enumerate()
-                .for_each(|(f, c)| *c = crate::mesh::geometry::face_centroid(m, f));
-            let pos = m.positions();
-            next.par_iter_mut().enumerate().for_each(|(v, o)| {
-                let fs = topo.vertex_faces(v);
-                if fs.is_empty() {
-                    *o = pos[v];
-                    return;
-                }
-                let mut d = Vector3::zeros();
-                for &f in fs {
-                    let nf = normals[f as usize];
-                    d += nf * nf.dot(&(cents[f as usize] - pos[v]));
-                }
-                *o = pos[v] + d / fs.len() as f64;
-            });
-        }
-        mesh.positions_mut().copy_from_slice(&next);
-    }
+    let mut pos = mesh.positions().to_vec();
+    let fixed = vec![false; pos.len()];
+    crate::denoise::vertex_update::update_vertices(
+        mesh.faces(),
+        topo,
+        &mut pos,
+        normals,
+        &fixed,
+        iterations,
+    );
+    mesh.positions_mut().copy_from_slice(&pos);
 }
 
 /// The faces `{f} ∪ N_f(f)` as CSR: each face's vertex ring with the face itself inserted

@@ -21,6 +21,7 @@
 //! Lengths that are given "in mean edge lengths" are multiplied by the mean edge length of the
 //! input mesh ([`crate::mesh::geometry::mean_edge_length`]), as the thesis' tables do (`||e||`).
 
+pub mod adaptive;
 pub mod bench;
 pub mod bilateral_normal;
 mod common;
@@ -176,6 +177,7 @@ static METHODS: &[&dyn Method] = &[
     &bilateral_normal::BilateralNormal,
     &guided::Guided,
     &l0::L0,
+    &adaptive::Adaptive,
 ];
 
 /// All registered methods, in table order.
