@@ -26,6 +26,10 @@ struct Cli {
 enum Command {
     /// Counts, bounding box, area, volume and a validation report of a mesh.
     Info(cli::info::Args),
+    /// Smooth a mesh with one of the peer denoisers (laplacian, taubin, sun, guided, l0, ...).
+    Smooth(cli::smooth::Args),
+    /// Run denoisers on the same noisy mesh and print the comparison table of the thesis.
+    Bench(cli::bench::Args),
     /// Add seeded Gaussian or impulsive noise to a mesh.
     Noise(cli::noise::Args),
     /// The nine error metrics (Hurtado 2018, section 6.2) of a result mesh against a reference.
@@ -60,6 +64,8 @@ fn main() -> ExitCode {
     cli::init_logging(cli.verbose, cli.quiet);
     let result = match cli.command {
         Command::Info(a) => cli::info::run(a),
+        Command::Smooth(a) => cli::smooth::run(a),
+        Command::Bench(a) => cli::bench::run(a),
         Command::Noise(a) => cli::noise::run(a),
         Command::Compare(a) => cli::compare::run(a),
         Command::Run(a) => cli::run::run(a),

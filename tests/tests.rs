@@ -7,6 +7,7 @@ mod surface;
 mod util;
 
 mod cli_foundation;
+mod compare;
 mod mesh_io;
 mod metrics;
 mod pipeline;

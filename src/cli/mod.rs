@@ -1,6 +1,7 @@
 //! Subcommands of the `medsurf` binary, one file each.
 
 pub mod colorize;
+pub mod bench;
 pub mod compare;
 pub mod denoise;
 pub mod extract;
@@ -9,6 +10,8 @@ pub mod noise;
 pub mod phantom;
 pub mod render;
 pub mod run;
+pub mod run;
+pub mod smooth;
 
 /// Sets up `tracing` on stderr: warnings by default, `-v` info, `-vv` debug, `-q` errors only;
 /// `RUST_LOG` overrides.
