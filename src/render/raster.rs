@@ -276,11 +276,23 @@ pub(crate) fn rasterize(
     let faces = mesh.faces();
     let n_bands = h.div_ceil(BAND).max(1);
     // Band range of each face, in parallel; then a stable counting sort into bins.
-    let ranges: Vec<(u32, u32)> = faces
+    // Sample bounding box of each face (`r0 > r1` when it covers nothing), kept for the
+    // rasterisation pass.
+    let boxes: Vec<[i32; 4]> = faces
         .par_iter()
         .map(|t| match face_rows(p, t, w, h, cull) {
-            Some([r0, r1, _, _]) => ((r0 as usize / BAND) as u32, (r1 as usize / BAND) as u32),
-            None => (1, 0),
+            Some(b) => b.map(|x| x as i32),
+            None => [1, 0, 1, 0],
+        })
+        .collect();
+    let ranges: Vec<(u32, u32)> = boxes
+        .par_iter()
+        .map(|b| {
+            if b[0] > b[1] {
+                (1, 0)
+            } else {
+                ((b[0] as usize / BAND) as u32, (b[1] as usize / BAND) as u32)
+            }
         })
         .collect();
     let mut offsets = vec![0usize; n_bands + 1];
@@ -307,39 +319,40 @@ pub(crate) fn rasterize(
     drop(ranges);
 
     let mut ids = vec![NO_FACE; w * h];
-    let mut depth = vec![f32::INFINITY; w * h];
-    ids.par_chunks_mut(BAND * w)
-        .zip(depth.par_chunks_mut(BAND * w))
-        .enumerate()
-        .for_each(|(band, (ids, depth))| {
+    // The depth buffer of a band lives only while the band is rasterised; each worker reuses
+    // its own.
+    ids.par_chunks_mut(BAND * w).enumerate().for_each_init(
+        Vec::new,
+        |depth: &mut Vec<f32>, (band, ids)| {
+            depth.clear();
+            depth.resize(ids.len(), f32::INFINITY);
             let row0 = band * BAND;
             let rows = ids.len() / w;
             for &f in &bins[offsets[band]..offsets[band + 1]] {
-                raster_face(mesh, p, f, w, h, cull, row0, rows, ids, depth);
+                let b = boxes[f as usize].map(|x| x as i64);
+                raster_face(mesh, p, f, b, w, row0, rows, ids, depth);
             }
-        });
+        },
+    );
     VisBuffer { w, h, ids }
 }
 
-/// Rasterises face `f` into the band of `rows` sample rows starting at `row0`.
+/// Rasterises face `f`, of sample bounding box `[r0, r1, c0, c1]`, into the band of `rows`
+/// sample rows starting at `row0`.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn raster_face(
     mesh: &TriMesh,
     p: &Projected,
     f: u32,
+    [r0, r1, c0, c1]: [i64; 4],
     w: usize,
-    h: usize,
-    cull: bool,
     row0: usize,
     rows: usize,
     ids: &mut [u32],
     depth: &mut [f32],
 ) {
     let t = &mesh.faces()[f as usize];
-    let Some([r0, r1, c0, c1]) = face_rows(p, t, w, h, cull) else {
-        return;
-    };
     let r0 = r0.max(row0 as i64);
     let r1 = r1.min((row0 + rows) as i64 - 1);
     if r0 > r1 {
