@@ -309,11 +309,11 @@ pub fn validate(opts: &RenderOptions, n_meshes: usize) -> Result<(), RenderError
     if !(opts.fov_deg.is_finite() && (1.0..=170.0).contains(&opts.fov_deg)) {
         return Err(RenderError::BadFov(opts.fov_deg));
     }
-    // Memory: ids + depth per sample for one panel at a time, plus the panel, the sheet and
-    // the PNG encoder's copy.
+    // Memory: the face id per sample for one mesh at a time (depth lives in small per-band
+    // buffers), plus one panel, the sheet and the PNG encoder's filtered copy of it.
     let panels = (n_meshes.max(1) * opts.modes.len()) as u64;
     let samples = w as u64 * h as u64 * (ss as u64).pow(2);
-    let bytes = samples * 8 + w as u64 * h as u64 * 3 * (2 * panels + 1);
+    let bytes = samples * 4 + w as u64 * h as u64 * 3 * (2 * panels + 1);
     if bytes > MAX_BYTES {
         return Err(RenderError::TooLarge {
             width: w,
