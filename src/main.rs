@@ -30,6 +30,18 @@ enum Command {
     Noise(cli::noise::Args),
     /// The nine error metrics (Hurtado 2018, section 6.2) of a result mesh against a reference.
     Compare(cli::compare::Args),
+    /// Run a YAML pipeline: load -> threshold -> marching cubes -> denoise passes -> PLY.
+    Run(cli::run::RunArgs),
+    /// Check a pipeline file (keys, types, ranges, stage order) without reading any voxel.
+    Validate(cli::run::ValidateArgs),
+    /// List every pipeline stage kind with its parameters, defaults and documentation.
+    Stages(cli::run::StagesArgs),
+    /// A synthetic volume of an analytic shape (NIfTI) and its true surface mesh.
+    Phantom(cli::phantom::Args),
+    /// Segment a NIfTI volume and extract its closed, outward surface with marching cubes.
+    Extract(cli::extract::Args),
+    /// Hurtado's adaptive-patch denoising (presets + per-parameter overrides).
+    Denoise(Box<cli::denoise::Args>),
     /// Headless PNG pictures (flat, curvature, normals) of meshes, or a comparison sheet.
     Render(cli::render::Args),
     /// Write a PLY with per-vertex colours (curvature or normals) for mesh viewers.
@@ -43,6 +55,12 @@ fn main() -> ExitCode {
         Command::Info(a) => cli::info::run(a),
         Command::Noise(a) => cli::noise::run(a),
         Command::Compare(a) => cli::compare::run(a),
+        Command::Run(a) => cli::run::run(a),
+        Command::Validate(a) => cli::run::validate(a),
+        Command::Stages(a) => cli::run::stages(a),
+        Command::Phantom(a) => cli::phantom::run(a),
+        Command::Extract(a) => cli::extract::run(a),
+        Command::Denoise(a) => cli::denoise::run(*a),
         Command::Render(a) => cli::render::run(a),
         Command::Colorize(a) => cli::colorize::run(a),
     };

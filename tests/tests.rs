@@ -1,6 +1,7 @@
 //! medsurf's integration tests, built as one binary (as ripgrep does). Each module tests one
 //! stage or the CLI; `util` is the harness for running the `medsurf` binary.
 
+mod denoise;
 mod render;
 mod surface;
 mod util;
@@ -8,4 +9,5 @@ mod util;
 mod cli_foundation;
 mod mesh_io;
 mod metrics;
+mod pipeline;
 mod volume;

@@ -507,3 +507,382 @@ fn load_params_yaml() {
     assert!(t.largest_component && !t.fill_holes);
     assert!(serde_saphyr::from_str::<ThresholdParams>("low: 20\n").is_err());
 }
+
+mod writer {
+    use super::*;
+    use medsurf::volume::nifti_write::{WriteOptions, affine_to_qform, write_nifti};
+    use medsurf::volume::{Mask, Volume};
+
+    fn ramp<T>(dims: [usize; 3], f: impl Fn(usize) -> T, m: Matrix4<f64>) -> Volume<T> {
+        let n = dims[0] * dims[1] * dims[2];
+        Volume::new(dims, (0..n).map(f).collect(), m).unwrap()
+    }
+
+    fn rows(m: &Matrix4<f64>) -> [[f64; 4]; 3] {
+        [0, 1, 2].map(|i| [0, 1, 2, 3].map(|j| m[(i, j)]))
+    }
+
+    #[test]
+    fn round_trip_types_orders_and_compression() {
+        let dir = Dir::new("volume-write");
+        let a = load("aniso_vox.nii.gz");
+        let m = *a.volume.voxel_to_world();
+        let dims = [7, 5, 3];
+        let u8v = ramp(dims, |i| (i * 7 % 256) as u8, m);
+        let i16v = ramp(dims, |i| i as i16 * -37, m);
+        let f32v = ramp(dims, |i| i as f32 * 0.25 - 3.0, m);
+        for (name, big) in [
+            ("a.nii", false),
+            ("b.nii.gz", false),
+            ("c.nii", true),
+            ("d.NII.GZ", true),
+        ] {
+            let opts = WriteOptions {
+                big_endian: big,
+                ..Default::default()
+            };
+            for (k, expect) in [0usize, 1, 2].into_iter().zip([
+                u8v.data().iter().map(|&x| x as f32).collect::<Vec<_>>(),
+                i16v.data().iter().map(|&x| x as f32).collect(),
+                f32v.data().to_vec(),
+            ]) {
+                let p = dir.join(&format!("{k}{name}"));
+                match k {
+                    0 => write_nifti(&p, &u8v, &opts).unwrap(),
+                    1 => write_nifti(&p, &i16v, &opts).unwrap(),
+                    _ => write_nifti(&p, &f32v, &opts).unwrap(),
+                }
+                let raw = std::fs::read(&p).unwrap();
+                assert_eq!(
+                    raw[..2] == [0x1f, 0x8b],
+                    name.to_lowercase().ends_with(".gz")
+                );
+                let l = load_nifti(&p, &LoadParams::default()).unwrap();
+                assert_eq!(
+                    l.header.byte_order,
+                    if big {
+                        ByteOrder::Big
+                    } else {
+                        ByteOrder::Little
+                    }
+                );
+                assert_eq!(l.header.datatype_name, ["uint8", "int16", "float32"][k]);
+                assert_eq!(l.volume.dims(), dims);
+                assert_eq!(l.volume.data(), &expect[..], "{name} {k}");
+                assert_eq!(l.affine_source, AffineSource::Sform);
+                assert_affine(l.volume.voxel_to_world(), rows(&m), 1e-4);
+                // the qform written from the oblique LPS affine reproduces it
+                let q = load_nifti(
+                    &p,
+                    &LoadParams {
+                        xform: XformChoice::Qform,
+                        frame: 0,
+                    },
+                )
+                .unwrap();
+                assert_affine(q.volume.voxel_to_world(), rows(&m), 2e-3);
+            }
+        }
+        // same input, same bytes
+        let p1 = dir.join("same1.nii.gz");
+        let p2 = dir.join("same2.nii.gz");
+        write_nifti(&p1, &f32v, &WriteOptions::default()).unwrap();
+        write_nifti(&p2, &f32v, &WriteOptions::default()).unwrap();
+        assert_eq!(std::fs::read(&p1).unwrap(), std::fs::read(&p2).unwrap());
+    }
+
+    #[test]
+    fn mirrored_mask_and_sheared_affine() {
+        let dir = Dir::new("volume-write-las");
+        // the same mask stored with a RAS and a mirrored (LAS) affine: qfac -1 is not needed
+        // for an x flip, the quaternion absorbs it; the loaded affines equal what was written.
+        let ras = Matrix4::new(
+            2.0, 0.0, 0.0, -10.0, 0.0, 2.0, 0.0, 4.0, 0.0, 0.0, 3.0, 1.0, 0.0, 0.0, 0.0, 1.0,
+        );
+        let mut las = ras;
+        las[(0, 0)] = -2.0;
+        las[(0, 3)] = 10.0;
+        let mask: Mask = ramp([4, 4, 4], |i| (i % 3 == 0) as u8, las);
+        let p = dir.join("las.nii.gz");
+        write_nifti(&p, &mask, &WriteOptions::default()).unwrap();
+        let q = affine_to_qform(&las).unwrap();
+        assert_eq!(q.qfac, -1.0);
+        for xform in [XformChoice::Sform, XformChoice::Qform] {
+            let l = load_nifti(&p, &LoadParams { xform, frame: 0 }).unwrap();
+            assert_affine(l.volume.voxel_to_world(), rows(&las), 1e-6);
+            assert_eq!(
+                l.volume.data(),
+                &mask.data().iter().map(|&x| x as f32).collect::<Vec<_>>()[..]
+            );
+        }
+        // a sheared affine: sform kept, qform_code 0
+        let mut sh = ras;
+        sh[(0, 1)] = 0.5;
+        let v = ramp([3, 3, 3], |i| i as f32, sh);
+        let p = dir.join("shear.nii");
+        write_nifti(&p, &v, &WriteOptions::default()).unwrap();
+        let l = load_nifti(&p, &LoadParams::default()).unwrap();
+        assert_eq!(l.header.qform_code, 0);
+        assert_affine(l.volume.voxel_to_world(), rows(&sh), 1e-6);
+        let e = load_nifti(
+            &p,
+            &LoadParams {
+                xform: XformChoice::Qform,
+                frame: 0,
+            },
+        )
+        .unwrap_err();
+        assert!(matches!(e, NiftiError::XformUnavailable { .. }));
+    }
+
+    #[test]
+    fn nonfinite_voxels_are_counted_and_background() {
+        let dir = Dir::new("volume-nan");
+        let v = ramp(
+            [4, 4, 4],
+            |i| match i {
+                3 => f32::NAN,
+                9 => f32::INFINITY,
+                10 => f32::NEG_INFINITY,
+                _ => i as f32,
+            },
+            Matrix4::identity(),
+        );
+        let p = dir.join("nan.nii");
+        write_nifti(&p, &v, &WriteOptions::default()).unwrap();
+        let l = load_nifti(&p, &LoadParams::default()).unwrap();
+        assert_eq!(l.nonfinite_voxels, 3);
+        assert!(l.warnings.iter().any(|w| w.contains("3 voxel")));
+        assert_eq!(intensity_range(&l.volume), Some((0.0, 63.0)));
+        let s = segment(
+            &l.volume,
+            &ThresholdParams {
+                lower: Some(-1e30),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(s.voxels, 61);
+        // all voxels NaN: no range, Otsu refuses, a threshold gives an empty mask
+        let all_nan = ramp([2, 2, 2], |_| f32::NAN, Matrix4::identity());
+        assert_eq!(intensity_range(&all_nan), None);
+        assert!(
+            segment(
+                &all_nan,
+                &ThresholdParams {
+                    otsu: true,
+                    ..Default::default()
+                }
+            )
+            .is_err()
+        );
+    }
+}
+
+mod phantoms {
+    use super::*;
+    use medsurf::mesh::{Topology, signed_volume};
+    use medsurf::volume::Volume;
+    use medsurf::volume::phantom::{PhantomParams, PhantomShape, phantom};
+    use nalgebra::Point3;
+
+    /// Trilinear interpolation at a fractional voxel position (clamped to the grid).
+    fn trilinear(v: &Volume<f32>, p: Point3<f64>) -> f64 {
+        let d = v.dims();
+        let c = |x: f64, n: usize| x.clamp(0.0, (n - 1) as f64);
+        let (x, y, z) = (c(p.x, d[0]), c(p.y, d[1]), c(p.z, d[2]));
+        let (i, j, k) = (
+            (x.floor() as usize).min(d[0] - 2),
+            (y.floor() as usize).min(d[1] - 2),
+            (z.floor() as usize).min(d[2] - 2),
+        );
+        let (fx, fy, fz) = (x - i as f64, y - j as f64, z - k as f64);
+        let mut acc = 0.0;
+        for (dk, wz) in [(0, 1.0 - fz), (1, fz)] {
+            for (dj, wy) in [(0, 1.0 - fy), (1, fy)] {
+                for (di, wx) in [(0, 1.0 - fx), (1, fx)] {
+                    acc += wx * wy * wz * *v.get(i + di, j + dj, k + dk) as f64;
+                }
+            }
+        }
+        acc
+    }
+
+    fn params(shape: PhantomShape, dims: [usize; 3], spacing: [f64; 3]) -> PhantomParams {
+        PhantomParams {
+            shape,
+            dims,
+            spacing,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn iso50_volume_and_truth_placement() {
+        for shape in [
+            PhantomShape::Sphere,
+            PhantomShape::Ellipsoid,
+            PhantomShape::Torus,
+            PhantomShape::TwoSpheres,
+        ] {
+            for (dims, spacing) in [
+                ([48, 48, 48], [1.0, 1.0, 1.0]),
+                ([80, 60, 40], [0.75, 1.0, 1.5]),
+            ] {
+                let ph = phantom(&params(shape, dims, spacing)).unwrap();
+                let v = &ph.volume;
+                let inside = v.data().iter().filter(|&&x| x > 50.0).count();
+                let vox_vol = inside as f64 * v.voxel_volume();
+                let rel = (vox_vol - ph.analytic_volume).abs() / ph.analytic_volume;
+                assert!(
+                    rel < 0.03,
+                    "{shape} {dims:?}: voxels {vox_vol} analytic {} ({rel})",
+                    ph.analytic_volume
+                );
+                // the truth mesh: closed, outward, with the analytic volume
+                let topo = Topology::build(&ph.truth).validate(&ph.truth);
+                assert!(topo.is_watertight(), "{shape}");
+                let mv = signed_volume(&ph.truth);
+                assert!((mv - ph.analytic_volume).abs() / ph.analytic_volume < 0.005);
+                // the truth lies on the iso-50 surface of the voxels (world -> voxel)
+                let inv = v.voxel_to_world().try_inverse().unwrap();
+                let mut worst = 0.0f64;
+                for p in ph.truth.positions().iter().step_by(7) {
+                    let ijk = inv.transform_point(p);
+                    worst = worst.max((trilinear(v, ijk) - 50.0).abs());
+                }
+                // the ramp is 2 coarse voxels wide: 50 +- 10 is within a fifth of a voxel
+                assert!(worst < 10.0, "{shape} {dims:?}: iso error {worst}");
+            }
+        }
+        // centred on the origin: the grid centre maps to 0
+        let ph = phantom(&params(PhantomShape::Sphere, [20, 30, 40], [1.0, 2.0, 0.5])).unwrap();
+        let c = ph.volume.voxel_to_world_point(Point3::new(9.5, 14.5, 19.5));
+        assert!(c.coords.norm() < 1e-12);
+        assert_eq!(*ph.volume.get(10, 15, 20), 100.0);
+        assert_eq!(*ph.volume.get(0, 0, 0), 0.0);
+    }
+
+    #[test]
+    fn speckle_blur_and_determinism() {
+        let p = PhantomParams {
+            shape: PhantomShape::Sphere,
+            dims: [40, 40, 40],
+            spacing: [1.0; 3],
+            speckle: 0.3,
+            blur: 0.0,
+            seed: 7,
+        };
+        let a = phantom(&p).unwrap();
+        let clean = phantom(&PhantomParams { speckle: 0.0, ..p }).unwrap();
+        let ratios: Vec<f64> = a
+            .volume
+            .data()
+            .iter()
+            .zip(clean.volume.data())
+            .filter(|&(_, &c)| c == 100.0)
+            .map(|(&n, _)| n as f64 / 100.0)
+            .collect();
+        let n = ratios.len() as f64;
+        let mean = ratios.iter().sum::<f64>() / n;
+        let sd = (ratios.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+        assert!(ratios.len() > 5000);
+        assert!((mean - 1.0).abs() < 0.02, "mean {mean}");
+        assert!((sd - 0.3).abs() < 0.02, "sd {sd}");
+        // same seed, same bytes (through the writer); another seed differs
+        let dir = Dir::new("volume-phantom");
+        let pb = PhantomParams { blur: 1.2, ..p };
+        let write = |params: &PhantomParams, name: &str| {
+            let path = dir.join(name);
+            let ph = phantom(params).unwrap();
+            medsurf::volume::write_nifti(&path, &ph.volume, &Default::default()).unwrap();
+            std::fs::read(path).unwrap()
+        };
+        let b1 = write(&pb, "1.nii.gz");
+        let b2 = write(&pb, "2.nii.gz");
+        assert_eq!(b1, b2);
+        let b3 = write(&PhantomParams { seed: 8, ..pb }, "3.nii.gz");
+        assert_ne!(b1, b3);
+        // blur smooths the speckle: the interior spread drops
+        let blurred = phantom(&pb).unwrap();
+        let var = |v: &Volume<f32>| {
+            let xs: Vec<f64> = v
+                .data()
+                .iter()
+                .zip(clean.volume.data())
+                .filter(|&(_, &c)| c == 100.0)
+                .map(|(&x, _)| x as f64)
+                .collect();
+            let m = xs.iter().sum::<f64>() / xs.len() as f64;
+            xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / xs.len() as f64
+        };
+        assert!(var(&blurred.volume) < 0.3 * var(&a.volume));
+        // invalid parameters
+        for bad in [
+            PhantomParams {
+                dims: [8, 64, 64],
+                ..p
+            },
+            PhantomParams {
+                spacing: [1.0, 0.0, 1.0],
+                ..p
+            },
+            PhantomParams { speckle: -0.1, ..p },
+            PhantomParams {
+                blur: f64::NAN,
+                ..p
+            },
+        ] {
+            assert!(phantom(&bad).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn phantom_cli() {
+        let dir = Dir::new("volume-phantom-cli");
+        let vol = dir.join("torus.nii.gz");
+        let truth = dir.join("torus.ply");
+        let out = crate::util::medsurf([
+            "phantom",
+            "--shape",
+            "torus",
+            "--dims",
+            "40,40,20",
+            "--spacing",
+            "1,1,2",
+            "--speckle",
+            "0.1",
+            "--seed",
+            "3",
+            "-o",
+            vol.to_str().unwrap(),
+            "--truth",
+            truth.to_str().unwrap(),
+        ]);
+        crate::util::assert_exit(&out, 0);
+        assert!(crate::util::stdout(&out).contains("analytic volume"));
+        let l = load_nifti(&vol, &LoadParams::default()).unwrap();
+        assert_eq!(l.volume.dims(), [40, 40, 20]);
+        assert_eq!(l.header.datatype_name, "float32");
+        assert!((l.volume.voxel_volume() - 2.0).abs() < 1e-9);
+        let mesh = medsurf::mesh::io::read_mesh(&truth).unwrap();
+        let topo = Topology::build(&mesh).validate(&mesh);
+        assert!(topo.is_watertight());
+        assert_eq!(topo.genus(), Some(1));
+        // bad input: a clear message and exit code 1
+        let out = crate::util::medsurf(["phantom", "--shape", "cube", "-o", vol.to_str().unwrap()]);
+        assert_ne!(out.status.code(), Some(0));
+        assert!(crate::util::stderr(&out).contains("two-spheres"));
+        let out = crate::util::medsurf([
+            "phantom",
+            "--shape",
+            "sphere",
+            "--dims",
+            "4,64,64",
+            "-o",
+            vol.to_str().unwrap(),
+        ]);
+        crate::util::assert_exit(&out, 1);
+        assert!(crate::util::stderr(&out).contains("16..=1024"));
+    }
+}

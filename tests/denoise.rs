@@ -1,0 +1,523 @@
+//! The adaptive-patch denoiser: the QP solver on its own (against clarabel, KKT residuals,
+//! degenerate inputs) and the whole method on SharpSphere (thesis Table 7.10 protocol).
+
+use medsurf::denoise::qp::{self, QpProblem, QpWorkspace, SolverParams};
+use medsurf::denoise::{self, DenoiseOverrides, DenoiseParams, Preset};
+use medsurf::mesh::{self, TriMesh};
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn load_obj(path: &std::path::Path) -> TriMesh {
+    mesh::io::read_mesh(path).unwrap()
+}
+
+/// Gaussian noise of `sigma` mean edge lengths along the area-weighted vertex normals.
+fn add_noise(m: &TriMesh, sigma: f64, seed: u64) -> TriMesh {
+    mesh::noise::add_noise(
+        m,
+        &mesh::noise::NoiseParams {
+            sigma,
+            seed,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+}
+
+/// Mean angle (degrees) between corresponding face normals.
+fn msae(a: &TriMesh, b: &TriMesh) -> f64 {
+    let na = mesh::face_normals(a);
+    let nb = mesh::face_normals(b);
+    na.iter()
+        .zip(&nb)
+        .map(|(x, y)| x.dot(y).clamp(-1.0, 1.0).acos().to_degrees())
+        .sum::<f64>()
+        / na.len() as f64
+}
+
+fn sharpsphere() -> TriMesh {
+    load_obj(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/meshes/sharpsphere.obj"),
+    )
+}
+
+// ---------------------------------------------------------------- solver
+
+/// A random QP of the denoiser's shape: areas a, H = alpha A Q A + gamma M^T M (+ shift).
+fn random_qp(n: usize, alpha: f64, gamma: f64, seed: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>, f64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let a: Vec<f64> = (0..n).map(|_| rng.random_range(0.2..0.6)).collect();
+    let normals: Vec<Vector3<f64>> = (0..n)
+        .map(|_| {
+            Vector3::new(
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+                1.0,
+            )
+            .normalize()
+        })
+        .collect();
+    let mut h = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            h[i * n + j] = alpha * a[i] * a[j] * (normals[i] - normals[j]).norm();
+        }
+    }
+    // M: a random sparse "gradient" with a positive diagonal.
+    let mut mm = vec![0.0; n * n];
+    for i in 0..n {
+        mm[i * n + i] = rng.random_range(1.0..3.0);
+        for _ in 0..3 {
+            let j = rng.random_range(0..n);
+            if j != i {
+                mm[i * n + j] -= rng.random_range(0.5..1.0);
+            }
+        }
+    }
+    for i in 0..n {
+        for j in 0..n {
+            let mut s = 0.0;
+            for r in 0..n {
+                s += mm[r * n + i] * mm[r * n + j];
+            }
+            h[i * n + j] += gamma * s;
+        }
+    }
+    let b: Vec<f64> = (0..n).map(|_| rng.random_range(-0.5..1.0)).collect();
+    let a0 = 0.2 * a.iter().sum::<f64>();
+    (h, b, a, a0)
+}
+
+fn clarabel_objective(n: usize, h: &[f64], b: &[f64], a: &[f64], a0: f64) -> f64 {
+    use clarabel::algebra::CscMatrix;
+    use clarabel::solver::{
+        DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,
+    };
+    let dense: Vec<Vec<f64>> = (0..n).map(|i| h[i * n..(i + 1) * n].to_vec()).collect();
+    let p = CscMatrix::from(&dense).to_triu();
+    let mut rows = vec![a.to_vec()];
+    for i in 0..n {
+        let mut r = vec![0.0; n];
+        r[i] = -1.0;
+        rows.push(r);
+    }
+    for i in 0..n {
+        let mut r = vec![0.0; n];
+        r[i] = 1.0;
+        rows.push(r);
+    }
+    let am = CscMatrix::from(&rows);
+    let mut rhs = vec![a0];
+    rhs.extend(std::iter::repeat_n(0.0, n));
+    rhs.extend(std::iter::repeat_n(1.0, n));
+    let cones = [ZeroConeT(1), NonnegativeConeT(2 * n)];
+    let settings = DefaultSettings {
+        verbose: false,
+        tol_gap_abs: 1e-12,
+        tol_gap_rel: 1e-12,
+        tol_feas: 1e-12,
+        ..DefaultSettings::default()
+    };
+    let mut s = DefaultSolver::new(&p, b, &am, &rhs, &cones, settings).unwrap();
+    s.solve();
+    assert!(matches!(
+        s.solution.status,
+        SolverStatus::Solved | SolverStatus::AlmostSolved
+    ));
+    s.solution.obj_val
+}
+
+fn objective(n: usize, h: &[f64], b: &[f64], u: &[f64]) -> f64 {
+    let mut f = 0.0;
+    for i in 0..n {
+        let mut hu = 0.0;
+        for j in 0..n {
+            hu += h[i * n + j] * u[j];
+        }
+        f += u[i] * (0.5 * hu + b[i]);
+    }
+    f
+}
+
+fn assert_feasible(u: &[f64], a: &[f64], a0: f64) {
+    assert!(u.iter().all(|&x| (0.0..=1.0).contains(&x)));
+    let s: f64 = u.iter().zip(a).map(|(x, y)| x * y).sum();
+    assert!(
+        (s - a0).abs() <= 1e-10 * a0.max(1.0),
+        "a^T u = {s}, a0 = {a0}"
+    );
+}
+
+#[test]
+fn qp_matches_clarabel_on_convex_instances() {
+    let mut ws = QpWorkspace::new();
+    let params = SolverParams {
+        tolerance: 1e-9,
+        ..SolverParams::default()
+    };
+    for (seed, n) in [(1u64, 5usize), (2, 12), (3, 20), (4, 37), (5, 60), (6, 100)] {
+        let (h, b, a, a0) = random_qp(n, 0.0, 0.3, seed);
+        let p = QpProblem {
+            n,
+            h: &h,
+            b: &b,
+            a: &a,
+            a0,
+        };
+        let mut u = vec![0.2; n];
+        let out = qp::solve_qp(&p, &mut u, &params, &mut ws).unwrap();
+        assert!(out.converged, "n = {n}: {out:?}");
+        assert_feasible(&u, &a, a0);
+        let ours = objective(n, &h, &b, &u);
+        assert!((ours - out.objective).abs() <= 1e-9 * ours.abs().max(1.0));
+        let theirs = clarabel_objective(n, &h, &b, &a, a0);
+        let rel = (ours - theirs).abs() / theirs.abs().max(1e-12);
+        assert!(
+            rel <= 1e-6,
+            "n = {n}: ours {ours}, clarabel {theirs}, rel {rel:e}"
+        );
+    }
+}
+
+#[test]
+fn qp_reaches_kkt_points_on_nonconvex_instances() {
+    let mut ws = QpWorkspace::new();
+    let params = SolverParams::default();
+    let mut nonconvex = 0;
+    for seed in 0..40u64 {
+        let n = 5 + (seed as usize * 7) % 96;
+        let (h, b, a, a0) = random_qp(n, 1.0, 0.02, 100 + seed);
+        let p = QpProblem {
+            n,
+            h: &h,
+            b: &b,
+            a: &a,
+            a0,
+        };
+        if !qp::is_convex_on_plane(&p, &mut Vec::new()) {
+            nonconvex += 1;
+        }
+        let mut u = vec![0.2; n];
+        let f0 = objective(n, &h, &b, &u);
+        let out = qp::solve_qp(&p, &mut u, &params, &mut ws).unwrap();
+        assert!(out.converged, "seed {seed}, n = {n}: {out:?}");
+        assert!(out.kkt_residual <= params.tolerance);
+        assert_feasible(&u, &a, a0);
+        assert!(
+            out.objective <= f0 + 1e-12,
+            "no descent from the start point"
+        );
+    }
+    assert!(
+        nonconvex > 20,
+        "the test set should be mostly non-convex ({nonconvex})"
+    );
+}
+
+#[test]
+fn qp_degenerate_inputs() {
+    let mut ws = QpWorkspace::new();
+    let params = SolverParams::default();
+    // n = 1: the equality fixes u.
+    let p = QpProblem {
+        n: 1,
+        h: &[2.0],
+        b: &[-1.0],
+        a: &[0.5],
+        a0: 0.1,
+    };
+    let mut u = [0.9];
+    let out = qp::solve_qp(&p, &mut u, &params, &mut ws).unwrap();
+    assert!(out.converged);
+    assert!((u[0] - 0.2).abs() < 1e-14);
+    // a0 = total area: every u is 1.
+    let (h, b, a, _) = random_qp(15, 1.0, 0.1, 7);
+    let total: f64 = a.iter().sum();
+    let p = QpProblem {
+        n: 15,
+        h: &h,
+        b: &b,
+        a: &a,
+        a0: total,
+    };
+    let mut u = vec![0.3; 15];
+    let out = qp::solve_qp(&p, &mut u, &params, &mut ws).unwrap();
+    assert!(out.converged);
+    assert!(u.iter().all(|&x| x == 1.0), "{u:?}");
+    // a0 = 0: every u is 0.
+    let p = QpProblem {
+        n: 15,
+        h: &h,
+        b: &b,
+        a: &a,
+        a0: 0.0,
+    };
+    let out = qp::solve_qp(&p, &mut u, &params, &mut ws).unwrap();
+    assert!(out.converged);
+    assert!(u.iter().all(|&x| x == 0.0));
+    // All normals equal (Q = 0, alpha irrelevant) and a pure LP (H = 0).
+    let n = 20;
+    let zero = vec![0.0; n * n];
+    let a = vec![0.4; n];
+    let b: Vec<f64> = (0..n).map(|i| i as f64 * 0.01).collect();
+    let p = QpProblem {
+        n,
+        h: &zero,
+        b: &b,
+        a: &a,
+        a0: 0.2 * 0.4 * n as f64,
+    };
+    let mut u = vec![0.2; n];
+    let out = qp::solve_qp(&p, &mut u, &params, &mut ws).unwrap();
+    assert!(out.converged, "{out:?}");
+    // The LP optimum takes the 4 cheapest variables.
+    for (i, &x) in u.iter().enumerate() {
+        assert!(
+            (x - if i < 4 { 1.0 } else { 0.0 }).abs() < 1e-9,
+            "u[{i}] = {x}"
+        );
+    }
+    // Mismatched lengths are an error, not a panic.
+    let p = QpProblem {
+        n: 3,
+        h: &[0.0; 4],
+        b: &[0.0; 3],
+        a: &[1.0; 3],
+        a0: 0.5,
+    };
+    assert!(qp::solve_qp(&p, &mut [0.0; 3], &params, &mut ws).is_err());
+}
+
+// ---------------------------------------------------------------- parameters
+
+#[test]
+fn presets_and_overrides() {
+    for name in Preset::NAMES {
+        let p: Preset = name.parse().unwrap();
+        assert_eq!(p.name(), name);
+        DenoiseParams::from_preset(p).validate().unwrap();
+    }
+    assert!("nope".parse::<Preset>().is_err());
+    let mut p = DenoiseParams::from_preset(Preset::Staircase);
+    DenoiseOverrides {
+        delta: Some(5.0),
+        max_vars: Some(0),
+        ..Default::default()
+    }
+    .apply(&mut p);
+    assert_eq!(p.patches.delta, 5.0);
+    let e = p.validate().unwrap_err().to_string();
+    assert!(e.contains("max_vars"), "{e}");
+    p.neighborhood.max_vars = 20;
+    p.patches.gamma = f64::NAN;
+    assert!(p.validate().unwrap_err().to_string().contains("gamma"));
+    // serde round trip, unknown fields rejected.
+    let q = DenoiseParams::from_preset(Preset::ThesisBlock);
+    let json = serde_json::to_string(&q).unwrap();
+    let back: DenoiseParams = serde_json::from_str(&json).unwrap();
+    assert_eq!(q, back);
+    assert!(serde_json::from_str::<DenoiseParams>(r#"{"alfa": 1}"#).is_err());
+    let o: DenoiseOverrides = serde_json::from_str(r#"{"delta": 5, "max_vars": 30}"#).unwrap();
+    assert_eq!(o.max_vars, Some(30));
+}
+
+// ---------------------------------------------------------------- the method
+
+#[test]
+fn sharpsphere_table_7_10() {
+    let clean = sharpsphere();
+    assert_eq!(clean.n_faces(), 20_882);
+    let noisy = add_noise(&clean, 0.1, 42);
+    let mut m = noisy.clone();
+    let params = DenoiseParams::from_preset(Preset::ThesisSharpsphere);
+    let report = denoise::denoise(&mut m, &params).unwrap();
+    let before = msae(&clean, &noisy);
+    let after = msae(&clean, &m);
+    let v0 = mesh::signed_volume(&clean);
+    let dv = (mesh::signed_volume(&m) - v0).abs() / v0;
+    eprintln!(
+        "SharpSphere: MSAE noisy {before:.3}, denoised {after:.3}, volume error {dv:.5}, {:.2} s, qp {:?}",
+        report.total_seconds, report.qp
+    );
+    assert!(before > 13.0);
+    assert!(after <= 6.6, "MSAE {after}");
+    assert!(dv < 0.002, "volume error {dv}");
+    assert!(medsurf::Topology::build(&m).validate(&m).is_closed());
+    assert_eq!(report.qp.count, 3 * 20_882);
+    assert_eq!(report.qp.not_converged, 0);
+}
+
+/// Thesis Table 7.13 protocol on Block (needs /work/shared; run with `--ignored`).
+#[test]
+#[ignore]
+fn block_table_7_13() {
+    let path =
+        std::path::Path::new("/work/shared/data/meshes/guided_denoising/Block0.4/Original.obj");
+    if !path.exists() {
+        eprintln!("skipped: {} not found", path.display());
+        return;
+    }
+    let clean = load_obj(path);
+    let noisy = add_noise(&clean, 0.1, 42);
+    let mut m = noisy.clone();
+    let params = DenoiseParams::from_preset(Preset::ThesisBlock);
+    let report = denoise::denoise(&mut m, &params).unwrap();
+    let after = msae(&clean, &m);
+    let v0 = mesh::signed_volume(&clean);
+    let dv = (mesh::signed_volume(&m) - v0).abs() / v0;
+    eprintln!(
+        "Block ({} faces): MSAE noisy {:.3}, denoised {after:.3}, volume error {dv:.5}\n{}",
+        clean.n_faces(),
+        msae(&clean, &noisy),
+        serde_json::to_string_pretty(&report.iterations).unwrap()
+    );
+    assert!(after <= 2.0, "MSAE {after}");
+}
+
+/// QP throughput probe (run with `--ignored --nocapture`, ideally with RAYON_NUM_THREADS=1).
+#[test]
+#[ignore]
+fn qp_throughput() {
+    use medsurf::denoise::patches;
+    let clean = mesh::shapes::icosphere(5, 1.0);
+    let mut m = add_noise(&clean, 0.1, 7);
+    let mel = mesh::mean_edge_length(&m);
+    m.scale(1.0 / mel);
+    let topo = medsurf::Topology::build(&m);
+    let (ro, rl) = topo.face_vertex_rings(&m);
+    let areas = mesh::face_areas(&m);
+    let centroids = mesh::face_centroids(&m);
+    let normals = mesh::face_normals(&m);
+    let el: Vec<[f64; 3]> = (0..m.n_faces())
+        .map(|f| {
+            let t = m.triangle(f);
+            [
+                (t[1] - t[0]).norm(),
+                (t[2] - t[1]).norm(),
+                (t[0] - t[2]).norm(),
+            ]
+        })
+        .collect();
+    let data = patches::FaceData {
+        areas: &areas,
+        centroids: &centroids,
+        normals: &normals,
+        face_neighbors: &topo.face_neighbors,
+        edge_lengths: &el,
+    };
+    for (mv, md) in [(20usize, 2.0f64), (40, 5.0), (100, 5.0)] {
+        let nb = patches::build_neighborhoods(&ro, &rl, &centroids, md, mv, 10);
+        let params = DenoiseParams::from_preset(Preset::ThesisDragon).patches;
+        let cpu = || -> f64 {
+            // Process CPU time (utime + stime, clock ticks of 10 ms).
+            let t = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+            let f: Vec<&str> = t
+                .rsplit(')')
+                .next()
+                .unwrap_or("")
+                .split_whitespace()
+                .collect();
+            (f[11].parse::<f64>().unwrap_or(0.0) + f[12].parse::<f64>().unwrap_or(0.0)) / 100.0
+        };
+        let c0 = cpu();
+        let (_, st) = patches::solve_patches(&data, &nb, &params, None, 1, false, &|_| {}).unwrap();
+        let s = cpu() - c0;
+        let mean_n = st.iter().map(|x| x.n as f64).sum::<f64>() / st.len() as f64;
+        let mean_it = st.iter().map(|x| x.iterations as f64).sum::<f64>() / st.len() as f64;
+        let mean_nt = st.iter().map(|x| x.newton_steps as f64).sum::<f64>() / st.len() as f64;
+        eprintln!(
+            "max_vars {mv}: {} QPs, mean n {mean_n:.1}, mean it {mean_it:.1}, newton {mean_nt:.2}, {:.0} QPs/s per core (process CPU time; {} threads)",
+            st.len(),
+            st.len() as f64 / s,
+            rayon::current_num_threads()
+        );
+    }
+}
+
+// ---------------------------------------------------------------- CLI and determinism
+
+#[test]
+fn cli_denoise_is_deterministic_across_threads() {
+    use crate::util::{Dir, assert_exit, medsurf, repo_path};
+    let dir = Dir::new("denoise-cli");
+    let input = repo_path("tests/data/meshes/fandisk_noisy0.1.off");
+    let mut outs = Vec::new();
+    for threads in ["1", "2"] {
+        let out = dir.join(&format!("out{threads}.ply"));
+        let report = dir.join(&format!("report{threads}.json"));
+        let o = medsurf([
+            "denoise".as_ref(),
+            input.as_os_str(),
+            "-o".as_ref(),
+            out.as_os_str(),
+            "--preset".as_ref(),
+            "thesis-fandisk".as_ref(),
+            "--external-iterations".as_ref(),
+            "2".as_ref(),
+            "--threads".as_ref(),
+            threads.as_ref(),
+            "--report".as_ref(),
+            report.as_os_str(),
+        ]);
+        assert_exit(&o, 0);
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+        assert_eq!(r["iterations"].as_array().unwrap().len(), 2);
+        assert!(r["qp"]["count"].as_u64().unwrap() > 0);
+        outs.push(std::fs::read(&out).unwrap());
+    }
+    assert_eq!(outs[0], outs[1], "output differs between 1 and 2 threads");
+    // The mesh moved and stayed a valid mesh with the input's connectivity.
+    let a = mesh::io::read_mesh(&input).unwrap();
+    let b = mesh::io::read_mesh(dir.join("out1.ply")).unwrap();
+    assert_eq!(a.faces(), b.faces());
+    assert_ne!(a.positions(), b.positions());
+}
+
+#[test]
+fn cli_denoise_rejects_bad_parameters() {
+    use crate::util::{Dir, assert_exit, medsurf, repo_path, stderr};
+    let dir = Dir::new("denoise-bad");
+    let input = repo_path("tests/data/meshes/fandisk.off");
+    let out = dir.join("o.ply");
+    for (flag, value, word) in [
+        ("--max-vars", "0", "max_vars"),
+        ("--gamma", "-1", "gamma"),
+        ("--delta", "NaN", "delta"),
+        ("--preset", "smooth", "preset"),
+    ] {
+        let o = medsurf([
+            "denoise".as_ref(),
+            input.as_os_str(),
+            "-o".as_ref(),
+            out.as_os_str(),
+            flag.as_ref(),
+            value.as_ref(),
+        ]);
+        assert_exit(&o, 1);
+        assert!(stderr(&o).contains(word), "{flag} {value}: {}", stderr(&o));
+        assert!(!out.exists());
+    }
+}
+
+#[test]
+fn denoise_library_determinism_and_closed_output() {
+    // Same bytes for 1 and 2 threads, directly through the library (torus: genus 1).
+    let clean = mesh::shapes::torus(1.0, 0.4, 48, 24);
+    let noisy = add_noise(&clean, 0.1, 3);
+    let params = DenoiseParams::from_preset(Preset::Noise);
+    let run = |threads: usize| {
+        let mut m = noisy.clone();
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| denoise::denoise(&mut m, &params).unwrap());
+        m
+    };
+    let (a, b) = (run(1), run(2));
+    assert_eq!(a.positions(), b.positions());
+    assert!(msae(&clean, &a) < msae(&clean, &noisy));
+    assert!(medsurf::Topology::build(&a).validate(&a).is_closed());
+}
