@@ -2,13 +2,13 @@
 
 pub mod colorize;
 pub mod compare;
-pub mod extract;
 pub mod denoise;
+pub mod extract;
 pub mod info;
 pub mod noise;
 pub mod phantom;
-pub mod run;
 pub mod render;
+pub mod run;
 
 /// Sets up `tracing` on stderr: warnings by default, `-v` info, `-vv` debug, `-q` errors only;
 /// `RUST_LOG` overrides.
