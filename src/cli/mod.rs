@@ -1,7 +1,7 @@
 //! Subcommands of the `medsurf` binary, one file each.
 
-pub mod colorize;
 pub mod bench;
+pub mod colorize;
 pub mod compare;
 pub mod denoise;
 pub mod extract;
@@ -9,7 +9,6 @@ pub mod info;
 pub mod noise;
 pub mod phantom;
 pub mod render;
-pub mod run;
 pub mod run;
 pub mod smooth;
 
