@@ -16,4 +16,4 @@ stages:
   - denoise: { name: noise, preset: noise }
   - volume_check: { reference: marching_cubes, tolerance: 0.02, on_violation: error }
   - write_ply: { space: ras }
-  - render: { output: ../out/us_phantom_sheet.png, width: 360, height: 300 }
+  - render: { output: ../out/us_phantom_sheet.png, modes: [flat, curvature, normals], width: 320, height: 240 }

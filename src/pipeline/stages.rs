@@ -138,16 +138,7 @@ impl Default for RenderStageParams {
     fn default() -> Self {
         RenderStageParams {
             output: PathBuf::from("sheet.png"),
-            options: crate::render::RenderOptions {
-                modes: vec![
-                    crate::render::Mode::Flat,
-                    crate::render::Mode::Curvature,
-                    crate::render::Mode::Normals,
-                ],
-                width: 480,
-                height: 360,
-                ..Default::default()
-            },
+            options: crate::render::RenderOptions::default(),
         }
     }
 }
