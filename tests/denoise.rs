@@ -521,3 +521,76 @@ fn denoise_library_determinism_and_closed_output() {
     assert!(msae(&clean, &a) < msae(&clean, &noisy));
     assert!(medsurf::Topology::build(&a).validate(&a).is_closed());
 }
+
+/// Writes `$TMPDIR/medsurf_ico6_noisy.ply` (81,920 faces, noise 0.1) for the whole-process
+/// speed check of docs/denoiser.md (run with `--ignored`).
+#[test]
+#[ignore]
+fn write_speed_fixture() {
+    let m = add_noise(&mesh::shapes::icosphere(6, 1.0), 0.1, 1);
+    assert_eq!(m.n_faces(), 81_920);
+    let path = std::env::temp_dir().join("medsurf_ico6_noisy.ply");
+    mesh::io::write_mesh(&path, &m, &mesh::io::WriteOptions::default()).unwrap();
+    eprintln!("wrote {}", path.display());
+}
+
+/// Ablation of the solver and G options on SharpSphere (repo) and Block (/work/shared):
+/// prints MSAE, volume error and QP time per variant (run with `--ignored --nocapture`).
+#[test]
+#[ignore]
+fn ablation() {
+    use medsurf::denoise::{GDiagonal, InitialPoint};
+    let block =
+        std::path::Path::new("/work/shared/data/meshes/guided_denoising/Block0.4/Original.obj");
+    let mut cases = vec![("sharpsphere", sharpsphere(), Preset::ThesisSharpsphere)];
+    if block.exists() {
+        cases.push(("block", load_obj(block), Preset::ThesisBlock));
+    }
+    for (name, clean, preset) in cases {
+        let noisy = add_noise(&clean, 0.1, 42);
+        let base = DenoiseParams::from_preset(preset);
+        let variants: Vec<(&str, DenoiseParams)> = vec![
+            ("default (own-edge-first, uniform)", base),
+            ("g-diagonal thesis", {
+                let mut p = base;
+                p.patches.g_diagonal = GDiagonal::Thesis;
+                p
+            }),
+            ("g-diagonal own-edge-mean", {
+                let mut p = base;
+                p.patches.g_diagonal = GDiagonal::OwnEdgeMean;
+                p
+            }),
+            ("initial nearest-first", {
+                let mut p = base;
+                p.patches.initial_point = InitialPoint::NearestFirst;
+                p
+            }),
+            ("warm start", {
+                let mut p = base;
+                p.patches.warm_start = true;
+                p
+            }),
+            ("2 restarts", {
+                let mut p = base;
+                p.patches.restarts = 2;
+                p
+            }),
+        ];
+        for (label, p) in variants {
+            let mut m = noisy.clone();
+            let r = denoise::denoise(&mut m, &p).unwrap();
+            let v0 = mesh::signed_volume(&clean);
+            let qp_s: f64 = r.iterations.iter().map(|i| i.qp_seconds).sum();
+            eprintln!(
+                "{name:12} {label:36} MSAE {:.3}  vol.err {:.5}  QP {:.2} s  nonconvex {:.3}  fractional {:.3}  median it {}",
+                msae(&clean, &m),
+                (mesh::signed_volume(&m) - v0).abs() / v0,
+                qp_s,
+                r.qp.share_nonconvex.unwrap_or(f64::NAN),
+                r.qp.share_fractional,
+                r.qp.median_iterations
+            );
+        }
+    }
+}

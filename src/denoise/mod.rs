@@ -63,10 +63,12 @@ pub enum GDiagonal {
     Thesis,
     /// The author's code: as `Thesis`, plus the length of one of face i's own edges (edge 0,
     /// from corner 0 to corner 1), because the face compared with itself counts one own edge
-    /// as shared. The published tables come from this variant.
-    #[default]
+    /// as shared. The published tables come from this kind of variant.
     OwnEdgeFirst,
-    /// As `OwnEdgeFirst` with the mean of the three own edge lengths (orientation-independent).
+    /// As `OwnEdgeFirst` with the mean of the three own edge lengths (independent of the
+    /// corner order). The default: measured best (SharpSphere 4.84 vs 5.09 degrees, Block
+    /// equal; see docs/denoiser.md).
+    #[default]
     OwnEdgeMean,
 }
 
@@ -149,7 +151,7 @@ impl Default for PatchParams {
             g_diagonal: GDiagonal::default(),
             iterations: 3,
             initial_point: InitialPoint::default(),
-            warm_start: false,
+            warm_start: true,
             restarts: 0,
             solver: SolverParams::default(),
         }
