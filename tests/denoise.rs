@@ -320,6 +320,19 @@ fn presets_and_overrides() {
     assert!(serde_json::from_str::<DenoiseParams>(r#"{"alfa": 1}"#).is_err());
     let o: DenoiseOverrides = serde_json::from_str(r#"{"delta": 5, "max_vars": 30}"#).unwrap();
     assert_eq!(o.max_vars, Some(30));
+    // Errors from denoise() itself: no faces, invalid parameters (mesh untouched).
+    let mut empty = TriMesh::default();
+    assert!(matches!(
+        denoise::denoise(&mut empty, &DenoiseParams::default()),
+        Err(denoise::DenoiseError::EmptyMesh)
+    ));
+    let mut cube = mesh::shapes::cube(1.0);
+    let before = cube.clone();
+    let mut bad = DenoiseParams::default();
+    bad.neighborhood.max_distance = -1.0;
+    let e = denoise::denoise(&mut cube, &bad).unwrap_err();
+    assert!(e.to_string().contains("max_distance"), "{e}");
+    assert_eq!(cube, before);
 }
 
 // ---------------------------------------------------------------- the method
@@ -339,6 +352,11 @@ fn sharpsphere_table_7_10() {
     eprintln!(
         "SharpSphere: MSAE noisy {before:.3}, denoised {after:.3}, volume error {dv:.5}, {:.2} s, qp {:?}",
         report.total_seconds, report.qp
+    );
+    let c = medsurf::metrics::compare(&m, &clean).unwrap();
+    eprintln!(
+        "metrics::compare: MSAE (nearest face) {:.3}, mean vertex distance {:.6}, volume error {:.6}",
+        c.msae_deg, c.mean_vertex_distance, c.volume_error
     );
     assert!(before > 13.0);
     assert!(after <= 6.6, "MSAE {after}");
@@ -371,6 +389,11 @@ fn block_table_7_13() {
         clean.n_faces(),
         msae(&clean, &noisy),
         serde_json::to_string_pretty(&report.iterations).unwrap()
+    );
+    let c = medsurf::metrics::compare(&m, &clean).unwrap();
+    eprintln!(
+        "metrics::compare: MSAE (nearest face) {:.3}, mean vertex distance {:.6}, volume error {:.6}",
+        c.msae_deg, c.mean_vertex_distance, c.volume_error
     );
     assert!(after <= 2.0, "MSAE {after}");
 }
