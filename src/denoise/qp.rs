@@ -135,6 +135,8 @@ pub struct QpWorkspace {
     prev_state: Vec<i8>,
     fhist: Vec<f64>,
     free: Vec<usize>,
+    inv: Vec<f64>,
+    a2: Vec<f64>,
     ridx: Vec<usize>,
     hp: Vec<f64>,
     ratio: Vec<f64>,
@@ -157,6 +159,8 @@ impl QpWorkspace {
             &mut self.t,
             &mut self.ratio,
             &mut self.rg,
+            &mut self.inv,
+            &mut self.a2,
         ] {
             v.clear();
             v.resize(n, 0.0);
@@ -185,15 +189,46 @@ impl QpWorkspace {
 /// starting guess for `lambda` (the previous multiplier is a good one). Requires
 /// `0 <= a0 <= sum a` (checked by [`solve_qp`]).
 pub fn project(v: &[f64], a: &[f64], a0: f64, out: &mut [f64], hint: f64) -> f64 {
+    let inv: Vec<f64> = a
+        .iter()
+        .map(|&x| if x > 0.0 { 1.0 / x } else { 0.0 })
+        .collect();
+    let a2: Vec<f64> = a.iter().map(|&x| x * x).collect();
+    let total = a.iter().filter(|&&x| x > 0.0).sum();
+    project_with(
+        &Weights {
+            a,
+            inv: &inv,
+            a2: &a2,
+            total,
+        },
+        v,
+        a0,
+        out,
+        hint,
+    )
+}
+
+/// The equality weights with what the projection precomputes from them once per solve.
+struct Weights<'a> {
+    a: &'a [f64],
+    /// `1 / a_i` (0 where `a_i = 0`).
+    inv: &'a [f64],
+    /// `a_i^2`.
+    a2: &'a [f64],
+    /// Sum of the positive `a_i`.
+    total: f64,
+}
+
+fn project_with(wt: &Weights, v: &[f64], a0: f64, out: &mut [f64], hint: f64) -> f64 {
     let n = v.len();
-    let mut total = 0.0;
+    let (a, inv, a2, total) = (wt.a, wt.inv, wt.a2, wt.total);
     let mut lo = f64::INFINITY;
     let mut hi = f64::NEG_INFINITY;
     for i in 0..n {
         if a[i] > 0.0 {
-            total += a[i];
-            lo = lo.min((v[i] - 1.0) / a[i]);
-            hi = hi.max(v[i] / a[i]);
+            lo = lo.min((v[i] - 1.0) * inv[i]);
+            hi = hi.max(v[i] * inv[i]);
         }
     }
     let eval = |lambda: f64, out: &mut [f64]| -> (f64, f64) {
@@ -201,18 +236,10 @@ pub fn project(v: &[f64], a: &[f64], a0: f64, out: &mut [f64], hint: f64) -> f64
         let mut slope = 0.0;
         for i in 0..n {
             let w = v[i] - lambda * a[i];
-            let u = if w <= 0.0 {
-                0.0
-            } else if w >= 1.0 {
-                1.0
-            } else {
-                if a[i] > 0.0 {
-                    slope += a[i] * a[i];
-                }
-                w
-            };
+            let u = w.clamp(0.0, 1.0);
             out[i] = u;
             phi += a[i] * u;
+            slope += if u == w { a2[i] } else { 0.0 };
         }
         (phi, slope)
     };
@@ -374,9 +401,27 @@ pub fn solve_qp(
     ws.reserve(n, memory);
     let (h, b, a, a0) = (p.h, p.b, p.a, p.a0);
 
+    // Projection weights, computed once (taken out of `ws` so that `ws` stays borrowable).
+    let mut inv = std::mem::take(&mut ws.inv);
+    let mut a2 = std::mem::take(&mut ws.a2);
+    let mut total = 0.0;
+    for i in 0..n {
+        inv[i] = if a[i] > 0.0 { 1.0 / a[i] } else { 0.0 };
+        a2[i] = a[i] * a[i];
+        if a[i] > 0.0 {
+            total += a[i];
+        }
+    }
+    let wt = Weights {
+        a,
+        inv: &inv,
+        a2: &a2,
+        total,
+    };
+
     // Feasible start.
     ws.v.copy_from_slice(u);
-    let mut lambda = project(&ws.v, a, a0, u, 0.0);
+    let mut lambda = project_with(&wt, &ws.v, a0, u, 0.0);
     let mut lambda_r = lambda;
 
     let refresh = |u: &[f64], g: &mut [f64]| -> f64 {
@@ -396,7 +441,7 @@ pub fn solve_qp(
             for i in 0..n {
                 ws.v[i] = u[i] - ws.g[i];
             }
-            lambda_r = project(&ws.v, a, a0, &mut ws.t, lambda_r);
+            lambda_r = project_with(&wt, &ws.v, a0, &mut ws.t, lambda_r);
             let mut r: f64 = 0.0;
             for i in 0..n {
                 r = r.max((ws.t[i] - u[i]).abs());
@@ -424,7 +469,7 @@ pub fn solve_qp(
         for i in 0..n {
             ws.v[i] = u[i] - alpha * ws.g[i];
         }
-        lambda = project(&ws.v, a, a0, &mut ws.t, lambda);
+        lambda = project_with(&wt, &ws.v, a0, &mut ws.t, lambda);
         for i in 0..n {
             ws.d[i] = ws.t[i] - u[i];
         }
@@ -508,6 +553,9 @@ pub fn solve_qp(
     {
         r = residual!();
     }
+    drop(wt);
+    ws.inv = inv;
+    ws.a2 = a2;
     out.iterations = k as u32;
     out.kkt_residual = r;
     out.objective = f;
