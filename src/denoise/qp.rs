@@ -553,7 +553,6 @@ pub fn solve_qp(
     {
         r = residual!();
     }
-    drop(wt);
     ws.inv = inv;
     ws.a2 = a2;
     out.iterations = k as u32;
