@@ -26,22 +26,56 @@ struct Cli {
 enum Command {
     /// Counts, bounding box, area, volume and a validation report of a mesh.
     Info(cli::info::Args),
+    /// Smooth a mesh with one of the peer denoisers (laplacian, taubin, sun, guided, l0, ...).
+    Smooth(cli::smooth::Args),
+    /// Run denoisers on the same noisy mesh and print the comparison table of the thesis.
+    Bench(cli::bench::Args),
     /// Add seeded Gaussian or impulsive noise to a mesh.
     Noise(cli::noise::Args),
     /// The nine error metrics (Hurtado 2018, section 6.2) of a result mesh against a reference.
     Compare(cli::compare::Args),
+    /// Run a YAML pipeline: load -> threshold -> marching cubes -> denoise passes -> PLY.
+    Run(cli::run::RunArgs),
+    /// Check a pipeline file (keys, types, ranges, stage order) without reading any voxel.
+    Validate(cli::run::ValidateArgs),
+    /// List every pipeline stage kind with its parameters, defaults and documentation.
+    Stages(cli::run::StagesArgs),
+    /// A synthetic volume of an analytic shape (NIfTI) and its true surface mesh.
+    Phantom(cli::phantom::Args),
+    /// Segment a NIfTI volume and extract its closed, outward surface with marching cubes.
+    Extract(cli::extract::Args),
     /// Hurtado's adaptive-patch denoising (presets + per-parameter overrides).
     Denoise(Box<cli::denoise::Args>),
+    /// Headless PNG pictures (flat, curvature, normals) of meshes, or a comparison sheet.
+    Render(cli::render::Args),
+    /// Write a PLY with per-vertex colours (curvature or normals) for mesh viewers.
+    Colorize(cli::colorize::Args),
 }
 
 fn main() -> ExitCode {
+    // Behave like other command-line tools when the reader of stdout goes away
+    // (`medsurf stages | head`): end quietly instead of panicking on a broken pipe.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     cli::init_logging(cli.verbose, cli.quiet);
     let result = match cli.command {
         Command::Info(a) => cli::info::run(a),
+        Command::Smooth(a) => cli::smooth::run(a),
+        Command::Bench(a) => cli::bench::run(a),
         Command::Noise(a) => cli::noise::run(a),
         Command::Compare(a) => cli::compare::run(a),
+        Command::Run(a) => cli::run::run(a),
+        Command::Validate(a) => cli::run::validate(a),
+        Command::Stages(a) => cli::run::stages(a),
+        Command::Phantom(a) => cli::phantom::run(a),
+        Command::Extract(a) => cli::extract::run(a),
         Command::Denoise(a) => cli::denoise::run(*a),
+        Command::Render(a) => cli::render::run(a),
+        Command::Colorize(a) => cli::colorize::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

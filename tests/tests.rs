@@ -7,6 +7,8 @@ mod surface;
 mod util;
 
 mod cli_foundation;
+mod compare;
 mod mesh_io;
 mod metrics;
+mod pipeline;
 mod volume;
