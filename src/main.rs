@@ -26,8 +26,6 @@ struct Cli {
 enum Command {
     /// Counts, bounding box, area, volume and a validation report of a mesh.
     Info(cli::info::Args),
-    /// Smooth a mesh with one of the peer denoisers (laplacian, taubin, sun, guided, l0, ...).
-    Smooth(cli::smooth::Args),
     /// Run denoisers on the same noisy mesh and print the comparison table of the thesis.
     Bench(cli::bench::Args),
     /// Add seeded Gaussian or impulsive noise to a mesh.
@@ -44,7 +42,7 @@ enum Command {
     Phantom(cli::phantom::Args),
     /// Segment a NIfTI volume and extract its closed, outward surface with marching cubes.
     Extract(cli::extract::Args),
-    /// Hurtado's adaptive-patch denoising (presets + per-parameter overrides).
+    /// Denoise a mesh: Hurtado's adaptive patches (presets + overrides), or a peer method (--method).
     Denoise(Box<cli::denoise::Args>),
     /// Headless PNG pictures (flat, curvature, normals) of meshes, or a comparison sheet.
     Render(cli::render::Args),
@@ -64,7 +62,6 @@ fn main() -> ExitCode {
     cli::init_logging(cli.verbose, cli.quiet);
     let result = match cli.command {
         Command::Info(a) => cli::info::run(a),
-        Command::Smooth(a) => cli::smooth::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Noise(a) => cli::noise::run(a),
         Command::Compare(a) => cli::compare::run(a),

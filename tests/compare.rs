@@ -1,4 +1,4 @@
-//! The peer denoisers (`medsurf::compare`) and `medsurf bench` / `medsurf smooth`.
+//! The peer denoisers (`medsurf::compare`) and `medsurf bench` / `medsurf denoise --method`.
 
 use crate::util::{Dir, assert_exit, medsurf, stderr, stdout};
 use medsurf::TriMesh;
@@ -239,7 +239,7 @@ fn bench_table_has_every_method_and_marks_the_best() {
 }
 
 #[test]
-fn cli_smooth_and_bench() {
+fn cli_denoise_method_and_bench() {
     let dir = Dir::new("compare-cli");
     let clean = dir.join("clean.off");
     let noisy_p = dir.join("noisy.off");
@@ -248,7 +248,7 @@ fn cli_smooth_and_bench() {
     medsurf::mesh::io::write_mesh(&noisy_p, &noisy(&c, 0.2, 9), &Default::default()).unwrap();
     let out = dir.join("out.ply");
     let o = medsurf([
-        "smooth",
+        "denoise",
         noisy_p.to_str().unwrap(),
         "-o",
         out.to_str().unwrap(),
@@ -262,7 +262,7 @@ fn cli_smooth_and_bench() {
     assert_eq!(r.faces(), c.faces());
 
     let o = medsurf([
-        "smooth",
+        "denoise",
         noisy_p.to_str().unwrap(),
         "-o",
         "x.ply",

@@ -1,18 +1,33 @@
 //! `medsurf denoise IN -o OUT [--preset P] [--alpha A] ...`: Hurtado's adaptive-patch
-//! denoising (see `medsurf::denoise`). Flags override the preset.
+//! denoising (see `medsurf::denoise`); flags override the preset. With `--method NAME
+//! [--param KEY=VALUE ...]` one of the peer methods of `medsurf::compare` runs instead.
 
 use anyhow::{Context, Result};
+use medsurf::compare;
 use medsurf::denoise::{DenoiseOverrides, DenoiseParams, Preset, denoise};
 use medsurf::mesh::io::{MeshFormat, WriteOptions, read_mesh, read_ply_comments, write_mesh};
+use std::path::Path;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Input mesh (.ply, .obj, .off, .stl).
-    pub input: PathBuf,
+    #[arg(required_unless_present = "list_methods")]
+    pub input: Option<PathBuf>,
     /// Output mesh; the format follows the extension.
-    #[arg(short, long)]
-    pub output: PathBuf,
+    #[arg(short, long, required_unless_present = "list_methods")]
+    pub output: Option<PathBuf>,
+    /// Method: adaptive (Hurtado's adaptive patches, the default), or a peer for comparison:
+    /// laplacian, taubin, hc-laplacian, fleishman, jones, sun, bilateral-normal, guided, l0.
+    #[arg(short, long, default_value = "adaptive")]
+    pub method: String,
+    /// A parameter of a peer method, e.g. `--param iterations=20` (repeatable; see
+    /// `--list-methods`). The adaptive method takes the flags below instead.
+    #[arg(short, long = "param", value_name = "KEY=VALUE")]
+    pub params: Vec<String>,
+    /// List the methods with their parameters and defaults, and exit.
+    #[arg(long)]
+    pub list_methods: bool,
     /// Parameter preset: staircase, noise, thesis-sharpsphere, thesis-sharpsphere-bilateral,
     /// thesis-dragon, thesis-block, thesis-devil, thesis-fandisk, thesis-joint,
     /// thesis-balljoint, thesis-gargoyle, thesis-building, thesis-keyboard.
@@ -82,7 +97,64 @@ impl Args {
     }
 }
 
+/// Text of `--list-methods`: every method, its parameters, defaults and help.
+pub fn method_listing() -> String {
+    let mut s = String::from(
+        "adaptive: Hurtado's adaptive patches (the default); parameters: the flags of `medsurf denoise --help`\n",
+    );
+    for m in compare::methods().iter().filter(|m| m.name() != "adaptive") {
+        s += &format!("{}: {}\n", m.name(), m.summary());
+        for p in m.params() {
+            let d = p
+                .default
+                .map(|d| d.to_string())
+                .unwrap_or_else(|| "auto".into());
+            s += &format!("    {} = {}  ({})\n", p.name, d, p.help);
+        }
+    }
+    s
+}
+
+/// Runs a peer method of `medsurf::compare` on a mesh file.
+fn run_peer(args: &Args, input: &Path, output: &Path) -> Result<()> {
+    let method = compare::find(&args.method)?;
+    let overrides = compare::parse_overrides(&args.params)?;
+    let params = compare::resolve(method, &overrides)?;
+    MeshFormat::from_path(output)?;
+    let mut mesh = read_mesh(input)?;
+    let pool = super::thread_pool(args.threads)?;
+    pool.install(|| method.run(&mut mesh, &params))
+        .with_context(|| format!("cannot denoise {}", input.display()))?;
+    let desc: Vec<String> = params
+        .iter()
+        .map(|(k, v)| format!("{k}={}", v.map(|x| x.to_string()).unwrap_or("auto".into())))
+        .collect();
+    let opts = WriteOptions::with_comments([format!(
+        "medsurf denoise --method {} {}",
+        method.name(),
+        desc.join(" ")
+    )]);
+    write_mesh(output, &mesh, &opts)
+        .with_context(|| format!("cannot write {}", output.display()))?;
+    Ok(())
+}
+
 pub fn run(args: Args) -> Result<()> {
+    if args.list_methods {
+        print!("{}", method_listing());
+        return Ok(());
+    }
+    let (Some(input), Some(output)) = (args.input.clone(), args.output.clone()) else {
+        anyhow::bail!("medsurf denoise needs an input mesh and -o OUTPUT");
+    };
+    if args.method != "adaptive" {
+        return run_peer(&args, &input, &output);
+    }
+    if !args.params.is_empty() {
+        anyhow::bail!(
+            "--param is for the peer methods; the adaptive method takes flags (--alpha, --max-vars, ...)"
+        );
+    }
     let preset: Preset = args.preset.parse()?;
     let mut params = DenoiseParams::from_preset(preset);
     args.overrides().apply(&mut params);
@@ -91,9 +163,9 @@ pub fn run(args: Args) -> Result<()> {
         anyhow::bail!("--threads must be at least 1");
     }
     // Check the output extension before doing any work.
-    MeshFormat::from_path(&args.output)?;
-    let mut mesh = read_mesh(&args.input)
-        .with_context(|| format!("cannot read the input mesh {}", args.input.display()))?;
+    MeshFormat::from_path(&output)?;
+    let mut mesh = read_mesh(&input)
+        .with_context(|| format!("cannot read the input mesh {}", input.display()))?;
     let run = |mesh: &mut medsurf::TriMesh| denoise(mesh, &params);
     let report = match args.threads {
         Some(n) => rayon::ThreadPoolBuilder::new()
@@ -103,13 +175,13 @@ pub fn run(args: Args) -> Result<()> {
             .install(|| run(&mut mesh)),
         None => run(&mut mesh),
     }
-    .with_context(|| format!("cannot denoise {}", args.input.display()))?;
+    .with_context(|| format!("cannot denoise {}", input.display()))?;
     let mut options = WriteOptions::default();
-    if MeshFormat::from_path(&args.input)? == MeshFormat::Ply {
-        options.comments = read_ply_comments(&args.input)?;
+    if MeshFormat::from_path(&input)? == MeshFormat::Ply {
+        options.comments = read_ply_comments(&input)?;
     }
-    write_mesh(&args.output, &mesh, &options)
-        .with_context(|| format!("cannot write {}", args.output.display()))?;
+    write_mesh(&output, &mesh, &options)
+        .with_context(|| format!("cannot write {}", output.display()))?;
     if let Some(path) = &args.report {
         let json = serde_json::to_vec_pretty(&report)?;
         medsurf::io_util::write_bytes_atomic(path, &json)
@@ -117,7 +189,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     tracing::info!(
         "denoised {} ({} faces, preset {preset}) in {:.2} s: {} QPs, mean n {:.1}",
-        args.input.display(),
+        input.display(),
         report.n_faces,
         report.total_seconds,
         report.qp.count,

@@ -10,7 +10,6 @@ pub mod noise;
 pub mod phantom;
 pub mod render;
 pub mod run;
-pub mod smooth;
 
 /// Sets up `tracing` on stderr: warnings by default, `-v` info, `-vv` debug, `-q` errors only;
 /// `RUST_LOG` overrides.

@@ -436,24 +436,45 @@ impl DenoiseParams {
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DenoiseOverrides {
+    /// alpha: weight of the pairwise normal-difference term (eq. 4-17).
     pub alpha: Option<f64>,
+    /// beta: weight of the distance-to-reference-face term (eq. 4-17).
     pub beta: Option<f64>,
+    /// gamma: weight of the gradient regulariser G^T G (eq. 4-13, 4-17).
     pub gamma: Option<f64>,
+    /// delta: weight of the normal-coherence term; 0 for staircase removal (eq. 4-17).
     pub delta: Option<f64>,
+    /// External iterations (neighbourhoods and QPs rebuilt each time).
     pub external_iterations: Option<usize>,
+    /// Patch-based normal filtering iterations (eq. 5-1).
     pub patch_iterations: Option<usize>,
+    /// Bilateral normal filtering iterations (eq. 5-2).
     pub bilateral_iterations: Option<usize>,
+    /// Vertex updating iterations (eq. 5-4).
     pub vertex_iterations: Option<usize>,
+    /// Neighbourhood radius, in mean edge lengths (Algorithm 2).
     pub max_distance: Option<f64>,
+    /// Largest neighbourhood (QP variables) per face; the nearest faces are kept.
     pub max_vars: Option<usize>,
+    /// Prefilter for strong noise: bilateral normal iterations before the loop (section 5.6).
     pub prefilter_normal_iterations: Option<usize>,
+    /// Prefilter: vertex updating iterations before the loop (section 5.6).
     pub prefilter_vertex_iterations: Option<usize>,
+    /// Bilateral range kernel width sigma_s on normal differences (eq. 5-2; default 0.35).
     pub sigma_s: Option<f64>,
+    /// Bilateral spatial kernel width sigma_c (default: the mean distance between centroids of
+    /// edge-adjacent faces).
     pub sigma_c: Option<f64>,
+    /// a0 as a fraction of the neighbourhood's area (constraint a^T u = a0; default 0.2).
     pub area_fraction: Option<f64>,
+    /// Diagonal of G: `own-edge-mean` (the author's code, default), `own-edge-first` or
+    /// `thesis` (eq. 4-13 as printed).
     pub g_diagonal: Option<GDiagonal>,
+    /// Start each QP from the previous external iteration's memberships.
     pub warm_start: Option<bool>,
+    /// Extra seeded random starts per QP, the lowest objective kept (default 0).
     pub restarts: Option<usize>,
+    /// KKT tolerance of the QP solver (default 1e-6).
     pub tolerance: Option<f64>,
 }
 
