@@ -108,9 +108,14 @@ pub fn stages(args: StagesArgs) -> Result<()> {
             println!("### `{kind}`\n\n{doc}\n");
             println!("| key | type | default | meaning |\n|---|---|---|---|");
             for p in params {
+                // A `|` inside a cell would end it: escape it.
+                let cell = |t: &str| t.replace('|', "\\|");
                 println!(
                     "| `{}` | {} | `{}` | {} |",
-                    p.name, p.kind, p.default, p.doc
+                    p.name,
+                    cell(&p.kind),
+                    cell(&p.default),
+                    cell(&p.doc)
                 );
             }
             println!();
