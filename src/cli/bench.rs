@@ -4,10 +4,11 @@
 //! table (Hurtado 2018, Tables 7.10-7.16): one row per method, the nine metrics and seconds as
 //! columns, the best value of each column marked.
 
+use super::noise::Direction;
 use anyhow::{Context, Result, bail};
 use medsurf::compare::{self, bench};
 use medsurf::mesh::io::read_mesh;
-use medsurf::mesh::noise::{NoiseDirection, NoiseParams, add_noise};
+use medsurf::mesh::noise::{NoiseParams, add_noise};
 use std::path::PathBuf;
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -15,12 +16,6 @@ pub enum Format {
     Markdown,
     Csv,
     Json,
-}
-
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Direction {
-    Normal,
-    Random,
 }
 
 #[derive(clap::Args, Debug)]
@@ -113,10 +108,7 @@ pub fn run(args: Args) -> Result<()> {
             &clean,
             &NoiseParams {
                 sigma,
-                direction: match args.direction {
-                    Direction::Normal => NoiseDirection::Normal,
-                    Direction::Random => NoiseDirection::Random,
-                },
+                direction: args.direction.into(),
                 seed: args.seed,
                 impulsive: args.impulsive,
             },

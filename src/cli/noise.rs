@@ -13,6 +13,15 @@ pub enum Direction {
     Random,
 }
 
+impl From<Direction> for NoiseDirection {
+    fn from(d: Direction) -> NoiseDirection {
+        match d {
+            Direction::Normal => NoiseDirection::Normal,
+            Direction::Random => NoiseDirection::Random,
+        }
+    }
+}
+
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Input mesh (.ply, .obj, .off, .stl).
@@ -38,10 +47,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let params = NoiseParams {
         sigma: args.sigma,
-        direction: match args.direction {
-            Direction::Normal => NoiseDirection::Normal,
-            Direction::Random => NoiseDirection::Random,
-        },
+        direction: args.direction.into(),
         seed: args.seed,
         impulsive: args.impulsive,
     };
