@@ -77,7 +77,16 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("medsurf: error: {err:#}");
+            // The cause chain on one line; a cause whose text the message already holds (typed
+            // errors quote their source) is not repeated.
+            let mut message = err.to_string();
+            for cause in err.chain().skip(1) {
+                let text = cause.to_string();
+                if !message.contains(&text) {
+                    message = format!("{message}: {text}");
+                }
+            }
+            eprintln!("medsurf: error: {message}");
             ExitCode::from(cli::exit_code(&err))
         }
     }
