@@ -396,3 +396,26 @@ stages:
         m_smooth.msae_deg
     );
 }
+
+/// The whole pipeline gives the same bytes with 1 and 2 threads.
+#[test]
+fn pipeline_output_does_not_depend_on_threads() {
+    let dir = Dir::new("pipe-threads");
+    write_sphere(&dir.join("vol.nii.gz"), [24, 24, 24], [1.0, 1.0, 1.5]);
+    std::fs::write(dir.join("p.yaml"), BASIC).unwrap();
+    let mut outputs = Vec::new();
+    for threads in ["1", "2"] {
+        let out = dir.join(&format!("t{threads}.ply"));
+        let o = medsurf([
+            "run",
+            dir.join("p.yaml").to_str().unwrap(),
+            "--threads",
+            threads,
+            "--output",
+            out.to_str().unwrap(),
+        ]);
+        assert_exit(&o, 0);
+        outputs.push(std::fs::read(&out).unwrap());
+    }
+    assert!(outputs[0] == outputs[1], "1 and 2 threads differ");
+}
