@@ -302,3 +302,38 @@ fn cli_denoise_method_and_bench() {
     assert_exit(&o, 1);
     assert!(stderr(&o).contains("frobnicate"));
 }
+
+#[test]
+fn bench_writes_a_sheet_of_all_methods() {
+    let dir = Dir::new("compare-sheet");
+    let clean = dir.join("clean.off");
+    let noisy_p = dir.join("noisy.off");
+    let c = shapes::icosphere(2, 1.0);
+    medsurf::mesh::io::write_mesh(&clean, &c, &Default::default()).unwrap();
+    medsurf::mesh::io::write_mesh(&noisy_p, &noisy(&c, 0.2, 9), &Default::default()).unwrap();
+    let sheet = dir.join("sheet.png");
+    let args = |sheet: &str| {
+        vec![
+            "bench".to_string(),
+            "--clean".into(),
+            clean.display().to_string(),
+            "--noisy".into(),
+            noisy_p.display().to_string(),
+            "--methods".into(),
+            "taubin,sun".into(),
+            "--sheet".into(),
+            sheet.to_string(),
+            "--sheet-size".into(),
+            "64,48".into(),
+        ]
+    };
+    assert_exit(&medsurf(args(sheet.to_str().unwrap())), 0);
+    let png = std::fs::read(&sheet).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    // Width: clean, noisy and two methods, 64 pixels each.
+    let width = u32::from_be_bytes(png[16..20].try_into().unwrap());
+    assert_eq!(width, 4 * 64);
+    let o = medsurf(args(dir.join("sheet.jpg").to_str().unwrap()));
+    assert_exit(&o, 1);
+    assert!(stderr(&o).contains("PNG"), "{}", stderr(&o));
+}

@@ -53,9 +53,45 @@ pub struct Args {
     /// Title line of the table (markdown); default: the clean mesh's file name.
     #[arg(long)]
     pub title: Option<String>,
+    /// Also draw a PNG sheet: one column per mesh (clean, noisy, each method), rows flat,
+    /// curvature and normals, one shared camera.
+    #[arg(long, value_name = "OUT.png")]
+    pub sheet: Option<PathBuf>,
+    /// Panel width and height of the sheet, in pixels.
+    #[arg(long, value_name = "W,H", default_value = "240,180", value_parser = parse_size)]
+    pub sheet_size: (u32, u32),
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected W,H (for example 240,180), not {s:?}"))?;
+    let parse = |t: &str| {
+        t.trim()
+            .parse::<u32>()
+            .map_err(|_| format!("expected W,H in whole pixels, not {s:?}"))
+    };
+    Ok((parse(w)?, parse(h)?))
 }
 
 pub fn run(args: Args) -> Result<()> {
+    let sheet_options = medsurf::render::RenderOptions {
+        modes: vec![
+            medsurf::render::Mode::Flat,
+            medsurf::render::Mode::Curvature,
+            medsurf::render::Mode::Normals,
+        ],
+        width: args.sheet_size.0,
+        height: args.sheet_size.1,
+        ..Default::default()
+    };
+    if let Some(p) = &args.sheet {
+        // Impossible sizes and a wrong extension fail before any method runs.
+        medsurf::render::validate(&sheet_options, 2)?;
+        if !p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
+            anyhow::bail!("--sheet {}: the sheet is a PNG file (.png)", p.display());
+        }
+    }
     let names: Vec<String> = if args.methods.trim() == "all" {
         compare::method_names()
             .into_iter()
@@ -144,6 +180,20 @@ pub fn run(args: Args) -> Result<()> {
         Some(p) => medsurf::io_util::write_bytes_atomic(p, text.as_bytes())
             .with_context(|| format!("cannot write {}", p.display()))?,
         None => print!("{text}"),
+    }
+    if let Some(p) = &args.sheet {
+        let mut panels: Vec<(&str, &medsurf::TriMesh)> = vec![("clean", &clean)];
+        for r in table.reference.iter().chain(&table.rows) {
+            if let Some(m) = &r.mesh {
+                let label = if r.method == "(noisy input)" {
+                    "noisy"
+                } else {
+                    r.method.as_str()
+                };
+                panels.push((label, m));
+            }
+        }
+        medsurf::render::render_panels(&panels, &sheet_options)?.write_png(p)?;
     }
     Ok(())
 }

@@ -57,6 +57,9 @@ pub struct BenchRow {
     pub error: Option<String>,
     /// The parameters used (resolved, `None` = computed from the mesh).
     pub params: BTreeMap<String, Option<f64>>,
+    /// The denoised mesh (for pictures), when the method succeeded.
+    #[serde(skip)]
+    pub mesh: Option<TriMesh>,
 }
 
 /// The whole table; `reference` is the row of the undenoised noisy input (not ranked).
@@ -94,6 +97,7 @@ where
         metrics: metrics(noisy, clean).unwrap_or([f64::NAN; 9]),
         error: None,
         params: BTreeMap::new(),
+        mesh: Some(noisy.clone()),
     });
     let mut rows = Vec::with_capacity(runs.len());
     for r in runs {
@@ -104,19 +108,21 @@ where
         let t = Instant::now();
         let res = m.run(&mut mesh, &params);
         let seconds = t.elapsed().as_secs_f64();
-        let (vals, error) = match res {
+        let (vals, error) = match &res {
             Ok(()) => match metrics(&mesh, clean) {
                 Ok(v) => (v, None),
                 Err(e) => ([f64::NAN; 9], Some(format!("metrics: {e}"))),
             },
             Err(e) => ([f64::NAN; 9], Some(e.to_string())),
         };
+        let mesh = res.is_ok().then_some(mesh);
         rows.push(BenchRow {
             method: r.name.clone(),
             seconds,
             metrics: vals,
             error,
             params: params.iter().map(|(k, v)| (k.to_string(), v)).collect(),
+            mesh,
         });
     }
     Ok(BenchTable {
