@@ -4,6 +4,11 @@
 # (largest component: the threshold also catches noise islands), written as LPS for tools
 # that expect DICOM space.
 #
+# Smoothing is gentle on purpose: with 4-5 mm voxels the head's thin structures are one or two
+# voxels thick, and the full recipe (10 vertex iterations per pass) folds them into each other
+# (the report's `self_intersections` counts about 3,000 crossing face pairs). One staircase pass
+# with 3 vertex iterations leaves about 10, and `restore_volume` undoes its shrinkage.
+#
 #   cargo run --release -- run pipelines/head_mri_oblique.yaml
 name: head_mri_oblique
 input: ../tests/data/volumes/aniso_vox.nii.gz
@@ -11,7 +16,7 @@ output: ../out/head_lps.ply
 stages:
   - load: { xform: sform }
   - threshold: { lower: 300, largest_component: true, fill_holes: true }
-  - marching_cubes: { surface: scalar }
-  - denoise: { name: noise, preset: noise, max_vars: 20, restore_volume: true }
+  - marching_cubes: { surface: mask }
+  - denoise: { name: smooth, preset: staircase, vertex_iterations: 3, max_vars: 20, restore_volume: true }
   - volume_check: { reference: marching_cubes, tolerance: 0.005 }
   - write_ply: { space: lps }
