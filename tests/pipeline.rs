@@ -204,6 +204,8 @@ fn bad_pipelines_name_the_line() {
     assert!(e.contains("did you mean `noise`"), "{e}");
     let e = invalid("bad-set2", BASIC, &["--set", "noise.delat=3"]);
     assert!(e.contains("did you mean `delta`"), "{e}");
+    let e = invalid("bad-ext", BASIC, &["--set", "write_ply.path=surface.obj"]);
+    assert!(e.contains("line 11") && e.contains(".ply"), "{e}");
     let e = invalid("no-write", &BASIC.replace("  - write_ply: {}\n", ""), &[]);
     assert!(e.contains("write_ply"), "{e}");
 }

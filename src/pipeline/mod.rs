@@ -336,6 +336,27 @@ impl Pipeline {
                 });
             }
         };
+        for (i, s) in spec.stages.iter().enumerate() {
+            if let StageSpec::WritePly(w) = s {
+                let dest = w
+                    .params
+                    .path
+                    .as_ref()
+                    .map(|p| resolve(&base, p))
+                    .unwrap_or_else(|| output.clone());
+                if !dest
+                    .extension()
+                    .is_some_and(|e| e.eq_ignore_ascii_case("ply"))
+                {
+                    return Err(PipelineError::At {
+                        path,
+                        pos: positions.get(i).copied().unwrap_or_default(),
+                        message: format!("stage `{}` writes PLY, but {} does not end in .ply", s.name(), dest.display()),
+                        hint: "; name the output `something.ply` (use `medsurf extract` or mesh tools for other formats)".into(),
+                    });
+                }
+            }
+        }
         let report = match (&ov.report, &spec.report) {
             (Some(p), _) => p.clone(),
             (None, Some(p)) => resolve(&base, p),
