@@ -421,3 +421,34 @@ fn pipeline_output_does_not_depend_on_threads() {
     }
     assert!(outputs[0] == outputs[1], "1 and 2 threads differ");
 }
+
+/// `write_ply: { space: lps }` tags the file and negates x and y; the surface stays outward.
+#[test]
+fn lps_output_is_tagged_and_mirrored() {
+    let dir = Dir::new("pipe-lps");
+    write_sphere(&dir.join("vol.nii.gz"), [20, 24, 16], [1.0, 1.0, 2.0]);
+    std::fs::write(dir.join("p.yaml"), BASIC).unwrap();
+    let run = |name: &str, extra: &[&str]| -> TriMesh {
+        let out = dir.join(name);
+        let mut args = vec![
+            "run".to_string(),
+            dir.join("p.yaml").display().to_string(),
+            "--output".into(),
+            out.display().to_string(),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        assert_exit(&medsurf(&args), 0);
+        read_mesh(&out).unwrap()
+    };
+    let ras = run("ras.ply", &[]);
+    let lps = run("lps.ply", &["--set", "write_ply.space=lps"]);
+    assert!(ply_header(&dir.join("lps.ply")).contains("comment SPACE=LPS"));
+    for (a, b) in ras.positions().iter().zip(lps.positions()) {
+        assert_eq!((a.x, a.y, a.z), (-b.x, -b.y, b.z));
+    }
+    assert!(mesh::signed_volume(&lps) > 0.0);
+    assert!(
+        (mesh::signed_volume(&lps) - mesh::signed_volume(&ras)).abs()
+            < 1e-9 * mesh::signed_volume(&ras)
+    );
+}
