@@ -88,6 +88,8 @@ fn end_to_end_on_a_phantom() {
     assert_eq!(rep["volume_check"]["passed"], true);
     let stages = rep["stages"].as_array().unwrap();
     assert_eq!(stages.len(), 7);
+    assert_eq!(stages[2]["kind"], "marching_cubes");
+    assert_eq!(stages[2]["self_intersections"], 0);
     let noise = &stages[4];
     assert_eq!(noise["name"], "noise");
     for key in [

@@ -82,7 +82,7 @@ pub struct StageReport {
     /// Distance of this surface's vertices to the marching-cubes surface (denoise stages).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub distance_to_mc_mm: Option<DistanceSummary>,
-    /// Intersecting face pairs (denoise stages).
+    /// Intersecting face pairs (marching-cubes and denoise stages).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub self_intersections: Option<usize>,
     /// Faces whose normal turned by more than 90 degrees in this pass (denoise stages).

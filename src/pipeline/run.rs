@@ -318,6 +318,11 @@ impl Pipeline {
                 st.snapshots.push((name.clone(), m.clone()));
                 st.mesh = Some(m);
                 self.describe_mesh(st, sr, None);
+                // The baseline for the denoise stages' counts.
+                sr.self_intersections = st
+                    .mesh
+                    .as_ref()
+                    .map(|m| mesh::intersect::self_intersections(m).pairs);
                 // The raw surface is the reference, so these are its own deviations.
                 sr.relative_to_voxels = st.voxel_volume.and_then(|vv| rel(v, vv));
                 // Free what later stages do not need.
