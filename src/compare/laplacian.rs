@@ -34,20 +34,33 @@ impl Method for Laplacian {
         PARAMS
     }
     fn run(&self, mesh: &mut TriMesh, p: &Params) -> Result<(), CompareError> {
-        check_mesh(mesh, self.name())?;
-        let topo = Topology::build(mesh);
-        let adj = VertexAdjacency::build(&topo, mesh.n_vertices());
-        let fixed = topo.boundary_vertices(mesh.n_vertices());
-        let mut pos = mesh.positions().to_vec();
-        let mut next = pos.clone();
-        for _ in 0..p.count("iterations") {
-            umbrella_step(&pos, &mut next, &adj, &fixed, p.get("lambda"));
+        umbrella_smooth(mesh, &[p.get("lambda")], p.count("iterations"), self.name())
+    }
+}
+
+/// `iterations` rounds of umbrella steps, one step per entry of `factors` in each round (one
+/// factor: Laplacian smoothing; lambda and mu: Taubin's filter). Boundary vertices stay fixed.
+pub(crate) fn umbrella_smooth(
+    mesh: &mut TriMesh,
+    factors: &[f64],
+    iterations: usize,
+    method: &str,
+) -> Result<(), CompareError> {
+    check_mesh(mesh, method)?;
+    let topo = Topology::build(mesh);
+    let adj = VertexAdjacency::build(&topo, mesh.n_vertices());
+    let fixed = topo.boundary_vertices(mesh.n_vertices());
+    let mut pos = mesh.positions().to_vec();
+    let mut next = pos.clone();
+    for _ in 0..iterations {
+        for &f in factors {
+            umbrella_step(&pos, &mut next, &adj, &fixed, f);
             std::mem::swap(&mut pos, &mut next);
         }
-        check_finite(&pos, self.name())?;
-        mesh.positions_mut().copy_from_slice(&pos);
-        Ok(())
     }
+    check_finite(&pos, method)?;
+    mesh.positions_mut().copy_from_slice(&pos);
+    Ok(())
 }
 
 /// One Jacobi umbrella step `out_i = x_i + factor (mean_j x_j - x_i)`; fixed and isolated

@@ -10,10 +10,9 @@
 //! References: G. Taubin, "A signal processing approach to fair surface design", SIGGRAPH
 //! 1995, section 4 (lambda = 0.5, mu = -0.53 as in its examples).
 
-use super::common::{VertexAdjacency, check_finite, check_mesh};
-use super::laplacian::umbrella_step;
+use super::laplacian::umbrella_smooth;
 use super::{CompareError, Method, ParamSpec, Params};
-use crate::mesh::{Topology, TriMesh};
+use crate::mesh::TriMesh;
 
 pub struct Taubin;
 
@@ -40,18 +39,11 @@ impl Method for Taubin {
         PARAMS
     }
     fn run(&self, mesh: &mut TriMesh, p: &Params) -> Result<(), CompareError> {
-        check_mesh(mesh, self.name())?;
-        let topo = Topology::build(mesh);
-        let adj = VertexAdjacency::build(&topo, mesh.n_vertices());
-        let fixed = topo.boundary_vertices(mesh.n_vertices());
-        let mut pos = mesh.positions().to_vec();
-        let mut next = pos.clone();
-        for _ in 0..p.count("iterations") {
-            umbrella_step(&pos, &mut next, &adj, &fixed, p.get("lambda"));
-            umbrella_step(&next, &mut pos, &adj, &fixed, p.get("mu"));
-        }
-        check_finite(&pos, self.name())?;
-        mesh.positions_mut().copy_from_slice(&pos);
-        Ok(())
+        umbrella_smooth(
+            mesh,
+            &[p.get("lambda"), p.get("mu")],
+            p.count("iterations"),
+            self.name(),
+        )
     }
 }
