@@ -2,6 +2,7 @@
 //! validation report (closed, manifold, oriented, components, genus).
 
 use anyhow::{Context, Result};
+use medsurf::mesh::intersect::{SelfIntersections, self_intersections};
 use medsurf::mesh::io::read_mesh;
 use medsurf::mesh::{
     Topology, ValidationReport, bounding_box, mean_edge_length, signed_volume, total_area,
@@ -16,6 +17,9 @@ pub struct Args {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Also count self-intersections (exact predicates; faces that only touch do not count).
+    #[arg(long)]
+    pub self_intersections: bool,
 }
 
 #[derive(Serialize)]
@@ -33,6 +37,8 @@ struct Info {
     oriented: bool,
     watertight: bool,
     genus: Option<i64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    self_intersections: Option<SelfIntersections>,
     validation: ValidationReport,
 }
 
@@ -54,6 +60,7 @@ pub fn run(args: Args) -> Result<()> {
         oriented: report.is_oriented(),
         watertight: report.is_watertight(),
         genus: report.genus(),
+        self_intersections: args.self_intersections.then(|| self_intersections(&mesh)),
         validation: report,
     };
     if args.json {
@@ -95,6 +102,12 @@ pub fn run(args: Args) -> Result<()> {
     match info.genus {
         Some(g) => println!("genus             {g}"),
         None => println!("genus             - (not a closed manifold)"),
+    }
+    if let Some(si) = &info.self_intersections {
+        println!(
+            "self-intersect.   {} faces in {} crossing pairs",
+            si.faces, si.pairs
+        );
     }
     println!("zero-area faces   {}", r.zero_area_faces);
     println!("unreferenced v.   {}", r.unreferenced_vertices);

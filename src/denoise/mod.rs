@@ -19,9 +19,11 @@
 //! The result is bit-identical for any number of rayon threads.
 
 pub mod bilateral;
+pub mod guard;
 pub mod patches;
 pub mod qp;
 pub mod vertex_update;
+pub mod volume;
 
 use crate::mesh::{Topology, TriMesh};
 use nalgebra::{Point3, Vector3};
@@ -226,6 +228,10 @@ pub struct DenoiseParams {
     pub vertex_update: VertexUpdateParams,
     /// Optional prefilter.
     pub prefilter: PrefilterParams,
+    /// The fold guard of vertex updating (no self-intersections, no flipped faces).
+    pub guard: guard::GuardParams,
+    /// Volume preservation at the end of the pass.
+    pub volume: volume::VolumeParams,
     /// Test every QP for convexity on its constraint plane (for the report; O(n^3) per face).
     pub report_convexity: bool,
 }
@@ -370,6 +376,14 @@ impl DenoiseParams {
                 normal_iterations: pre.0,
                 vertex_iterations: pre.1,
             },
+            guard: guard::GuardParams::default(),
+            volume: volume::VolumeParams {
+                mode: match preset {
+                    Preset::Staircase | Preset::Noise => volume::VolumeMode::Local,
+                    _ => volume::VolumeMode::Off,
+                },
+                ..volume::VolumeParams::default()
+            },
             report_convexity: true,
         }
     }
@@ -419,6 +433,18 @@ impl DenoiseParams {
             && !(sc.is_finite() && sc > 0.0)
         {
             return Err(bad("sigma_c", sc, "must be a finite number > 0"));
+        }
+        let r = self.volume.radius;
+        if !(r.is_finite() && r > 0.0 && r <= 100.0) {
+            return Err(bad(
+                "volume_radius",
+                r,
+                "must be in (0, 100] mean edge lengths",
+            ));
+        }
+        let t = self.guard.max_turn_degrees;
+        if !(t.is_finite() && t > 0.0 && t <= 180.0) {
+            return Err(bad("max_turn_degrees", t, "must be in (0, 180] degrees"));
         }
         let s = &p.solver;
         if !(s.tolerance.is_finite() && s.tolerance > 0.0) {
@@ -476,6 +502,15 @@ pub struct DenoiseOverrides {
     pub restarts: Option<usize>,
     /// KKT tolerance of the QP solver (default 1e-6).
     pub tolerance: Option<f64>,
+    /// Fold guard: shorten vertex steps that would create a self-intersection or flip a face
+    /// (default true).
+    pub guard: Option<bool>,
+    /// Fold guard: largest turn of a face against the pass input, degrees (default 90).
+    pub max_turn_degrees: Option<f64>,
+    /// Volume preservation: `local` (the medical presets' default) or `off` (thesis presets).
+    pub volume: Option<volume::VolumeMode>,
+    /// Width of the local volume correction, in mean edge lengths (default 4).
+    pub volume_radius: Option<f64>,
 }
 
 impl DenoiseOverrides {
@@ -506,6 +541,10 @@ impl DenoiseOverrides {
         set!(warm_start => patches.warm_start);
         set!(restarts => patches.restarts);
         set!(tolerance => patches.solver.tolerance);
+        set!(guard => guard.enabled);
+        set!(max_turn_degrees => guard.max_turn_degrees);
+        set!(volume => volume.mode);
+        set!(volume_radius => volume.radius);
         if let Some(v) = self.sigma_c {
             p.bilateral.sigma_c = Some(v);
         }
@@ -597,6 +636,10 @@ pub struct DenoiseReport {
     pub iterations: Vec<IterationReport>,
     /// QP statistics over all external iterations.
     pub qp: QpStats,
+    /// What the fold guard prevented (`None` when it was off).
+    pub guard: Option<guard::GuardReport>,
+    /// What the volume correction did (`None` when it was off).
+    pub volume: Option<volume::VolumeReport>,
     pub total_seconds: f64,
 }
 
@@ -653,7 +696,31 @@ type FaceArrays = (Vec<f64>, Vec<Point3<f64>>, Vec<Vector3<f64>>, Vec<[f64; 3]>)
 /// # References
 /// Hurtado (2018), thesis chapters 4-5 (Algorithms 2, 8, 10; eq. 4-13, 4-17, 5-1, 5-2, 5-4).
 pub fn denoise(mesh: &mut TriMesh, params: &DenoiseParams) -> Result<DenoiseReport, DenoiseError> {
+    denoise_against(mesh, params, None)
+}
+
+/// [`denoise`] with the fold guard's normal test measured against `reference` (positions of a
+/// mesh with the same faces, e.g. the marching-cubes surface before every pass) instead of
+/// against this pass's input, so that a chain of passes never turns a face by more than
+/// `guard.max_turn_degrees` in all. The input must satisfy that bound already.
+///
+/// # Errors
+/// As [`denoise`]; a reference with another vertex count is an invalid parameter.
+pub fn denoise_against(
+    mesh: &mut TriMesh,
+    params: &DenoiseParams,
+    reference: Option<&[Point3<f64>]>,
+) -> Result<DenoiseReport, DenoiseError> {
     let t_start = Instant::now();
+    if let Some(r) = reference
+        && r.len() != mesh.n_vertices()
+    {
+        return Err(DenoiseError::InvalidParameter {
+            field: "reference",
+            value: format!("{} vertices", r.len()),
+            reason: "the reference surface must have the mesh's vertices and faces",
+        });
+    }
     params.validate()?;
     if mesh.n_faces() == 0 {
         return Err(DenoiseError::EmptyMesh);
@@ -683,8 +750,15 @@ pub fn denoise(mesh: &mut TriMesh, params: &DenoiseParams) -> Result<DenoiseRepo
         prefilter_seconds: 0.0,
         iterations: Vec::new(),
         qp: QpStats::default(),
+        guard: None,
+        volume: None,
         total_seconds: 0.0,
     };
+    let input_pos = pos.clone();
+    let mut fold_guard = params
+        .guard
+        .enabled
+        .then(|| guard::FoldGuard::new(&faces, &topo, &pos, reference, &params.guard));
 
     // Prefilter (section 5.6).
     let pre = params.prefilter;
@@ -711,13 +785,14 @@ pub fn denoise(mesh: &mut TriMesh, params: &DenoiseParams) -> Result<DenoiseRepo
             params.bilateral.sigma_s,
             pre.normal_iterations,
         );
-        vertex_update::update_vertices(
+        vertex_update::update_vertices_guarded(
             &faces,
             &topo,
             &mut pos,
             &normals,
             &fixed,
             pre.vertex_iterations,
+            fold_guard.as_mut(),
         );
         report.prefilter_seconds = t.elapsed().as_secs_f64();
     }
@@ -808,13 +883,14 @@ pub fn denoise(mesh: &mut TriMesh, params: &DenoiseParams) -> Result<DenoiseRepo
         ir.bilateral_seconds = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        vertex_update::update_vertices(
+        vertex_update::update_vertices_guarded(
             &faces,
             &topo,
             &mut pos,
             &normals,
             &fixed,
             params.vertex_update.iterations,
+            fold_guard.as_mut(),
         );
         ir.vertex_update_seconds = t.elapsed().as_secs_f64();
         report.iterations.push(ir);
@@ -823,6 +899,22 @@ pub fn denoise(mesh: &mut TriMesh, params: &DenoiseParams) -> Result<DenoiseRepo
         }
     }
 
+    if let Some(g) = fold_guard.as_mut() {
+        g.relax_held(&mut pos, &fixed, params.guard.relax_iterations);
+    }
+    if params.volume.mode != volume::VolumeMode::Off {
+        report.volume = Some(volume::preserve_volume(
+            &faces,
+            &topo,
+            &input_pos,
+            &mut pos,
+            &fixed,
+            &params.volume,
+            fold_guard.as_mut(),
+        ));
+    }
+    report.guard =
+        fold_guard.map(|g| g.finish(&pos, |p| Point3::from(p.coords * mel + center.coords)));
     // Undo the normalisation; boundary vertices keep their exact input positions.
     for (v, p) in mesh.positions_mut().iter_mut().enumerate() {
         *p = if fixed[v] {

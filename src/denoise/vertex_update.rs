@@ -1,6 +1,7 @@
 //! Vertex updating (thesis eq. 5-4; Sun, Rosin, Martin & Langbein 2007, "Fast and effective
 //! feature-preserving mesh denoising", IEEE TVCG 13(5)).
 
+use super::guard::FoldGuard;
 use crate::mesh::Topology;
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
@@ -20,6 +21,21 @@ pub fn update_vertices(
     fixed: &[bool],
     iterations: usize,
 ) {
+    update_vertices_guarded(faces, topo, positions, normals, fixed, iterations, None);
+}
+
+/// [`update_vertices`] under a [`FoldGuard`]: every step is checked for turned faces, and the
+/// whole call for self-intersections; the steps that would fold are shortened or undone.
+pub fn update_vertices_guarded(
+    faces: &[[u32; 3]],
+    topo: &Topology,
+    positions: &mut Vec<Point3<f64>>,
+    normals: &[Vector3<f64>],
+    fixed: &[bool],
+    iterations: usize,
+    mut guard: Option<&mut FoldGuard<'_>>,
+) {
+    let start = guard.as_ref().map(|_| positions.clone());
     let mut centroids = vec![Point3::origin(); faces.len()];
     let mut next = positions.clone();
     for _ in 0..iterations {
@@ -44,6 +60,12 @@ pub fn update_vertices(
             }
             *out = x + s / fs.len() as f64;
         });
+        if let Some(g) = guard.as_deref_mut() {
+            g.enforce(positions, &mut next, false);
+        }
         std::mem::swap(positions, &mut next);
+    }
+    if let (Some(g), Some(start)) = (guard, start) {
+        g.enforce(&start, positions, true);
     }
 }

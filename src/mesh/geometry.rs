@@ -76,9 +76,14 @@ pub fn face_centroids(mesh: &TriMesh) -> Vec<Point3<f64>> {
 /// Area-weighted unit vertex normals (thesis eq. 6-9 with w_j = area): the normalised sum of
 /// the unweighted cross products of the incident faces. Isolated vertices get zero.
 pub fn vertex_normals(mesh: &TriMesh) -> Vec<Vector3<f64>> {
-    let mut acc = vec![Vector3::zeros(); mesh.n_vertices()];
-    for (f, tri) in mesh.faces().iter().enumerate() {
-        let [a, b, c] = mesh.triangle(f);
+    vertex_normals_of(mesh.positions(), mesh.faces())
+}
+
+/// [`vertex_normals`] of a position array and a face list.
+pub fn vertex_normals_of(positions: &[Point3<f64>], faces: &[[u32; 3]]) -> Vec<Vector3<f64>> {
+    let mut acc = vec![Vector3::zeros(); positions.len()];
+    for tri in faces {
+        let [a, b, c] = tri.map(|i| positions[i as usize]);
         let n = triangle_cross(&a, &b, &c);
         for &v in tri {
             acc[v as usize] += n;
@@ -125,14 +130,22 @@ pub fn total_area(mesh: &TriMesh) -> f64 {
 /// round-off on meshes far from the origin the tetrahedra are spanned from the bounding-box
 /// centre, which leaves the result of a closed mesh unchanged.
 pub fn signed_volume(mesh: &TriMesh) -> f64 {
-    let Some((lo, hi)) = bounding_box(mesh) else {
+    signed_volume_of(mesh.positions(), mesh.faces())
+}
+
+/// [`signed_volume`] of a position array and a face list.
+pub fn signed_volume_of(positions: &[Point3<f64>], faces: &[[u32; 3]]) -> f64 {
+    let Some(&first) = positions.first() else {
         return 0.0;
     };
+    let (lo, hi) = positions
+        .iter()
+        .fold((first, first), |(lo, hi), q| (lo.inf(q), hi.sup(q)));
     let o = nalgebra::center(&lo, &hi);
-    let per_face: Vec<f64> = (0..mesh.n_faces())
-        .into_par_iter()
-        .map(|f| {
-            let [a, b, c] = mesh.triangle(f);
+    let per_face: Vec<f64> = faces
+        .par_iter()
+        .map(|tri| {
+            let [a, b, c] = tri.map(|i| positions[i as usize]);
             let (a, b, c) = (a - o, b - o, c - o);
             a.dot(&b.cross(&c)) / 6.0
         })

@@ -46,6 +46,12 @@ pub struct DenoiseSummary {
     /// QP statistics of the whole pass.
     pub qp: serde_json::Value,
     pub mean_edge_length_mm: f64,
+    /// What the fold guard prevented (absent when it was off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub guard: Option<crate::denoise::guard::GuardReport>,
+    /// What the volume correction did (absent when it was off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub volume: Option<crate::denoise::volume::VolumeReport>,
 }
 
 /// One stage of the run, in order.

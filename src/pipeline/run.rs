@@ -334,9 +334,12 @@ impl Pipeline {
                 let m = st.mesh.as_mut().expect("checked order");
                 let before = m.clone();
                 let v_in = mesh::signed_volume(m);
-                let rep = denoise::denoise(m, &params).map_err(|source| RunError::Denoise {
-                    stage: name.clone(),
-                    source,
+                let mc = st.mc.as_ref().map(|r| r.positions());
+                let rep = denoise::denoise_against(m, &params, mc).map_err(|source| {
+                    RunError::Denoise {
+                        stage: name.clone(),
+                        source,
+                    }
                 })?;
                 if s.params.restore_volume {
                     let t = checks::restore_volume(m, v_in).ok_or(RunError::RestoreVolume {
@@ -351,7 +354,27 @@ impl Pipeline {
                     params: serde_json::to_value(rep.params).unwrap_or_default(),
                     qp: serde_json::to_value(&rep.qp).unwrap_or_default(),
                     mean_edge_length_mm: rep.mean_edge_length,
+                    guard: rep.guard.clone(),
+                    volume: rep.volume.clone(),
                 });
+                if let Some(g) = rep.guard.as_ref().filter(|g| !g.is_clean()) {
+                    let at = g
+                        .examples
+                        .first()
+                        .map(|p| format!(" (first at {:.1}, {:.1}, {:.1} mm)", p[0], p[1], p[2]))
+                        .unwrap_or_default();
+                    let w = format!(
+                        "stage `{name}`: the fold guard held back {} vertices whose steps would \
+                         have created {} self-intersecting face pairs and turned {} faces by more \
+                         than {} degrees{at}; the surface is free of both",
+                        g.vertices_held_back,
+                        g.prevented_intersections,
+                        g.prevented_flips,
+                        params.guard.max_turn_degrees
+                    );
+                    tracing::warn!("{w}");
+                    report.warnings.push(w);
+                }
                 let mc = st.mc.as_ref().expect("checked order");
                 let d = DistanceStats::of_mesh(m, mc).map_err(|e| RunError::Measure {
                     stage: name.clone(),

@@ -1,0 +1,361 @@
+//! The fold guard: vertex steps that never fold the surface.
+//!
+//! # What it guarantees
+//! Given a pass input without self-intersections, the surface after every guarded move
+//! - has no pair of faces that intersect ([`crate::mesh::intersect`], exact predicates), checked
+//!   after every vertex-update call (and after the volume offsets), and
+//! - has no face whose normal turned by more than `max_turn_degrees` against the pass input, nor a
+//!   face of zero area, checked after every single vertex step.
+//!
+//! # How
+//! A move takes every vertex from `from` (a state that satisfies both conditions) to `to`. The
+//! faces that fail are found (locally for the normal test; through a [`FaceGrid`] for
+//! intersections), and the steps of their vertices are halved, up to four times, then undone;
+//! the faces around the shortened steps are checked again, until none fails. Undoing every step
+//! gives back `from`, so this ends, and it only shortens the steps that would have folded
+//! something. Every decision is per face and per vertex in index order, so the result is the same
+//! for any number of threads.
+
+use crate::mesh::Topology;
+use crate::mesh::intersect::{FaceGrid, corners, tri_box, triangles_intersect};
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Parameters of the fold guard.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct GuardParams {
+    /// Shorten the vertex steps that would create a self-intersection or turn a face too far
+    /// (default on). Off reproduces the thesis' unguarded vertex updating.
+    pub enabled: bool,
+    /// Largest turn of a face's normal against the pass input, in degrees (default 90: no face
+    /// may flip).
+    pub max_turn_degrees: f64,
+    /// Umbrella relaxation steps, at the end of the pass, around the vertices that were held
+    /// back (default 10; 0 = none).
+    pub relax_iterations: usize,
+}
+
+impl Default for GuardParams {
+    fn default() -> Self {
+        GuardParams {
+            enabled: true,
+            max_turn_degrees: 90.0,
+            relax_iterations: 10,
+        }
+    }
+}
+
+/// What the guard prevented during one pass.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct GuardReport {
+    /// Faces that a step would have turned beyond `max_turn_degrees` or collapsed (summed over
+    /// the steps).
+    pub prevented_flips: usize,
+    /// Crossing face pairs that a vertex-update call would have created (summed over calls).
+    pub prevented_intersections: usize,
+    /// Distinct vertices whose step was shortened or undone at least once.
+    pub vertices_held_back: usize,
+    /// Up to 10 of those vertices' final positions (the mesh's own units), lowest index first.
+    pub examples: Vec<[f64; 3]>,
+}
+
+impl GuardReport {
+    /// True when the guard changed nothing.
+    pub fn is_clean(&self) -> bool {
+        self.vertices_held_back == 0
+    }
+}
+
+/// The guard of one pass (see the module docs).
+pub struct FoldGuard<'a> {
+    faces: &'a [[u32; 3]],
+    topo: &'a Topology,
+    /// Unit normals of the reference surface and of the pass input (the same when there is no
+    /// separate reference).
+    reference: Vec<Vector3<f64>>,
+    input_normals: Option<Vec<Vector3<f64>>>,
+    cos_max: f64,
+    held: Vec<bool>,
+    report: GuardReport,
+}
+
+fn raw_normal(p: &[Point3<f64>; 3]) -> Vector3<f64> {
+    (p[1] - p[0]).cross(&(p[2] - p[0]))
+}
+
+impl<'a> FoldGuard<'a> {
+    /// A guard for the pass whose input is `input`; no face may turn too far against `input` nor
+    /// against `reference` (a surface with the same faces, e.g. the one before a chain of passes).
+    pub fn new(
+        faces: &'a [[u32; 3]],
+        topo: &'a Topology,
+        input: &[Point3<f64>],
+        reference: Option<&[Point3<f64>]>,
+        params: &GuardParams,
+    ) -> FoldGuard<'a> {
+        let unit_normals = |pos: &[Point3<f64>]| -> Vec<Vector3<f64>> {
+            faces
+                .par_iter()
+                .map(|&t| {
+                    let n = raw_normal(&corners(pos, t));
+                    let l = n.norm();
+                    if l > 0.0 { n / l } else { Vector3::zeros() }
+                })
+                .collect()
+        };
+        FoldGuard {
+            faces,
+            topo,
+            reference: unit_normals(reference.unwrap_or(input)),
+            input_normals: reference.map(|_| unit_normals(input)),
+            cos_max: params.max_turn_degrees.to_radians().cos(),
+            held: vec![false; input.len()],
+            report: GuardReport::default(),
+        }
+    }
+
+    /// True when face `f` at `pos` has area and has not turned too far. Faces that were
+    /// degenerate in the input are not judged.
+    #[inline]
+    fn face_ok(&self, pos: &[Point3<f64>], f: usize) -> bool {
+        let n = raw_normal(&corners(pos, self.faces[f]));
+        let l = n.norm();
+        let within = |r: Vector3<f64>| r == Vector3::zeros() || n.dot(&r) > self.cos_max * l;
+        let degenerate_input = self.reference[f] == Vector3::zeros();
+        (degenerate_input || (l > 0.0 && l.is_finite()))
+            && within(self.reference[f])
+            && self.input_normals.as_ref().is_none_or(|m| within(m[f]))
+    }
+
+    /// Faces that have a vertex listed in `vertices` (sorted, without repeats).
+    fn faces_of(&self, vertices: &[u32]) -> Vec<u32> {
+        let mut fs: Vec<u32> = vertices
+            .iter()
+            .flat_map(|&v| self.topo.vertex_faces(v as usize).iter().copied())
+            .collect();
+        fs.sort_unstable();
+        fs.dedup();
+        fs
+    }
+
+    /// Shortens or undoes the steps from `from` to `to` until no face fails (see the module
+    /// docs); `intersections`: test self-intersections too, else only the face normals.
+    pub fn enforce(&mut self, from: &[Point3<f64>], to: &mut [Point3<f64>], intersections: bool) {
+        let moved: Vec<u32> = (0..to.len() as u32)
+            .into_par_iter()
+            .filter(|&v| to[v as usize] != from[v as usize])
+            .collect();
+        if moved.is_empty() {
+            return;
+        }
+        let mut check = self.faces_of(&moved);
+        let (grid, mut boxes) = if intersections {
+            let margin = moved
+                .par_iter()
+                .map(|&v| (to[v as usize] - from[v as usize]).norm())
+                .reduce(|| 0.0, f64::max);
+            let boxes: Vec<_> = self
+                .faces
+                .par_iter()
+                .map(|&t| tri_box(&corners(to, t)))
+                .collect();
+            (Some(FaceGrid::build(to, self.faces, margin)), boxes)
+        } else {
+            (None, Vec::new())
+        };
+        let mut level = vec![0u8; to.len()];
+        let mut first = true;
+        loop {
+            let pos = &*to;
+            let verdicts: Vec<(u32, bool, Vec<u32>)> = check
+                .par_iter()
+                .filter_map(|&f| {
+                    let fu = f as usize;
+                    let flipped = !self.face_ok(pos, fu);
+                    let mut partners = Vec::new();
+                    if let Some(grid) = &grid {
+                        let tf = self.faces[fu];
+                        let pf = corners(pos, tf);
+                        grid.for_each_overlap(&boxes[fu], &boxes, |g| {
+                            let tg = self.faces[g as usize];
+                            if g != f && triangles_intersect(tf, &pf, tg, &corners(pos, tg)) {
+                                partners.push(g);
+                            }
+                        });
+                    }
+                    (flipped || !partners.is_empty()).then_some((f, flipped, partners))
+                })
+                .collect();
+            if verdicts.is_empty() {
+                break;
+            }
+            if first {
+                self.report.prevented_flips += verdicts.iter().filter(|v| v.1).count();
+                let mut pairs: Vec<(u32, u32)> = verdicts
+                    .iter()
+                    .flat_map(|(f, _, ps)| ps.iter().map(move |&g| ((*f).min(g), (*f).max(g))))
+                    .collect();
+                pairs.sort_unstable();
+                pairs.dedup();
+                self.report.prevented_intersections += pairs.len();
+                first = false;
+            }
+            let mut w: Vec<u32> = verdicts
+                .iter()
+                .flat_map(|(f, _, ps)| std::iter::once(*f).chain(ps.iter().copied()))
+                .flat_map(|f| self.faces[f as usize])
+                .filter(|&v| to[v as usize] != from[v as usize])
+                .collect();
+            w.sort_unstable();
+            w.dedup();
+            if w.is_empty() {
+                // Only faces that fail in `from` too (a flaw of the input): nothing to undo.
+                break;
+            }
+            for &v in &w {
+                let v = v as usize;
+                level[v] += 1;
+                self.held[v] = true;
+                to[v] = if level[v] >= 4 {
+                    from[v]
+                } else {
+                    from[v] + (to[v] - from[v]) * 0.5
+                };
+            }
+            check = self.faces_of(&w);
+            if grid.is_some() {
+                for &f in &check {
+                    boxes[f as usize] = tri_box(&corners(to, self.faces[f as usize]));
+                }
+            }
+        }
+    }
+
+    /// Relaxes the surface around every vertex held back so far: `iterations` umbrella steps
+    /// (each vertex of the region half-way to the mean of its neighbours) over the held vertices
+    /// and their one-ring, each step guarded for turned faces and the whole for
+    /// self-intersections. A step that was held back leaves a crumpled spot (faces that stopped
+    /// short of folding); relaxing it smooths the spot without folding it.
+    pub fn relax_held(&mut self, pos: &mut Vec<Point3<f64>>, fixed: &[bool], iterations: usize) {
+        let held: Vec<u32> = (0..pos.len() as u32)
+            .filter(|&v| self.held[v as usize])
+            .collect();
+        if held.is_empty() || iterations == 0 {
+            return;
+        }
+        let mut region: Vec<u32> = self
+            .faces_of(&held)
+            .iter()
+            .flat_map(|&f| self.faces[f as usize])
+            .filter(|&v| !fixed[v as usize])
+            .collect();
+        region.sort_unstable();
+        region.dedup();
+        let rings: Vec<Vec<u32>> = region
+            .par_iter()
+            .map(|&v| {
+                let mut r: Vec<u32> = self
+                    .topo
+                    .vertex_faces(v as usize)
+                    .iter()
+                    .flat_map(|&f| self.faces[f as usize])
+                    .filter(|&u| u != v)
+                    .collect();
+                r.sort_unstable();
+                r.dedup();
+                r
+            })
+            .collect();
+        let start = pos.clone();
+        let held_before = self.held.clone();
+        for _ in 0..iterations {
+            let mut next = pos.clone();
+            let cur = &*pos;
+            let moved: Vec<Point3<f64>> = region
+                .par_iter()
+                .zip(&rings)
+                .map(|(&v, ring)| {
+                    let x = cur[v as usize];
+                    if ring.is_empty() {
+                        return x;
+                    }
+                    let c = ring
+                        .iter()
+                        .fold(Vector3::zeros(), |s, &u| s + cur[u as usize].coords)
+                        / ring.len() as f64;
+                    Point3::from(x.coords * 0.5 + c * 0.5)
+                })
+                .collect();
+            for (&v, p) in region.iter().zip(moved) {
+                next[v as usize] = p;
+            }
+            self.enforce(pos, &mut next, false);
+            *pos = next;
+        }
+        self.enforce(&start, pos, true);
+        // Relaxation is not a held-back step of the method: keep the count of the passes' own.
+        self.held = held_before;
+    }
+
+    /// The report, with examples taken from `positions` mapped by `to_world`.
+    pub fn finish(
+        self,
+        positions: &[Point3<f64>],
+        to_world: impl Fn(&Point3<f64>) -> Point3<f64>,
+    ) -> GuardReport {
+        let mut r = self.report;
+        r.vertices_held_back = self.held.iter().filter(|&&h| h).count();
+        r.examples = self
+            .held
+            .iter()
+            .enumerate()
+            .filter(|(_, h)| **h)
+            .take(10)
+            .map(|(v, _)| {
+                let p = to_world(&positions[v]);
+                [p.x, p.y, p.z]
+            })
+            .collect();
+        r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::{TriMesh, shapes};
+
+    #[test]
+    fn a_vertex_pushed_through_the_far_side_is_held_back() {
+        let m = shapes::icosphere(3, 1.0);
+        let topo = Topology::build(&m);
+        let from = m.positions().to_vec();
+        let mut to = from.clone();
+        let q = to[0];
+        to[0] = Point3::from(-q.coords * 1.5);
+        // A harmless move elsewhere stays.
+        to[5] = from[5] + (from[5].coords * 0.01);
+        let mut g = FoldGuard::new(m.faces(), &topo, &from, None, &GuardParams::default());
+        g.enforce(&from, &mut to, true);
+        let after = TriMesh::new(to.clone(), m.faces().to_vec()).unwrap();
+        assert_eq!(crate::mesh::intersect::self_intersections(&after).pairs, 0);
+        assert_eq!(to[5], from[5] + (from[5].coords * 0.01));
+        let r = g.finish(&to, |p| *p);
+        assert!(r.vertices_held_back >= 1 && r.prevented_flips > 0, "{r:?}");
+    }
+
+    #[test]
+    fn harmless_moves_pass_untouched() {
+        let m = shapes::torus(2.0, 0.5, 32, 16);
+        let topo = Topology::build(&m);
+        let from = m.positions().to_vec();
+        let mut to: Vec<_> = from.iter().map(|p| Point3::from(p.coords * 1.01)).collect();
+        let want = to.clone();
+        let mut g = FoldGuard::new(m.faces(), &topo, &from, None, &GuardParams::default());
+        g.enforce(&from, &mut to, true);
+        assert_eq!(to, want);
+        assert!(g.finish(&to, |p| *p).is_clean());
+    }
+}
