@@ -1,20 +1,31 @@
 //! Image volumes in physical space: a 3D array plus the affine that maps voxel indices to
 //! world millimetres (RAS), as nibabel and SimpleITK model images.
 //!
+//! Files: [`read_volume`] reads NIfTI-1/2, MetaImage and NRRD (format detected from the
+//! content), each into the same [`LoadedVolume`].
+//!
 //! Linear index: voxel `(i, j, k)` of a volume with dims `(nx, ny, nz)` is
 //! `data[i + nx * (j + ny * k)]` (x varies fastest, as NIfTI stores it). The affine maps the
 //! voxel centre `(i, j, k)` to world coordinates.
 
+pub mod metaimage;
 pub mod nifti;
 pub mod nifti_write;
+pub mod nrrd;
 pub mod phantom;
+mod rawdata;
+pub mod read;
 pub mod threshold;
 
+pub use metaimage::{MetaImageError, load_metaimage};
 pub use nifti::{
     AffineSource, HeaderSummary, LoadParams, LoadedVolume, NiftiError, XformChoice, load_nifti,
 };
 pub use nifti_write::{NiftiWriteError, WriteOptions, write_nifti};
+pub use nrrd::{NrrdError, load_nrrd};
 pub use phantom::{Phantom, PhantomError, PhantomParams, PhantomShape, phantom};
+pub use rawdata::PayloadError;
+pub use read::{VolumeFormat, VolumeReadError, detect_format, read_volume};
 pub use threshold::{
     Segmentation, ThresholdError, ThresholdParams, intensity_range, otsu_threshold, segment,
 };

@@ -29,6 +29,7 @@
 //! * nibabel `Nifti1Header.get_best_affine`, `quaternions.quat2mat`, `get_slope_inter`.
 
 use super::Volume;
+use super::read::VolumeFormat;
 use nalgebra::{Matrix3, Matrix4};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -62,10 +63,12 @@ pub enum XformChoice {
 )]
 #[serde(deny_unknown_fields, default)]
 pub struct LoadParams {
-    /// Affine choice (default `auto`).
+    /// Affine choice (default `auto`); `sform` / `qform` apply to NIfTI only (MetaImage and
+    /// NRRD files need `auto`).
     pub xform: XformChoice,
-    /// Frame (volume) of a 4D image, counted from 0 (default 0). Ignored for 3D images except
-    /// that it must be 0.
+    /// Frame (volume) of a 4D image, counted from 0 (default 0): NIfTI's 4th dimension,
+    /// MetaImage's 4th `DimSize`, or the index along NRRD's non-spatial axis (a `list`,
+    /// `vector` or `time` kind, or `none` in `space directions`). For 3D images it must be 0.
     pub frame: usize,
 }
 
@@ -79,6 +82,13 @@ pub enum AffineSource {
     Qform,
     /// `diag(pixdim[1], pixdim[2], pixdim[3])`, origin 0 (no orientation in the header).
     Pixdim,
+    /// A MetaImage header: `TransformMatrix`, `Offset`, `ElementSpacing` (or their aliases and
+    /// defaults; [`LoadedVolume::affine_fields`] says which), in ITK's LPS world.
+    #[serde(rename = "metaimage")]
+    MetaImage,
+    /// A NRRD header: `space directions` and `space origin`, or `spacings` (see
+    /// [`LoadedVolume::affine_fields`]), in the header's `space`.
+    Nrrd,
 }
 
 /// Byte order of a file.
@@ -128,15 +138,24 @@ pub struct HeaderSummary {
     pub frames: usize,
 }
 
-/// A volume read from a NIfTI file.
+/// A volume read from a file (NIfTI, MetaImage or NRRD; see [`super::read::read_volume`]).
 #[derive(Debug, Clone)]
 pub struct LoadedVolume {
+    /// The file format.
+    pub format: VolumeFormat,
+    /// Where the affine came from, for reports: `sform`, `qform` or `pixdim` for NIfTI (as
+    /// [`Self::affine_source`]); for the other formats the format and the header fields, such as
+    /// `metaimage: TransformMatrix+Offset+ElementSpacing (LPS)` or
+    /// `nrrd: space directions+space origin (left-posterior-superior)`.
+    pub affine_fields: String,
     /// The scaled intensities (`stored * scl_slope + scl_inter` when the slope is finite and
     /// non-zero) of the chosen frame, with the voxel -> world (mm) affine.
     pub volume: Volume<f32>,
     /// Which header fields gave the affine.
     pub affine_source: AffineSource,
-    /// Header summary.
+    /// Header summary. For MetaImage and NRRD files it holds the equivalent values: `version`
+    /// 0, the NIfTI code of the voxel type, `pixdim` = the spacing, `sform_code` and
+    /// `qform_code` 0, `vox_offset` = where the data starts in its file, `gzip` = compressed.
     pub header: HeaderSummary,
     /// Things worth telling the user (no orientation in the header, qfac 0, non-finite
     /// voxels, unknown units, ...). Also emitted with `tracing::warn!`.
@@ -782,6 +801,7 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
             m
         }
         AffineSource::Qform => qform_affine(h.quatern, h.qoffset, spacing, qfac),
+        AffineSource::MetaImage | AffineSource::Nrrd => unreachable!("NIfTI sources only"),
         AffineSource::Pixdim => {
             warnings.push(
                 "sform_code and qform_code are both 0: no orientation in the header; using diag(pixdim) with origin 0 (NIfTI method 1)"
@@ -803,6 +823,7 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
         AffineSource::Sform => "sform",
         AffineSource::Qform => "qform",
         AffineSource::Pixdim => "pixdim",
+        AffineSource::MetaImage | AffineSource::Nrrd => unreachable!("NIfTI sources only"),
     };
     let volume =
         Volume::new([nx as usize, ny as usize, nz as usize], values, affine).map_err(|_| {
@@ -839,6 +860,12 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
     };
     Ok(LoadedVolume {
         volume,
+        format: if version == 1 {
+            VolumeFormat::Nifti1
+        } else {
+            VolumeFormat::Nifti2
+        },
+        affine_fields: source_name.to_string(),
         affine_source: chosen,
         header,
         warnings,

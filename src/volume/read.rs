@@ -1,0 +1,186 @@
+//! One entry point for every volume format: [`read_volume`] detects the format of a file from
+//! its content (then its name) and dispatches to the NIfTI, MetaImage or NRRD reader; all give
+//! the same [`LoadedVolume`] (voxels in RAS millimetres).
+
+use super::metaimage::{MetaImageError, load_metaimage, looks_like_metaimage};
+use super::nifti::{LoadParams, LoadedVolume, NiftiError, load_nifti};
+use super::nrrd::{NrrdError, load_nrrd, looks_like_nrrd};
+use serde::Serialize;
+use std::fs::File;
+use std::io::{self, Read};
+use std::path::{Path, PathBuf};
+
+/// A volume file format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum VolumeFormat {
+    /// NIfTI-1 (`.nii`, `.nii.gz`).
+    Nifti1,
+    /// NIfTI-2 (`.nii`, `.nii.gz`).
+    Nifti2,
+    /// MetaImage (`.mha`, `.mhd` + `.raw` / `.zraw`).
+    #[serde(rename = "metaimage")]
+    MetaImage,
+    /// NRRD (`.nrrd`, `.nhdr` + data file).
+    Nrrd,
+}
+
+impl VolumeFormat {
+    /// A short name: `nifti1`, `nifti2`, `metaimage`, `nrrd`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            VolumeFormat::Nifti1 => "nifti1",
+            VolumeFormat::Nifti2 => "nifti2",
+            VolumeFormat::MetaImage => "metaimage",
+            VolumeFormat::Nrrd => "nrrd",
+        }
+    }
+}
+
+/// Errors of [`read_volume`]: the reader's own error, or why no reader applies.
+#[derive(Debug, thiserror::Error)]
+pub enum VolumeReadError {
+    #[error(transparent)]
+    Nifti(#[from] NiftiError),
+    #[error(transparent)]
+    MetaImage(#[from] MetaImageError),
+    #[error(transparent)]
+    Nrrd(#[from] NrrdError),
+    /// The file cannot be opened or read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    /// Neither the content nor the name says which format the file is in.
+    #[error(
+        "{path}: unknown volume format ({reason}); medsurf reads NIfTI (.nii, .nii.gz), MetaImage (.mha, .mhd) and NRRD (.nrrd, .nhdr)"
+    )]
+    UnknownFormat { path: PathBuf, reason: String },
+}
+
+/// Reads up to `n` bytes of `r`.
+fn head_of<R: Read>(r: R, n: u64) -> io::Result<Vec<u8>> {
+    let mut buf = Vec::new();
+    r.take(n).read_to_end(&mut buf)?;
+    Ok(buf)
+}
+
+/// True when `head` is the start of a NIfTI-1 or NIfTI-2 header (sizeof_hdr 348 with magic
+/// `n+1`/`ni1` at offset 344, or 540 with `n+2`/`ni2` at offset 4, either byte order).
+fn looks_like_nifti(head: &[u8]) -> bool {
+    if head.len() < 8 {
+        return false;
+    }
+    let first = [head[0], head[1], head[2], head[3]];
+    let (le, be) = (i32::from_le_bytes(first), i32::from_be_bytes(first));
+    if le == 540 || be == 540 {
+        return matches!(&head[4..8], b"n+2\0" | b"ni2\0");
+    }
+    (le == 348 || be == 348) && head.len() >= 348 && matches!(&head[344..348], b"n+1\0" | b"ni1\0")
+}
+
+/// The format of `path`, from its content first: the NIfTI header (also inside gzip), the
+/// `NRRD000` magic, a MetaImage `ObjectType` / `NDims` first line; then from the extension
+/// (`.nii`, `.nii.gz`, `.mha`, `.mhd`, `.nrrd`, `.nhdr`). `Ok(None)` when neither says.
+pub fn detect_format(path: &Path) -> Result<Option<VolumeFormat>, VolumeReadError> {
+    let io_err = |source| VolumeReadError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let head = head_of(File::open(path).map_err(io_err)?, 544).map_err(io_err)?;
+    let nifti_version = |h: &[u8]| {
+        let first = [h[0], h[1], h[2], h[3]];
+        if i32::from_le_bytes(first) == 540 || i32::from_be_bytes(first) == 540 {
+            VolumeFormat::Nifti2
+        } else {
+            VolumeFormat::Nifti1
+        }
+    };
+    if head.starts_with(&[0x1f, 0x8b]) {
+        let dec = flate2::read::MultiGzDecoder::new(File::open(path).map_err(io_err)?);
+        // A corrupt gzip stream is left for the NIfTI reader to report.
+        let inner = head_of(dec, 544).unwrap_or_default();
+        if looks_like_nifti(&inner) {
+            return Ok(Some(nifti_version(&inner)));
+        }
+    } else if looks_like_nifti(&head) {
+        return Ok(Some(nifti_version(&head)));
+    } else if looks_like_nrrd(&head) {
+        return Ok(Some(VolumeFormat::Nrrd));
+    } else if looks_like_metaimage(&head) {
+        return Ok(Some(VolumeFormat::MetaImage));
+    }
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    let by_name = if name.ends_with(".nii") || name.ends_with(".nii.gz") {
+        Some(VolumeFormat::Nifti1)
+    } else if name.ends_with(".mha") || name.ends_with(".mhd") {
+        Some(VolumeFormat::MetaImage)
+    } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
+        Some(VolumeFormat::Nrrd)
+    } else {
+        None
+    };
+    Ok(by_name)
+}
+
+/// Reads one 3D volume (one frame of a 4D one) of any supported format into RAS world
+/// millimetres: detects the format with [`detect_format`] and calls [`load_nifti`],
+/// [`load_metaimage`] or [`load_nrrd`].
+///
+/// # Errors
+/// The reader's error (naming the file and the field), or
+/// [`VolumeReadError::UnknownFormat`] when neither content nor name identifies the file
+/// (DICOM is not read: convert a series to NIfTI, e.g. with dcm2niix).
+pub fn read_volume(path: &Path, params: &LoadParams) -> Result<LoadedVolume, VolumeReadError> {
+    match detect_format(path)? {
+        Some(VolumeFormat::Nifti1 | VolumeFormat::Nifti2) => Ok(load_nifti(path, params)?),
+        Some(VolumeFormat::MetaImage) => Ok(load_metaimage(path, params)?),
+        Some(VolumeFormat::Nrrd) => Ok(load_nrrd(path, params)?),
+        None => {
+            let head = head_of(
+                File::open(path).map_err(|source| VolumeReadError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                })?,
+                132,
+            )
+            .unwrap_or_default();
+            let reason = if head.len() >= 132 && &head[128..132] == b"DICM" {
+                "it is a DICOM file, which medsurf does not read; convert the series to NIfTI (for example with dcm2niix)".to_string()
+            } else if head.starts_with(&[0x1f, 0x8b]) {
+                "gzip-compressed, but not a NIfTI image".to_string()
+            } else {
+                "no NIfTI header, NRRD magic or MetaImage header, and no known extension"
+                    .to_string()
+            };
+            Err(VolumeReadError::UnknownFormat {
+                path: path.to_path_buf(),
+                reason,
+            })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sniffing() {
+        assert!(looks_like_nrrd(b"NRRD0004\ntype: short\n"));
+        assert!(looks_like_metaimage(b"ObjectType = Image\nNDims = 3\n"));
+        assert!(looks_like_metaimage(b"NDims = 3\n"));
+        assert!(!looks_like_metaimage(b"ply\nformat ascii 1.0\n"));
+        let mut h = vec![0u8; 348];
+        h[..4].copy_from_slice(&348i32.to_le_bytes());
+        h[344..348].copy_from_slice(b"n+1\0");
+        assert!(looks_like_nifti(&h));
+        h[344] = b'x';
+        assert!(!looks_like_nifti(&h));
+    }
+}
