@@ -24,7 +24,7 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Counts, bounding box, area, volume and a validation report of a mesh.
+    /// A mesh's counts, bounding box, area, volume and validation report; or a volume's format, grid, spacing, affine and intensity range.
     Info(cli::info::Args),
     /// Run denoisers on the same noisy mesh and print the comparison table of the thesis.
     Bench(cli::bench::Args),
@@ -40,7 +40,7 @@ enum Command {
     Stages(cli::run::StagesArgs),
     /// A synthetic volume of an analytic shape (NIfTI) and its true surface mesh.
     Phantom(cli::phantom::Args),
-    /// Segment a NIfTI volume and extract its closed, outward surface with marching cubes.
+    /// Segment a volume (NIfTI, MetaImage, NRRD) and extract its closed, outward surface with marching cubes.
     Extract(cli::extract::Args),
     /// Denoise a mesh: Hurtado's adaptive patches (presets + overrides), or a peer method (--method).
     Denoise(Box<cli::denoise::Args>),

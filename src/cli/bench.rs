@@ -27,7 +27,7 @@ pub struct Args {
     #[arg(long, conflicts_with_all = ["sigma", "direction", "seed", "impulsive"])]
     pub noisy: Option<PathBuf>,
     /// Make the noisy mesh: Gaussian noise with this sigma, in mean edge lengths.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub sigma: Option<f64>,
     /// Direction of the generated noise.
     #[arg(long, value_enum, default_value = "normal")]
@@ -36,7 +36,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Impulsive noise: move only this fraction of the vertices.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub impulsive: Option<f64>,
     /// Methods to run: `all` or a comma-separated list.
     #[arg(long, default_value = "all")]

@@ -1,4 +1,4 @@
-//! `medsurf extract VOLUME -o OUT.ply`: load a NIfTI volume, segment it, run marching cubes and
+//! `medsurf extract VOLUME -o OUT.ply`: load a volume (NIfTI, MetaImage or NRRD), segment it, run marching cubes and
 //! write a closed, outward surface mesh (PLY with `comment SPACE=RAS|LPS`), with an optional
 //! JSON report.
 
@@ -7,7 +7,8 @@ use anyhow::{Context, Result};
 use medsurf::mesh::io::{WriteOptions, write_mesh};
 use medsurf::mesh::{Topology, signed_volume, total_area};
 use medsurf::surface::{McParams, Space, SurfaceKind, marching_cubes};
-use medsurf::volume::nifti::{LoadParams, XformChoice, load_nifti};
+use medsurf::volume::nifti::{LoadParams, XformChoice};
+use medsurf::volume::read::read_volume;
 use medsurf::volume::threshold::{ThresholdParams, intensity_range, segment};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -41,19 +42,19 @@ pub enum XformArg {
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Input volume (.nii or .nii.gz).
+    /// Input volume (.nii, .nii.gz, .mha, .mhd, .nrrd, .nhdr; detected from the content).
     pub volume: PathBuf,
     /// Output mesh (.ply, .obj, .off, .stl; PLY gets `comment SPACE=...`).
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Foreground is `value >= LOWER` (scaled intensity units).
-    #[arg(long)]
+    /// Foreground is `value >= LOWER` (scaled intensity units; may be negative, e.g. CT HU).
+    #[arg(long, allow_negative_numbers = true)]
     pub lower: Option<f64>,
     /// With --lower: foreground also needs `value <= UPPER`.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub upper: Option<f64>,
     /// Foreground is one integer label of a label map.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub label: Option<f64>,
     /// Otsu's automatic threshold.
     #[arg(long)]
@@ -70,7 +71,7 @@ pub struct Args {
     /// Output coordinates.
     #[arg(long, value_enum, default_value = "ras")]
     pub space: SpaceArg,
-    /// Which header affine places the voxels.
+    /// Which NIfTI header affine places the voxels (other formats: auto only).
     #[arg(long, value_enum, default_value = "auto")]
     pub xform: XformArg,
     /// Frame of a 4D volume (from 0).
@@ -86,6 +87,8 @@ pub struct Args {
 struct Report {
     input: String,
     output: String,
+    /// `nifti1`, `nifti2`, `metaimage` or `nrrd`.
+    format: &'static str,
     dims: [usize; 3],
     /// Voxel -> world (RAS mm) affine, row-major 4x4.
     affine: [[f64; 4]; 4],
@@ -170,7 +173,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut timings = Timings::default();
 
     let t = Instant::now();
-    let loaded = load_nifti(&args.volume, &lp)?;
+    let loaded = read_volume(&args.volume, &lp)?;
     timings.load = ms(t);
     for w in &loaded.warnings {
         tracing::warn!("{}: {w}", args.volume.display());
@@ -229,9 +232,10 @@ pub fn run(args: Args) -> Result<()> {
     let report = Report {
         input: args.volume.display().to_string(),
         output: args.output.display().to_string(),
+        format: loaded.format.as_str(),
         dims: vol.dims(),
         affine,
-        affine_source: format!("{:?}", loaded.affine_source).to_lowercase(),
+        affine_source: loaded.affine_fields.clone(),
         space: space.as_str(),
         surface,
         threshold: seg.threshold_used,

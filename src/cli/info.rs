@@ -1,17 +1,24 @@
-//! `medsurf info MESH`: counts, bounding box, area, volume, mean edge length and the
-//! validation report (closed, manifold, oriented, components, genus).
+//! `medsurf info FILE`: for a mesh, counts, bounding box, area, volume, mean edge length and
+//! the validation report (closed, manifold, oriented, components, genus); for a volume
+//! (NIfTI, MetaImage, NRRD), the format, grid, spacing, affine, where the affine came from, the
+//! voxel type and the intensity range.
 
 use anyhow::{Context, Result};
 use medsurf::mesh::io::read_mesh;
 use medsurf::mesh::{
     Topology, ValidationReport, bounding_box, mean_edge_length, signed_volume, total_area,
 };
+use medsurf::volume::nifti::LoadParams;
+use medsurf::volume::read::{detect_format, read_volume};
+use medsurf::volume::threshold::intensity_range;
+use nalgebra::Point3;
 use serde::Serialize;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Mesh file (.ply, .obj, .off, .stl).
+    /// Mesh file (.ply, .obj, .off, .stl) or volume (.nii, .nii.gz, .mha, .mhd, .nrrd, .nhdr).
+    #[arg(value_name = "FILE")]
     pub mesh: PathBuf,
     /// Print one JSON object instead of a table.
     #[arg(long)]
@@ -36,7 +43,120 @@ struct Info {
     validation: ValidationReport,
 }
 
+/// What `info` says of a volume.
+#[derive(Serialize)]
+struct VolumeInfo {
+    file: String,
+    format: &'static str,
+    dims: [usize; 3],
+    /// Frames of a 4D image (frame 0 is described).
+    frames: usize,
+    /// Voxel size along i, j, k in mm (column norms of the affine).
+    spacing: [f64; 3],
+    /// Voxel -> world (RAS mm) affine, row-major.
+    affine: [[f64; 4]; 4],
+    affine_source: String,
+    datatype: String,
+    intensity_min: Option<f32>,
+    intensity_max: Option<f32>,
+    nonfinite_voxels: usize,
+    /// World (RAS mm) bounding box of the voxel centres.
+    world_min: [f64; 3],
+    world_max: [f64; 3],
+    warnings: Vec<String>,
+}
+
+/// True when `path` is to be described as a volume: not a mesh extension, and a volume format
+/// by content or name.
+fn is_volume(path: &std::path::Path) -> bool {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if ["ply", "obj", "off", "stl"].contains(&ext.as_str()) {
+        return false;
+    }
+    matches!(detect_format(path), Ok(Some(_)))
+}
+
+fn volume_info(args: &Args) -> Result<()> {
+    let l = read_volume(&args.mesh, &LoadParams::default())?;
+    let v = &l.volume;
+    let m = v.voxel_to_world();
+    let affine: [[f64; 4]; 4] = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
+    let spacing = [0, 1, 2].map(|c| m.fixed_view::<3, 1>(0, c).norm());
+    let [nx, ny, nz] = v.dims();
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for i in [0, nx - 1] {
+        for j in [0, ny - 1] {
+            for k in [0, nz - 1] {
+                let p = v.voxel_to_world_point(Point3::new(i as f64, j as f64, k as f64));
+                for a in 0..3 {
+                    lo[a] = lo[a].min(p[a]);
+                    hi[a] = hi[a].max(p[a]);
+                }
+            }
+        }
+    }
+    let range = intensity_range(v);
+    let info = VolumeInfo {
+        file: args.mesh.display().to_string(),
+        format: l.format.as_str(),
+        dims: v.dims(),
+        frames: l.header.frames,
+        spacing,
+        affine,
+        affine_source: l.affine_fields.clone(),
+        datatype: l.header.datatype_name.clone(),
+        intensity_min: range.map(|r| r.0),
+        intensity_max: range.map(|r| r.1),
+        nonfinite_voxels: l.nonfinite_voxels,
+        world_min: lo,
+        world_max: hi,
+        warnings: l.warnings.clone(),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&info)?);
+        return Ok(());
+    }
+    println!("file              {}", info.file);
+    println!("format            {}", info.format);
+    println!("dims              {} x {} x {}", nx, ny, nz);
+    if info.frames > 1 {
+        println!("frames            {} (frame 0 shown)", info.frames);
+    }
+    println!(
+        "spacing (mm)      {:.6} {:.6} {:.6}",
+        spacing[0], spacing[1], spacing[2]
+    );
+    println!("datatype          {}", info.datatype);
+    println!("affine source     {}", info.affine_source);
+    for (r, row) in affine.iter().take(3).enumerate() {
+        let label = if r == 0 { "affine (RAS mm)" } else { "" };
+        println!(
+            "{label:<18}{:>12.6} {:>12.6} {:>12.6} {:>12.6}",
+            row[0], row[1], row[2], row[3]
+        );
+    }
+    println!("world min (RAS)   {:.6} {:.6} {:.6}", lo[0], lo[1], lo[2]);
+    println!("world max (RAS)   {:.6} {:.6} {:.6}", hi[0], hi[1], hi[2]);
+    match range {
+        Some((a, b)) => println!("intensity range   {a} .. {b}"),
+        None => println!("intensity range   - (no finite voxel)"),
+    }
+    if info.nonfinite_voxels > 0 {
+        println!("non-finite voxels {}", info.nonfinite_voxels);
+    }
+    for w in &info.warnings {
+        println!("warning           {w}");
+    }
+    Ok(())
+}
+
 pub fn run(args: Args) -> Result<()> {
+    if is_volume(&args.mesh) {
+        return volume_info(&args);
+    }
     let mesh = read_mesh(&args.mesh).context("cannot read the mesh")?;
     let report = Topology::build(&mesh).validate(&mesh);
     let bbox = bounding_box(&mesh);

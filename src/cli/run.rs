@@ -9,7 +9,7 @@ use std::path::PathBuf;
 pub struct RunArgs {
     /// Pipeline file (YAML).
     pub pipeline: PathBuf,
-    /// Input volume (.nii / .nii.gz); overrides the file's `input`.
+    /// Input volume (NIfTI, MetaImage or NRRD); overrides the file's `input`.
     #[arg(long)]
     pub input: Option<PathBuf>,
     /// Output surface (.ply); overrides the file's `output`.

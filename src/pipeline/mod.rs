@@ -23,7 +23,7 @@ pub use run::RunError;
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StageSpec {
-    /// Read the NIfTI input volume.
+    /// Read the input volume (NIfTI, MetaImage or NRRD).
     Load(Named<crate::volume::nifti::LoadParams>),
     /// Segment by threshold, label or Otsu, with clean-up.
     Threshold(Named<crate::volume::threshold::ThresholdParams>),
@@ -129,7 +129,7 @@ pub fn stage_catalog() -> Vec<(&'static str, &'static str, Vec<spec::ParamDoc>)>
     vec![
         (
             "load",
-            "Read the NIfTI input (.nii / .nii.gz, NIfTI-1 or -2) into world mm (RAS).",
+            "Read the input volume (NIfTI-1/2 .nii / .nii.gz, MetaImage .mha / .mhd, NRRD .nrrd / .nhdr; format detected from the content) into world mm (RAS).",
             spec::param_docs::<crate::volume::nifti::LoadParams>(),
         ),
         (

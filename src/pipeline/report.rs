@@ -146,7 +146,8 @@ pub struct RunReport {
     pub threads: usize,
     /// The voxel -> world (RAS mm) affine used, row-major.
     pub affine: Option<[[f64; 4]; 4]>,
-    /// `sform`, `qform` or `pixdim`.
+    /// `sform`, `qform` or `pixdim` (NIfTI), or the format and header fields, e.g.
+    /// `metaimage: TransformMatrix+Offset+ElementSpacing (LPS)`.
     pub affine_source: Option<String>,
     pub dims: Option<[usize; 3]>,
     /// Volume of one voxel (mm^3).

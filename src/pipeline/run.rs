@@ -15,7 +15,8 @@ use crate::denoise::{self, DenoiseParams};
 use crate::mesh::{self, TriMesh};
 use crate::metrics::DistanceStats;
 use crate::surface;
-use crate::volume::nifti::{LoadedVolume, load_nifti};
+use crate::volume::nifti::LoadedVolume;
+use crate::volume::read::read_volume;
 use crate::volume::threshold::{Segmentation, intensity_range, segment};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -26,7 +27,7 @@ pub enum RunError {
     #[error("stage `{stage}` (load): {source}")]
     Load {
         stage: String,
-        source: crate::volume::nifti::NiftiError,
+        source: crate::volume::read::VolumeReadError,
     },
     #[error("stage `{stage}` (threshold): {source}")]
     Threshold {
@@ -244,7 +245,7 @@ impl Pipeline {
         match stage {
             StageSpec::Load(s) => {
                 let loaded =
-                    load_nifti(&self.input, &s.params).map_err(|source| RunError::Load {
+                    read_volume(&self.input, &s.params).map_err(|source| RunError::Load {
                         stage: name.clone(),
                         source,
                     })?;
@@ -259,7 +260,7 @@ impl Pipeline {
                     tracing::warn!("{}: {w}", self.input.display());
                 }
                 report.affine = Some(a);
-                report.affine_source = Some(format!("{:?}", loaded.affine_source).to_lowercase());
+                report.affine_source = Some(loaded.affine_fields.clone());
                 report.dims = Some(loaded.volume.dims());
                 report.voxel_volume_mm3 = Some(loaded.volume.voxel_volume());
                 report.warnings.extend(loaded.warnings.iter().cloned());
