@@ -12,3 +12,4 @@ mod mesh_io;
 mod metrics;
 mod pipeline;
 mod volume;
+mod volume_formats;
