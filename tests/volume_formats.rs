@@ -407,3 +407,51 @@ fn spine_pipeline_runs() {
         "metaimage: TransformMatrix+Offset+ElementSpacing (LPS)"
     );
 }
+
+/// Multi-file data is refused clearly; a 2D MetaImage is one slice; a data file name may hold
+/// spaces.
+#[test]
+fn multi_file_refused_and_2d_is_one_slice() {
+    let dir = Dir::new("formats-misc");
+    let mhd = dir.join("list.mhd");
+    std::fs::write(
+        &mhd,
+        "NDims = 3\nDimSize = 2 2 2\nElementType = MET_UCHAR\nElementDataFile = LIST\na.raw\nb.raw\n",
+    )
+    .unwrap();
+    let e = read_volume(&mhd, &LoadParams::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("list.mhd") && e.contains("several files"), "{e}");
+    let nhdr = dir.join("pattern.nhdr");
+    std::fs::write(
+        &nhdr,
+        "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\ndata file: s%03d.raw 1 2 1\n",
+    )
+    .unwrap();
+    let e = read_volume(&nhdr, &LoadParams::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("pattern.nhdr") && e.contains("several files"),
+        "{e}"
+    );
+
+    let mhd = dir.join("slice.mhd");
+    std::fs::write(
+        &mhd,
+        "ObjectType = Image\nNDims = 2\nDimSize = 3 2\nElementSpacing = 0.5 2\nOffset = 1 2\n\
+         ElementType = MET_UCHAR\nElementDataFile = my slice.raw\n",
+    )
+    .unwrap();
+    std::fs::write(dir.join("my slice.raw"), [1u8, 2, 3, 4, 5, 6]).unwrap();
+    let l = read_volume(&mhd, &LoadParams::default()).unwrap();
+    assert_eq!(l.volume.dims(), [3, 2, 1]);
+    assert_eq!(l.volume.data(), &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    let m = l.volume.voxel_to_world();
+    assert_eq!(
+        (m[(0, 0)], m[(1, 1)], m[(0, 3)], m[(1, 3)]),
+        (-0.5, -2.0, -1.0, -2.0)
+    );
+    assert!(l.volume.voxel_volume() > 0.0);
+}

@@ -326,7 +326,12 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
     };
     let (data_file, local) = match h.get(&["ElementDataFile"]) {
         Some((_, v)) if v.eq_ignore_ascii_case("LOCAL") => (path.to_path_buf(), true),
-        Some((_, v)) if v.eq_ignore_ascii_case("LIST") || v.split_whitespace().count() > 1 => {
+        Some((_, v))
+            if v.split_whitespace()
+                .next()
+                .is_some_and(|w| w.eq_ignore_ascii_case("LIST"))
+                || (v.contains('%') && v.split_whitespace().count() > 1) =>
+        {
             return Err(MetaImageError::Unsupported {
                 path: p(),
                 what: format!("ElementDataFile = {v} (the data split over several files)"),

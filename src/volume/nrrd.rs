@@ -389,7 +389,9 @@ pub fn load_nrrd(path: &Path, params: &LoadParams) -> Result<LoadedVolume, NrrdE
     let (data_file, attached) = match h.get("data file") {
         Some(v) => {
             let first = v.split_whitespace().next().unwrap_or("");
-            if first.eq_ignore_ascii_case("LIST") || v.split_whitespace().count() > 1 {
+            if first.eq_ignore_ascii_case("LIST")
+                || (v.contains('%') && v.split_whitespace().count() > 1)
+            {
                 return Err(unsupported(
                     format!("data file: {v} (the data split over several files)"),
                     "join the files into one (for example with SimpleITK: read, then WriteImage to .nrrd)",
