@@ -69,12 +69,28 @@ pub struct Args {
     /// Prefilter: vertex updating iterations before the loop.
     #[arg(long)]
     pub prefilter_vertex_iterations: Option<usize>,
+    /// Fold guard: shorten vertex steps that would create a self-intersection or flip a face
+    /// (`true`, the default, or `false` for the thesis' unguarded vertex updating).
+    #[arg(long)]
+    pub guard: Option<bool>,
+    /// Volume preservation: `local` (default of the staircase and noise presets) or `off`.
+    #[arg(long, value_parser = parse_volume_mode)]
+    pub volume: Option<medsurf::denoise::volume::VolumeMode>,
     /// Worker threads (default: all cores). The output is identical for any value.
     #[arg(long)]
     pub threads: Option<usize>,
     /// Write the run report (times, QP statistics, parameters) as JSON.
     #[arg(long)]
     pub report: Option<PathBuf>,
+}
+
+fn parse_volume_mode(s: &str) -> Result<medsurf::denoise::volume::VolumeMode, String> {
+    use medsurf::denoise::volume::VolumeMode;
+    match s {
+        "local" => Ok(VolumeMode::Local),
+        "off" => Ok(VolumeMode::Off),
+        _ => Err(format!("unknown volume mode {s:?}; expected local or off")),
+    }
 }
 
 impl Args {
@@ -92,6 +108,8 @@ impl Args {
             max_vars: self.max_vars,
             prefilter_normal_iterations: self.prefilter_normal_iterations,
             prefilter_vertex_iterations: self.prefilter_vertex_iterations,
+            guard: self.guard,
+            volume: self.volume,
             ..DenoiseOverrides::default()
         }
     }

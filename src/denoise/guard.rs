@@ -1,11 +1,17 @@
 //! The fold guard: vertex steps that never fold the surface.
 //!
 //! # What it guarantees
-//! Given a pass input without self-intersections, the surface after every guarded move
-//! - has no pair of faces that intersect ([`crate::mesh::intersect`], exact predicates), checked
+//! The surface after every guarded move
+//! - has no pair of faces that intersect unless they did before the move (so a pass over a
+//!   surface without self-intersections never creates one) ([`crate::mesh::intersect`], exact predicates), checked
 //!   after every vertex-update call (and after the volume offsets), and
-//! - has no face whose normal turned by more than `max_turn_degrees` against the pass input, nor a
-//!   face of zero area, checked after every single vertex step.
+//! - has no face whose normal turned by more than `max_turn_degrees` in one vertex step, nor a
+//!   face of zero area, checked after every single step, and
+//! - when the guard has a reference surface (in pipelines: the marching-cubes surface), no face
+//!   turned by more than `max_turn_degrees` against it, checked after every move.
+//!
+//! A face may still turn further over many steps without a reference: that is how a denoiser
+//! straightens a face that the noise had tipped over.
 //!
 //! # How
 //! A move takes every vertex from `from` (a state that satisfies both conditions) to `to`. The
@@ -33,7 +39,8 @@ pub struct GuardParams {
     /// may flip).
     pub max_turn_degrees: f64,
     /// Umbrella relaxation steps, at the end of the pass, around the vertices that were held
-    /// back (default 10; 0 = none).
+    /// back (10 in the staircase and noise presets, for marching-cubes surfaces; 0 in the thesis
+    /// presets, whose sharp creases it would round).
     pub relax_iterations: usize,
 }
 
@@ -72,10 +79,8 @@ impl GuardReport {
 pub struct FoldGuard<'a> {
     faces: &'a [[u32; 3]],
     topo: &'a Topology,
-    /// Unit normals of the reference surface and of the pass input (the same when there is no
-    /// separate reference).
-    reference: Vec<Vector3<f64>>,
-    input_normals: Option<Vec<Vector3<f64>>>,
+    /// Unit normals of the reference surface, if any.
+    reference: Option<Vec<Vector3<f64>>>,
     cos_max: f64,
     held: Vec<bool>,
     report: GuardReport,
@@ -86,8 +91,8 @@ fn raw_normal(p: &[Point3<f64>; 3]) -> Vector3<f64> {
 }
 
 impl<'a> FoldGuard<'a> {
-    /// A guard for the pass whose input is `input`; no face may turn too far against `input` nor
-    /// against `reference` (a surface with the same faces, e.g. the one before a chain of passes).
+    /// A guard for a pass over `input`; with `reference` (a surface with the same faces, e.g. the
+    /// one before a chain of passes) no face may turn too far against it either.
     pub fn new(
         faces: &'a [[u32; 3]],
         topo: &'a Topology,
@@ -108,25 +113,33 @@ impl<'a> FoldGuard<'a> {
         FoldGuard {
             faces,
             topo,
-            reference: unit_normals(reference.unwrap_or(input)),
-            input_normals: reference.map(|_| unit_normals(input)),
+            reference: reference.map(unit_normals),
             cos_max: params.max_turn_degrees.to_radians().cos(),
             held: vec![false; input.len()],
             report: GuardReport::default(),
         }
     }
 
-    /// True when face `f` at `pos` has area and has not turned too far. Faces that were
-    /// degenerate in the input are not judged.
+    /// True when face `f` at `pos` has area (unless it had none in `from`), has not turned too far
+    /// against `from` (`step`) and has not turned too far against the reference.
     #[inline]
-    fn face_ok(&self, pos: &[Point3<f64>], f: usize) -> bool {
+    fn face_ok(&self, from: &[Point3<f64>], pos: &[Point3<f64>], f: usize, step: bool) -> bool {
         let n = raw_normal(&corners(pos, self.faces[f]));
         let l = n.norm();
-        let within = |r: Vector3<f64>| r == Vector3::zeros() || n.dot(&r) > self.cos_max * l;
-        let degenerate_input = self.reference[f] == Vector3::zeros();
-        (degenerate_input || (l > 0.0 && l.is_finite()))
-            && within(self.reference[f])
-            && self.input_normals.as_ref().is_none_or(|m| within(m[f]))
+        let n0 = raw_normal(&corners(from, self.faces[f]));
+        let l0 = n0.norm();
+        if l0 == 0.0 {
+            return true;
+        }
+        if !(l > 0.0 && l.is_finite()) {
+            return false;
+        }
+        let step_ok = !step || n.dot(&n0) > self.cos_max * l * l0;
+        let reference_ok = self
+            .reference
+            .as_ref()
+            .is_none_or(|r| r[f] == Vector3::zeros() || n.dot(&r[f]) > self.cos_max * l);
+        step_ok && reference_ok
     }
 
     /// Faces that have a vertex listed in `vertices` (sorted, without repeats).
@@ -141,7 +154,9 @@ impl<'a> FoldGuard<'a> {
     }
 
     /// Shortens or undoes the steps from `from` to `to` until no face fails (see the module
-    /// docs); `intersections`: test self-intersections too, else only the face normals.
+    /// docs). `intersections = false`: one vertex step, judged by the face normals (against
+    /// `from` and the reference); `true`: a whole call or a correction, judged by
+    /// self-intersections, zero areas and the reference.
     pub fn enforce(&mut self, from: &[Point3<f64>], to: &mut [Point3<f64>], intersections: bool) {
         let moved: Vec<u32> = (0..to.len() as u32)
             .into_par_iter()
@@ -173,14 +188,24 @@ impl<'a> FoldGuard<'a> {
                 .par_iter()
                 .filter_map(|&f| {
                     let fu = f as usize;
-                    let flipped = !self.face_ok(pos, fu);
+                    let flipped = !self.face_ok(from, pos, fu, !intersections);
                     let mut partners = Vec::new();
                     if let Some(grid) = &grid {
                         let tf = self.faces[fu];
                         let pf = corners(pos, tf);
                         grid.for_each_overlap(&boxes[fu], &boxes, |g| {
                             let tg = self.faces[g as usize];
-                            if g != f && triangles_intersect(tf, &pf, tg, &corners(pos, tg)) {
+                            // Only new crossings: a pair that crosses in `from` already (noisy
+                            // input) is the denoiser's to straighten, not the guard's to freeze.
+                            if g != f
+                                && triangles_intersect(tf, &pf, tg, &corners(pos, tg))
+                                && !triangles_intersect(
+                                    tf,
+                                    &corners(from, tf),
+                                    tg,
+                                    &corners(from, tg),
+                                )
+                            {
                                 partners.push(g);
                             }
                         });
@@ -338,12 +363,29 @@ mod tests {
         // A harmless move elsewhere stays.
         to[5] = from[5] + (from[5].coords * 0.01);
         let mut g = FoldGuard::new(m.faces(), &topo, &from, None, &GuardParams::default());
-        g.enforce(&from, &mut to, true);
-        let after = TriMesh::new(to.clone(), m.faces().to_vec()).unwrap();
+        // Judged as a whole move: by its crossings.
+        let mut whole = to.clone();
+        g.enforce(&from, &mut whole, true);
+        let after = TriMesh::new(whole.clone(), m.faces().to_vec()).unwrap();
         assert_eq!(crate::mesh::intersect::self_intersections(&after).pairs, 0);
+        assert_eq!(whole[5], to[5]);
+        // Judged as one vertex step: by its turned faces.
+        g.enforce(&from, &mut to, false);
+        assert_ne!(to[0], Point3::from(-q.coords * 1.5));
+        let normals_before = crate::mesh::face_normals(&m);
+        let stepped = TriMesh::new(to.clone(), m.faces().to_vec()).unwrap();
+        let turned = crate::mesh::face_normals(&stepped)
+            .iter()
+            .zip(&normals_before)
+            .filter(|(a, b)| a.dot(b) <= 0.0)
+            .count();
+        assert_eq!(turned, 0);
         assert_eq!(to[5], from[5] + (from[5].coords * 0.01));
         let r = g.finish(&to, |p| *p);
-        assert!(r.vertices_held_back >= 1 && r.prevented_flips > 0, "{r:?}");
+        assert!(
+            r.vertices_held_back >= 1 && r.prevented_flips > 0 && r.prevented_intersections > 0,
+            "{r:?}"
+        );
     }
 
     #[test]

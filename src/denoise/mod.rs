@@ -376,7 +376,13 @@ impl DenoiseParams {
                 normal_iterations: pre.0,
                 vertex_iterations: pre.1,
             },
-            guard: guard::GuardParams::default(),
+            guard: guard::GuardParams {
+                relax_iterations: match preset {
+                    Preset::Staircase | Preset::Noise => 10,
+                    _ => 0,
+                },
+                ..guard::GuardParams::default()
+            },
             volume: volume::VolumeParams {
                 mode: match preset {
                     Preset::Staircase | Preset::Noise => volume::VolumeMode::Local,
