@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Shape: sphere, ellipsoid, torus or two-spheres.
+    /// Shape: sphere, ellipsoid, torus, two-spheres or wire (a thin torus).
     #[arg(long, value_parser = parse_shape)]
     pub shape: PhantomShape,
     /// Grid size NX,NY,NZ (each 16..1024).

@@ -8,7 +8,8 @@
 //! - has no face whose normal turned by more than `max_turn_degrees` in one vertex step, nor a
 //!   face of zero area, checked after every single step, and
 //! - when the guard has a reference surface (in pipelines: the marching-cubes surface), no face
-//!   turned by more than `max_turn_degrees` against it, checked after every move.
+//!   turned by more than `max_turn_degrees` against it or against the pass input, checked after
+//!   every move.
 //!
 //! A face may still turn further over many steps without a reference: that is how a denoiser
 //! straightens a face that the noise had tipped over.
@@ -79,8 +80,8 @@ impl GuardReport {
 pub struct FoldGuard<'a> {
     faces: &'a [[u32; 3]],
     topo: &'a Topology,
-    /// Unit normals of the reference surface, if any.
-    reference: Option<Vec<Vector3<f64>>>,
+    /// Unit normals of the reference surface and of the pass input, if there is a reference.
+    reference: Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>)>,
     cos_max: f64,
     held: Vec<bool>,
     report: GuardReport,
@@ -113,7 +114,7 @@ impl<'a> FoldGuard<'a> {
         FoldGuard {
             faces,
             topo,
-            reference: reference.map(unit_normals),
+            reference: reference.map(|r| (unit_normals(r), unit_normals(input))),
             cos_max: params.max_turn_degrees.to_radians().cos(),
             held: vec![false; input.len()],
             report: GuardReport::default(),
@@ -135,10 +136,11 @@ impl<'a> FoldGuard<'a> {
             return false;
         }
         let step_ok = !step || n.dot(&n0) > self.cos_max * l * l0;
+        let within = |r: &Vector3<f64>| *r == Vector3::zeros() || n.dot(r) > self.cos_max * l;
         let reference_ok = self
             .reference
             .as_ref()
-            .is_none_or(|r| r[f] == Vector3::zeros() || n.dot(&r[f]) > self.cos_max * l);
+            .is_none_or(|(r, i)| within(&r[f]) && within(&i[f]));
         step_ok && reference_ok
     }
 
@@ -158,31 +160,39 @@ impl<'a> FoldGuard<'a> {
     /// `from` and the reference); `true`: a whole call or a correction, judged by
     /// self-intersections, zero areas and the reference.
     pub fn enforce(&mut self, from: &[Point3<f64>], to: &mut [Point3<f64>], intersections: bool) {
-        let moved: Vec<u32> = (0..to.len() as u32)
+        // The faces with a moved corner, in face order (one parallel pass, no sorting).
+        let mut check: Vec<u32> = (0..self.faces.len() as u32)
             .into_par_iter()
-            .filter(|&v| to[v as usize] != from[v as usize])
+            .filter(|&f| {
+                self.faces[f as usize]
+                    .iter()
+                    .any(|&v| to[v as usize] != from[v as usize])
+            })
             .collect();
-        if moved.is_empty() {
+        if check.is_empty() {
             return;
         }
-        let mut check = self.faces_of(&moved);
         let (grid, mut boxes) = if intersections {
-            let margin = moved
-                .par_iter()
-                .map(|&v| (to[v as usize] - from[v as usize]).norm())
-                .reduce(|| 0.0, f64::max);
-            let boxes: Vec<_> = self
+            // Each face is listed with the union of its boxes before and after the move: the
+            // shortened steps keep it inside.
+            let (now, listed): (Vec<_>, Vec<_>) = self
                 .faces
                 .par_iter()
-                .map(|&t| tri_box(&corners(to, t)))
-                .collect();
-            (Some(FaceGrid::build(to, self.faces, margin)), boxes)
+                .map(|&t| {
+                    let (b, a) = (tri_box(&corners(to, t)), tri_box(&corners(from, t)));
+                    (b, (b.0.inf(&a.0), b.1.sup(&a.1)))
+                })
+                .unzip();
+            (Some(FaceGrid::from_boxes(&listed)), now)
         } else {
             (None, Vec::new())
         };
         let mut level = vec![0u8; to.len()];
         let mut first = true;
+        let mut in_check = vec![false; self.faces.len()];
         loop {
+            check.iter().for_each(|&f| in_check[f as usize] = true);
+            let in_check_now = &in_check;
             let pos = &*to;
             let verdicts: Vec<(u32, bool, Vec<u32>)> = check
                 .par_iter()
@@ -197,7 +207,10 @@ impl<'a> FoldGuard<'a> {
                             let tg = self.faces[g as usize];
                             // Only new crossings: a pair that crosses in `from` already (noisy
                             // input) is the denoiser's to straighten, not the guard's to freeze.
+                            // A pair of two checked faces is tested from its lower face.
+                            let twice = in_check_now[g as usize] && g < f;
                             if g != f
+                                && !twice
                                 && triangles_intersect(tf, &pf, tg, &corners(pos, tg))
                                 && !triangles_intersect(
                                     tf,
@@ -249,6 +262,7 @@ impl<'a> FoldGuard<'a> {
                     from[v] + (to[v] - from[v]) * 0.5
                 };
             }
+            check.iter().for_each(|&f| in_check[f as usize] = false);
             check = self.faces_of(&w);
             if grid.is_some() {
                 for &f in &check {
@@ -260,8 +274,8 @@ impl<'a> FoldGuard<'a> {
 
     /// Relaxes the surface around every vertex held back so far: `iterations` umbrella steps
     /// (each vertex of the region half-way to the mean of its neighbours) over the held vertices
-    /// and their one-ring, each step guarded for turned faces and the whole for
-    /// self-intersections. A step that was held back leaves a crumpled spot (faces that stopped
+    /// and their one-ring, each step guarded for turned faces (the caller judges crossings of the
+    /// whole afterwards). A step that was held back leaves a crumpled spot (faces that stopped
     /// short of folding); relaxing it smooths the spot without folding it.
     pub fn relax_held(&mut self, pos: &mut Vec<Point3<f64>>, fixed: &[bool], iterations: usize) {
         let held: Vec<u32> = (0..pos.len() as u32)
@@ -293,7 +307,6 @@ impl<'a> FoldGuard<'a> {
                 r
             })
             .collect();
-        let start = pos.clone();
         let held_before = self.held.clone();
         for _ in 0..iterations {
             let mut next = pos.clone();
@@ -319,7 +332,6 @@ impl<'a> FoldGuard<'a> {
             self.enforce(pos, &mut next, false);
             *pos = next;
         }
-        self.enforce(&start, pos, true);
         // Relaxation is not a held-back step of the method: keep the count of the passes' own.
         self.held = held_before;
     }

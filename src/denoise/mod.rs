@@ -250,7 +250,7 @@ pub enum Preset {
     /// alpha 1, beta 1, gamma 0.2, delta 0; 1 external, 2 patch, 0 bilateral, 10 vertex.
     Staircase,
     /// Noise removal (section 7.8, second pass): alpha 1, beta 1, gamma 0.2, delta 15;
-    /// 2 external, 3 patch, 5 bilateral, 10 vertex.
+    /// 2 external, 3 patch, 5 bilateral (sigma_s 0.7 instead of the thesis' 0.35), 10 vertex.
     Noise,
     /// Table 7.9 SharpSphere, the "Ours" row of Table 7.10 (no bilateral), max-vars 20.
     ThesisSharpsphere,
@@ -369,6 +369,10 @@ impl DenoiseParams {
             },
             bilateral: BilateralParams {
                 iterations: bil,
+                // The medical noise pass: a wider range kernel than the thesis' 0.35, so that
+                // slice terraces and speckle bumps are smoothed rather than kept as creases
+                // (measured in docs/results.md; the thesis presets keep 0.35).
+                sigma_s: if preset == Preset::Noise { 0.7 } else { 0.35 },
                 ..BilateralParams::default()
             },
             vertex_update: VertexUpdateParams { iterations: ver },
@@ -390,7 +394,8 @@ impl DenoiseParams {
                 },
                 ..volume::VolumeParams::default()
             },
-            report_convexity: true,
+            // An O(n^3) statistic per QP (about 5 % of a pass): on request only.
+            report_convexity: false,
         }
     }
 
@@ -517,6 +522,9 @@ pub struct DenoiseOverrides {
     pub volume: Option<volume::VolumeMode>,
     /// Width of the local volume correction, in mean edge lengths (default 4).
     pub volume_radius: Option<f64>,
+    /// Test every QP for convexity on its constraint plane, for the report's `share_nonconvex`
+    /// (default false: it costs about 5 % of a pass).
+    pub report_convexity: Option<bool>,
 }
 
 impl DenoiseOverrides {
@@ -551,6 +559,7 @@ impl DenoiseOverrides {
         set!(max_turn_degrees => guard.max_turn_degrees);
         set!(volume => volume.mode);
         set!(volume_radius => volume.radius);
+        set!(report_convexity => report_convexity);
         if let Some(v) = self.sigma_c {
             p.bilateral.sigma_c = Some(v);
         }
@@ -646,6 +655,9 @@ pub struct DenoiseReport {
     pub guard: Option<guard::GuardReport>,
     /// What the volume correction did (`None` when it was off).
     pub volume: Option<volume::VolumeReport>,
+    /// Time of the end of the pass: the fold guard's crossing checks, relaxation, volume
+    /// correction (the per-step checks are in each iteration's `vertex_update_seconds`).
+    pub guard_and_volume_seconds: f64,
     pub total_seconds: f64,
 }
 
@@ -758,6 +770,7 @@ pub fn denoise_against(
         qp: QpStats::default(),
         guard: None,
         volume: None,
+        guard_and_volume_seconds: 0.0,
         total_seconds: 0.0,
     };
     let input_pos = pos.clone();
@@ -799,6 +812,7 @@ pub fn denoise_against(
             &fixed,
             pre.vertex_iterations,
             fold_guard.as_mut(),
+            false,
         );
         report.prefilter_seconds = t.elapsed().as_secs_f64();
     }
@@ -897,6 +911,7 @@ pub fn denoise_against(
             &fixed,
             params.vertex_update.iterations,
             fold_guard.as_mut(),
+            false,
         );
         ir.vertex_update_seconds = t.elapsed().as_secs_f64();
         report.iterations.push(ir);
@@ -905,20 +920,31 @@ pub fn denoise_against(
         }
     }
 
-    if let Some(g) = fold_guard.as_mut() {
-        g.relax_held(&mut pos, &fixed, params.guard.relax_iterations);
+    let t_finish = Instant::now();
+    // The end of the pass: relaxation of the spots the per-step test held back, the volume
+    // correction, then one crossing check of the whole pass (each step was judged for turned
+    // faces already). Only if what that check held back leaves the volume off by more than
+    // 1e-5 is a second round of relaxation, volume and check run.
+    for round in 0..2 {
+        let start = if round == 0 { input_pos.clone() } else { pos.clone() };
+        if let Some(g) = fold_guard.as_mut() {
+            g.relax_held(&mut pos, &fixed, params.guard.relax_iterations);
+        }
+        if params.volume.mode != volume::VolumeMode::Off {
+            let vr = volume::preserve_volume(&faces, &topo, &input_pos, &mut pos, &fixed, &params.volume);
+            report.volume.get_or_insert(vr);
+        }
+        let Some(g) = fold_guard.as_mut() else { break };
+        g.enforce(&start, &mut pos, true);
+        let change = volume::relative_change(&faces, &input_pos, &pos);
+        if let Some(vr) = report.volume.as_mut() {
+            vr.change_after = change;
+        }
+        if report.volume.is_none() || change.abs() <= 1e-5 {
+            break;
+        }
     }
-    if params.volume.mode != volume::VolumeMode::Off {
-        report.volume = Some(volume::preserve_volume(
-            &faces,
-            &topo,
-            &input_pos,
-            &mut pos,
-            &fixed,
-            &params.volume,
-            fold_guard.as_mut(),
-        ));
-    }
+    report.guard_and_volume_seconds = t_finish.elapsed().as_secs_f64();
     report.guard =
         fold_guard.map(|g| g.finish(&pos, |p| Point3::from(p.coords * mel + center.coords)));
     // Undo the normalisation; boundary vertices keep their exact input positions.

@@ -9,21 +9,18 @@
 //! over the surface (repeated area-weighted averaging over the faces around each vertex, about
 //! `radius^2` times, so a Gaussian of a few `radius` mean edge lengths), and every vertex moves
 //! back by it, `x_v <- x_v - lowpass(d)_v n_v`. Then a uniform offset `t` along the vertex normals
-//! (Newton on V(t), dV/dt = area) restores the input's enclosed volume exactly. Both moves go
-//! through the fold guard when there is one, so neither can fold the surface.
+//! (Newton on V(t), dV/dt = area) restores the input's enclosed volume exactly. The denoiser
+//! passes the whole correction through its fold guard, so it cannot fold the surface.
 //!
 //! Boundary (`fixed`) vertices do not move.
 
-use super::guard::FoldGuard;
 use crate::mesh::{Topology, signed_volume_of, vertex_normals_of};
 use nalgebra::Point3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// How a pass keeps the enclosed volume.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, Default,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum VolumeMode {
     /// Nothing (the thesis' method as printed).
@@ -32,6 +29,29 @@ pub enum VolumeMode {
     /// (the default of the medical presets).
     #[default]
     Local,
+}
+
+impl<'de> Deserialize<'de> for VolumeMode {
+    /// `local` or `off`; YAML reads a bare `off` as `false`, so booleans are taken too
+    /// (`false` = off, `true` = local).
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Bool(bool),
+            Name(String),
+        }
+        match Raw::deserialize(d)? {
+            Raw::Bool(b) => Ok(if b { VolumeMode::Local } else { VolumeMode::Off }),
+            Raw::Name(n) => match n.as_str() {
+                "local" => Ok(VolumeMode::Local),
+                "off" | "none" => Ok(VolumeMode::Off),
+                other => Err(serde::de::Error::custom(format!(
+                    "unknown volume mode `{other}`; expected `local` or `off`"
+                ))),
+            },
+        }
+    }
 }
 
 /// Parameters of volume preservation.
@@ -100,6 +120,47 @@ fn smooth_over_faces(
     }
 }
 
+/// Relative change of the enclosed volume of `pos` against `input`.
+pub fn relative_change(faces: &[[u32; 3]], input: &[Point3<f64>], pos: &[Point3<f64>]) -> f64 {
+    let v_in = signed_volume_of(input, faces);
+    if v_in != 0.0 {
+        (signed_volume_of(pos, faces) - v_in) / v_in
+    } else {
+        0.0
+    }
+}
+
+/// Moves the non-fixed vertices of `pos` along their normals by one uniform offset so that the
+/// enclosed volume is that of `input` (Newton on V(t), dV/dt = area; up to 6 steps, to 1e-10
+/// relative). Returns the relative volume change left.
+pub fn restore_uniform(
+    faces: &[[u32; 3]],
+    fixed: &[bool],
+    input: &[Point3<f64>],
+    pos: &mut [Point3<f64>],
+) -> f64 {
+    let v_in = signed_volume_of(input, faces);
+    for _ in 0..6 {
+        let err = v_in - signed_volume_of(pos, faces);
+        if err.abs() <= 1e-10 * v_in.abs() {
+            break;
+        }
+        // Summed in face order: the same bits for any number of threads.
+        let area: f64 = face_areas_of(pos, faces).iter().sum();
+        if !(area > 0.0 && area.is_finite()) {
+            break;
+        }
+        let t = err / area;
+        let n = vertex_normals_of(pos, faces);
+        pos.par_iter_mut().enumerate().for_each(|(v, p)| {
+            if !fixed[v] {
+                *p += n[v] * t;
+            }
+        });
+    }
+    relative_change(faces, input, pos)
+}
+
 /// Corrects the volume of `pos` against the pass input `input` (see the module docs).
 pub fn preserve_volume(
     faces: &[[u32; 3]],
@@ -108,7 +169,6 @@ pub fn preserve_volume(
     pos: &mut Vec<Point3<f64>>,
     fixed: &[bool],
     params: &VolumeParams,
-    mut guard: Option<&mut FoldGuard<'_>>,
 ) -> VolumeReport {
     let v_in = signed_volume_of(input, faces);
     let rel = |v: f64| if v_in != 0.0 { (v - v_in) / v_in } else { 0.0 };
@@ -135,46 +195,13 @@ pub fn preserve_volume(
     let iterations = (params.radius * params.radius).ceil() as usize;
     smooth_over_faces(&mut d, faces, topo, &face_areas, iterations);
     report.max_local_offset = d.iter().fold(0.0, |m, x| m.max(x.abs()));
-    let mut moved = {
-        let n = vertex_normals_of(pos, faces);
-        (0..pos.len())
-            .into_par_iter()
-            .map(|v| {
-                if fixed[v] {
-                    pos[v]
-                } else {
-                    pos[v] - n[v] * d[v]
-                }
-            })
-            .collect::<Vec<_>>()
-    };
-    if let Some(g) = guard.as_deref_mut() {
-        g.enforce(pos, &mut moved, true);
-    }
-    *pos = moved;
-    // The exact global step (a few Newton iterations on a uniform normal offset).
-    for _ in 0..6 {
-        let v = signed_volume_of(pos, faces);
-        let err = v_in - v;
-        if err.abs() <= 1e-10 * v_in.abs() {
-            break;
-        }
-        // Summed in face order: the same bits for any number of threads.
-        let area: f64 = face_areas_of(pos, faces).iter().sum();
-        if !(area > 0.0 && area.is_finite()) {
-            break;
-        }
-        let t = err / area;
-        let n = vertex_normals_of(pos, faces);
-        let mut moved: Vec<_> = (0..pos.len())
-            .into_par_iter()
-            .map(|v| if fixed[v] { pos[v] } else { pos[v] + n[v] * t })
-            .collect();
-        if let Some(g) = guard.as_deref_mut() {
-            g.enforce(pos, &mut moved, true);
-        }
-        *pos = moved;
-    }
+    let n = vertex_normals_of(pos, faces);
+    let mut target: Vec<Point3<f64>> = (0..pos.len())
+        .into_par_iter()
+        .map(|v| if fixed[v] { pos[v] } else { pos[v] - n[v] * d[v] })
+        .collect();
+    restore_uniform(faces, fixed, input, &mut target);
+    *pos = target;
     report.change_after = rel(signed_volume_of(pos, faces));
     report
 }
@@ -208,7 +235,6 @@ mod tests {
             &mut pos,
             &fixed,
             &VolumeParams::default(),
-            None,
         );
         assert!(r.change_before < -0.05, "{r:?}");
         assert!(r.change_after.abs() < 1e-9, "{r:?}");

@@ -274,11 +274,10 @@ fn boxes_overlap(a: &(Point3<f64>, Point3<f64>), b: &(Point3<f64>, Point3<f64>))
         && b.0.z <= a.1.z
 }
 
-/// A uniform grid of face bounding boxes (each inflated by `margin`), for candidate pairs.
+/// A uniform grid of face bounding boxes, for candidate pairs.
 ///
-/// Cells are about twice the mean triangle extent. A face is listed in every cell its inflated box
-/// touches, so the grid stays valid for queries while no vertex has moved more than `margin`
-/// since it was built.
+/// Cells are about twice the mean box extent. A face is listed in every cell its box touches, so
+/// the grid answers queries for as long as every face stays inside the box it was listed with.
 #[derive(Debug, Clone)]
 pub struct FaceGrid {
     lo: Point3<f64>,
@@ -286,24 +285,28 @@ pub struct FaceGrid {
     /// Per cell: the range of `faces` listing its faces (in increasing face order).
     cells: HashMap<[i64; 3], (u32, u32)>,
     faces: Vec<u32>,
-    /// The margin the boxes were inflated by.
-    pub margin: f64,
 }
 
 impl FaceGrid {
-    /// Builds the grid of `faces` at `positions`, boxes inflated by `margin`.
-    pub fn build(positions: &[Point3<f64>], faces: &[[u32; 3]], margin: f64) -> FaceGrid {
+    /// Builds the grid of `faces` at `positions`.
+    pub fn build(positions: &[Point3<f64>], faces: &[[u32; 3]]) -> FaceGrid {
         let boxes: Vec<(Point3<f64>, Point3<f64>)> = faces
             .par_iter()
             .map(|&t| tri_box(&corners(positions, t)))
             .collect();
-        let nf = faces.len().max(1);
+        FaceGrid::from_boxes(&boxes)
+    }
+
+    /// Builds the grid of boxes `boxes[f]` (each must contain face f wherever it is queried, e.g.
+    /// the union of its boxes before and after a move).
+    pub fn from_boxes(boxes: &[(Point3<f64>, Point3<f64>)]) -> FaceGrid {
+        let nf = boxes.len().max(1);
         let mean_extent = boxes.iter().map(|(lo, hi)| (hi - lo).max()).sum::<f64>() / nf as f64;
         let (mut lo, mut hi) = (
             Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY),
             Point3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY),
         );
-        for b in &boxes {
+        for b in boxes {
             lo = lo.inf(&b.0);
             hi = hi.sup(&b.1);
         }
@@ -311,21 +314,17 @@ impl FaceGrid {
             lo = Point3::origin();
             hi = Point3::origin();
         }
-        let m = Vector3::repeat(margin);
-        lo -= m;
-        hi += m;
         let diag = (hi - lo).max().max(f64::MIN_POSITIVE);
-        let cell = (2.0 * mean_extent + margin).max(diag / (1 << 20) as f64);
+        let cell = (2.0 * mean_extent).max(diag / (1 << 20) as f64);
         let mut grid = FaceGrid {
             lo,
             cell,
             cells: HashMap::new(),
             faces: Vec::new(),
-            margin,
         };
-        let mut entries: Vec<([i64; 3], u32)> = Vec::with_capacity(faces.len() * 2);
+        let mut entries: Vec<([i64; 3], u32)> = Vec::with_capacity(boxes.len() * 2);
         for (f, b) in boxes.iter().enumerate() {
-            let (ka, kb) = (grid.key(&(b.0 - m)), grid.key(&(b.1 + m)));
+            let (ka, kb) = (grid.key(&b.0), grid.key(&b.1));
             for x in ka[0]..=kb[0] {
                 for y in ka[1]..=kb[1] {
                     for z in ka[2]..=kb[2] {
@@ -406,7 +405,7 @@ pub fn intersecting_pairs(positions: &[Point3<f64>], faces: &[[u32; 3]]) -> Vec<
     if faces.len() < 2 {
         return Vec::new();
     }
-    let grid = FaceGrid::build(positions, faces, 0.0);
+    let grid = FaceGrid::build(positions, faces);
     let boxes: Vec<_> = faces
         .par_iter()
         .map(|&t| tri_box(&corners(positions, t)))

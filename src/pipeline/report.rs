@@ -46,6 +46,9 @@ pub struct DenoiseSummary {
     /// QP statistics of the whole pass.
     pub qp: serde_json::Value,
     pub mean_edge_length_mm: f64,
+    /// Seconds per phase: each external iteration's geometry, neighbourhoods, QPs, patch
+    /// filter, bilateral filter, vertex update; the end of the pass (guard and volume); total.
+    pub seconds: serde_json::Value,
     /// What the fold guard prevented (absent when it was off).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub guard: Option<crate::denoise::guard::GuardReport>,

@@ -354,6 +354,19 @@ impl Pipeline {
                 sr.denoise = Some(DenoiseSummary {
                     params: serde_json::to_value(rep.params).unwrap_or_default(),
                     qp: serde_json::to_value(&rep.qp).unwrap_or_default(),
+                    seconds: serde_json::json!({
+                        "prefilter": rep.prefilter_seconds,
+                        "iterations": rep.iterations.iter().map(|i| serde_json::json!({
+                            "geometry": i.geometry_seconds,
+                            "neighborhoods": i.neighborhood_seconds,
+                            "qps": i.qp_seconds,
+                            "patch_filter": i.patch_filter_seconds,
+                            "bilateral": i.bilateral_seconds,
+                            "vertex_update": i.vertex_update_seconds,
+                        })).collect::<Vec<_>>(),
+                        "guard_and_volume": rep.guard_and_volume_seconds,
+                        "total": rep.total_seconds,
+                    }),
                     mean_edge_length_mm: rep.mean_edge_length,
                     guard: rep.guard.clone(),
                     volume: rep.volume.clone(),

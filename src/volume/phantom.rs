@@ -60,11 +60,14 @@ pub enum PhantomShape {
     Torus,
     /// Two disjoint spheres of radius `0.15 min(L)` on the x axis (two components).
     TwoSpheres,
+    /// A thin wire: a torus around z, radii `0.3 min(L)` and `0.04 min(L)` (genus 1), about one
+    /// voxel thick at thick-slice spacings.
+    Wire,
 }
 
 impl PhantomShape {
     /// The names accepted by [`std::str::FromStr`] (and the CLI).
-    pub const NAMES: [&'static str; 4] = ["sphere", "ellipsoid", "torus", "two-spheres"];
+    pub const NAMES: [&'static str; 5] = ["sphere", "ellipsoid", "torus", "two-spheres", "wire"];
 }
 
 impl std::str::FromStr for PhantomShape {
@@ -75,6 +78,7 @@ impl std::str::FromStr for PhantomShape {
             "ellipsoid" => Ok(Self::Ellipsoid),
             "torus" => Ok(Self::Torus),
             "two-spheres" => Ok(Self::TwoSpheres),
+            "wire" => Ok(Self::Wire),
             _ => Err(format!(
                 "unknown phantom shape {s:?}; expected one of {}",
                 Self::NAMES.join(", ")
@@ -90,6 +94,7 @@ impl std::fmt::Display for PhantomShape {
             Self::Ellipsoid => 1,
             Self::Torus => 2,
             Self::TwoSpheres => 3,
+            Self::Wire => 4,
         };
         f.write_str(Self::NAMES[i])
     }
@@ -212,6 +217,10 @@ impl Geometry {
             PhantomShape::Torus => Geometry::Torus {
                 big: 0.25 * m,
                 small: 0.1 * m,
+            },
+            PhantomShape::Wire => Geometry::Torus {
+                big: 0.3 * m,
+                small: 0.04 * m,
             },
         }
     }
