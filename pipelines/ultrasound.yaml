@@ -11,7 +11,7 @@ output: ../out/us_phantom.ply
 stages:
   - load: {}
   - threshold: { lower: 50, largest_component: true, fill_holes: true }
-  - marching_cubes: { surface: mask }
+  - marching_cubes: { surface: scalar }   # mask topology, vertices placed by the intensities
   - denoise: { name: staircase, preset: staircase }
   - denoise: { name: noise, preset: noise }
   - volume_check: { reference: marching_cubes, tolerance: 0.02, on_violation: error }

@@ -359,8 +359,9 @@ fn sharpsphere_table_7_10() {
         c.msae_deg, c.mean_vertex_distance, c.volume_error
     );
     assert!(before > 13.0);
-    assert!(after <= 6.6, "MSAE {after}");
-    assert!(dv < 0.002, "volume error {dv}");
+    // Measured 4.71 degrees (guarded; 4.86 before the fold guard), volume error 0.00086: 5 %.
+    assert!(after <= 4.95, "MSAE {after}");
+    assert!(dv < 0.0009 * 1.05, "volume error {dv}");
     assert!(medsurf::Topology::build(&m).validate(&m).is_closed());
     assert_eq!(report.qp.count, 3 * 20_882);
     assert_eq!(report.qp.not_converged, 0);

@@ -2,6 +2,7 @@
 //! stage or the CLI; `util` is the harness for running the `medsurf` binary.
 
 mod denoise;
+mod folds;
 mod render;
 mod surface;
 mod util;

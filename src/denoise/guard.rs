@@ -36,8 +36,8 @@ pub struct GuardParams {
     /// Shorten the vertex steps that would create a self-intersection or turn a face too far
     /// (default on). Off reproduces the thesis' unguarded vertex updating.
     pub enabled: bool,
-    /// Largest turn of a face's normal against the pass input, in degrees (default 90: no face
-    /// may flip).
+    /// Largest turn of a face's normal in one vertex step, and in pipelines against the pass
+    /// input, in degrees (default 90: no face may flip).
     pub max_turn_degrees: f64,
     /// Umbrella relaxation steps, at the end of the pass, around the vertices that were held
     /// back (10 in the staircase and noise presets, for marching-cubes surfaces; 0 in the thesis

@@ -516,7 +516,8 @@ pub struct DenoiseOverrides {
     /// Fold guard: shorten vertex steps that would create a self-intersection or flip a face
     /// (default true).
     pub guard: Option<bool>,
-    /// Fold guard: largest turn of a face against the pass input, degrees (default 90).
+    /// Fold guard: largest turn of a face in one vertex step, and in pipelines against the
+    /// pass input, degrees (default 90).
     pub max_turn_degrees: Option<f64>,
     /// Volume preservation: `local` (the medical presets' default) or `off` (thesis presets).
     pub volume: Option<volume::VolumeMode>,
@@ -924,14 +925,25 @@ pub fn denoise_against(
     // The end of the pass: relaxation of the spots the per-step test held back, the volume
     // correction, then one crossing check of the whole pass (each step was judged for turned
     // faces already). Only if what that check held back leaves the volume off by more than
-    // 1e-5 is a second round of relaxation, volume and check run.
-    for round in 0..2 {
-        let start = if round == 0 { input_pos.clone() } else { pos.clone() };
-        if let Some(g) = fold_guard.as_mut() {
+    // 1e-5 are further rounds of volume correction and check run (at most four in all).
+    for round in 0..4 {
+        let start = if round == 0 {
+            input_pos.clone()
+        } else {
+            pos.clone()
+        };
+        if let (Some(g), 0) = (fold_guard.as_mut(), round) {
             g.relax_held(&mut pos, &fixed, params.guard.relax_iterations);
         }
         if params.volume.mode != volume::VolumeMode::Off {
-            let vr = volume::preserve_volume(&faces, &topo, &input_pos, &mut pos, &fixed, &params.volume);
+            let vr = volume::preserve_volume(
+                &faces,
+                &topo,
+                &input_pos,
+                &mut pos,
+                &fixed,
+                &params.volume,
+            );
             report.volume.get_or_insert(vr);
         }
         let Some(g) = fold_guard.as_mut() else { break };

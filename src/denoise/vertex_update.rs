@@ -21,7 +21,9 @@ pub fn update_vertices(
     fixed: &[bool],
     iterations: usize,
 ) {
-    update_vertices_guarded(faces, topo, positions, normals, fixed, iterations, None, false);
+    update_vertices_guarded(
+        faces, topo, positions, normals, fixed, iterations, None, false,
+    );
 }
 
 /// [`update_vertices`] under a [`FoldGuard`]: every step is checked for turned faces, and, with

@@ -42,7 +42,11 @@ impl<'de> Deserialize<'de> for VolumeMode {
             Name(String),
         }
         match Raw::deserialize(d)? {
-            Raw::Bool(b) => Ok(if b { VolumeMode::Local } else { VolumeMode::Off }),
+            Raw::Bool(b) => Ok(if b {
+                VolumeMode::Local
+            } else {
+                VolumeMode::Off
+            }),
             Raw::Name(n) => match n.as_str() {
                 "local" => Ok(VolumeMode::Local),
                 "off" | "none" => Ok(VolumeMode::Off),
@@ -198,7 +202,13 @@ pub fn preserve_volume(
     let n = vertex_normals_of(pos, faces);
     let mut target: Vec<Point3<f64>> = (0..pos.len())
         .into_par_iter()
-        .map(|v| if fixed[v] { pos[v] } else { pos[v] - n[v] * d[v] })
+        .map(|v| {
+            if fixed[v] {
+                pos[v]
+            } else {
+                pos[v] - n[v] * d[v]
+            }
+        })
         .collect();
     restore_uniform(faces, fixed, input, &mut target);
     *pos = target;

@@ -335,8 +335,10 @@ impl Pipeline {
                 let m = st.mesh.as_mut().expect("checked order");
                 let before = m.clone();
                 let v_in = mesh::signed_volume(m);
-                let mc = st.mc.as_ref().map(|r| r.positions());
-                let rep = denoise::denoise_against(m, &params, mc).map_err(|source| {
+                // No face may turn by more than 90 degrees against the pass input (a marching-cubes
+                // riser laid flat over two passes is a smoothed staircase, not a fold).
+                let input = before.positions().to_vec();
+                let rep = denoise::denoise_against(m, &params, Some(&input)).map_err(|source| {
                     RunError::Denoise {
                         stage: name.clone(),
                         source,

@@ -1,0 +1,197 @@
+//! Fold-free passes (issue 10): the exact self-intersection count against an independent
+//! checker, and the bundled recipes on thin and speckled volumes built in code: no crossing
+//! faces, no flipped faces, the marching-cubes volume kept within 1 %.
+
+use crate::util::{Dir, assert_exit, medsurf, repo_path, stdout};
+use serde_json::Value;
+
+/// `medsurf info --self-intersections --json` of a mesh: (faces, pairs).
+fn count(path: &std::path::Path) -> (u64, u64) {
+    let o = medsurf([
+        "info",
+        path.to_str().unwrap(),
+        "--self-intersections",
+        "--json",
+    ]);
+    assert_exit(&o, 0);
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let si = &v["self_intersections"];
+    (si["faces"].as_u64().unwrap(), si["pairs"].as_u64().unwrap())
+}
+
+/// The exact count finds the faces PyMeshLab's per-face test selects (counts in
+/// tests/data/README.md), on two crossing spheres, a sphere with vertices pushed through, and the
+/// folded ultrasound surface of the unguarded denoiser.
+#[test]
+fn exact_count_matches_pymeshlab() {
+    for (file, pymeshlab_faces) in [
+        ("folded_two_spheres.ply", 82),
+        ("folded_pushed_sphere.ply", 16),
+        ("folded_us_phantom.ply", 235),
+    ] {
+        let (faces, pairs) = count(&repo_path(&format!("tests/data/meshes/{file}")));
+        assert_eq!(faces, pymeshlab_faces, "{file}");
+        assert!(pairs >= faces / 2, "{file}: {pairs} pairs");
+    }
+}
+
+/// Marching-cubes surfaces touch themselves only along shared or coplanar boundaries: none of
+/// that counts, also through an oblique, anisotropic affine (PyMeshLab flags 54 faces here).
+#[test]
+fn marching_cubes_surfaces_do_not_self_intersect() {
+    let dir = Dir::new("mc-si");
+    let out = dir.join("mc.ply");
+    let o = medsurf([
+        "extract",
+        repo_path("tests/data/volumes/aniso_vox.nii.gz")
+            .to_str()
+            .unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--lower",
+        "300",
+    ]);
+    assert_exit(&o, 0);
+    assert_eq!(count(&out), (0, 0));
+}
+
+/// Runs a bundled pipeline on `input` with `sets`, asserts success and the fold and volume
+/// guarantees of every denoise stage, and returns the report.
+fn run_guarded(dir: &Dir, pipeline: &str, input: &std::path::Path, sets: &[&str]) -> Value {
+    let out = dir.join("out.ply");
+    let report = dir.join("report.json");
+    let mut args = vec![
+        "run".to_string(),
+        repo_path(pipeline).display().to_string(),
+        "--input".into(),
+        input.display().to_string(),
+        "--output".into(),
+        out.display().to_string(),
+        "--report".into(),
+        report.display().to_string(),
+    ];
+    for s in sets {
+        args.push("--set".into());
+        args.push(s.to_string());
+    }
+    let o = medsurf(&args);
+    assert_exit(&o, 0);
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let stages = r["stages"].as_array().unwrap();
+    let mut passes = 0;
+    for s in stages.iter().filter(|s| s["kind"] == "denoise") {
+        passes += 1;
+        let name = s["name"].as_str().unwrap();
+        assert_eq!(s["self_intersections"], 0, "{pipeline} {name}");
+        assert_eq!(s["flipped_faces"], 0, "{pipeline} {name}");
+        assert_eq!(s["watertight"], true, "{pipeline} {name}");
+        let dv = s["relative_to_marching_cubes"].as_f64().unwrap();
+        assert!(dv.abs() <= 0.01, "{pipeline} {name}: volume change {dv}");
+        // The passes did their job: they moved the surface (a pass that avoids folds by hardly
+        // moving would keep it on the marching-cubes staircase).
+        let d = s["distance_to_mc_mm"]["mean"].as_f64().unwrap();
+        assert!(d > 0.02, "{pipeline} {name}: mean distance to MC {d} mm");
+    }
+    assert_eq!(passes, 2);
+    r
+}
+
+/// A speckled ultrasound-like ellipsoid in 4:1 slices (the bundled sample's recipe).
+#[test]
+fn speckled_thick_slices_do_not_fold() {
+    let dir = Dir::new("fold-speckle");
+    let vol = dir.join("v.nii.gz");
+    let o = medsurf([
+        "phantom",
+        "--shape",
+        "ellipsoid",
+        "--dims",
+        "64,64,16",
+        "--spacing",
+        "0.5,0.5,2",
+        "--speckle",
+        "0.3",
+        "--seed",
+        "5",
+        "-o",
+        vol.to_str().unwrap(),
+    ]);
+    assert_exit(&o, 0);
+    run_guarded(
+        &dir,
+        "pipelines/ultrasound.yaml",
+        &vol,
+        &["threshold.lower=50"],
+    );
+}
+
+/// A speckled thin wire (about one slice thick), every speckle island kept.
+#[test]
+fn thin_speckled_wire_keeps_its_volume() {
+    let dir = Dir::new("fold-wire");
+    let vol = dir.join("w.nii.gz");
+    let o = medsurf([
+        "phantom",
+        "--shape",
+        "wire",
+        "--dims",
+        "96,96,24",
+        "--spacing",
+        "0.5,0.5,2",
+        "--speckle",
+        "0.3",
+        "--seed",
+        "3",
+        "-o",
+        vol.to_str().unwrap(),
+    ]);
+    assert_exit(&o, 0);
+    run_guarded(
+        &dir,
+        "pipelines/ultrasound.yaml",
+        &vol,
+        &["threshold.lower=50", "threshold.largest_component=false"],
+    );
+}
+
+/// CT-like thin structure at 3 mm slices through the MRI recipe, and the real 4 x 4 x 5 mm head
+/// MRI (thin structures one or two voxels thick) through the ultrasound recipe.
+#[test]
+fn thick_slice_thin_structures_do_not_fold() {
+    let dir = Dir::new("fold-ct");
+    let vol = dir.join("ct.nii.gz");
+    let o = medsurf([
+        "phantom",
+        "--shape",
+        "wire",
+        "--dims",
+        "64,64,24",
+        "--spacing",
+        "1,1,3",
+        "--blur",
+        "0.7",
+        "-o",
+        vol.to_str().unwrap(),
+    ]);
+    assert_exit(&o, 0);
+    run_guarded(
+        &dir,
+        "pipelines/mri_brain.yaml",
+        &vol,
+        &["threshold.lower=50"],
+    );
+    let head = repo_path("tests/data/volumes/aniso_vox.nii.gz");
+    let r = run_guarded(
+        &dir,
+        "pipelines/ultrasound.yaml",
+        &head,
+        &["threshold.lower=300"],
+    );
+    // The guard worked here (the unguarded recipe folds this head), and said so.
+    let warned = r["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w.as_str().unwrap_or("").contains("fold guard held back"));
+    assert!(warned, "{:?}", r["warnings"]);
+}
