@@ -76,12 +76,15 @@ impl GuardReport {
     }
 }
 
+/// Unit face normals of the reference surface and of the pass input.
+type NormalPair = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+
 /// The guard of one pass (see the module docs).
 pub struct FoldGuard<'a> {
     faces: &'a [[u32; 3]],
     topo: &'a Topology,
     /// Unit normals of the reference surface and of the pass input, if there is a reference.
-    reference: Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>)>,
+    reference: Option<NormalPair>,
     cos_max: f64,
     held: Vec<bool>,
     report: GuardReport,

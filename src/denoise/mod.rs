@@ -813,7 +813,6 @@ pub fn denoise_against(
             &fixed,
             pre.vertex_iterations,
             fold_guard.as_mut(),
-            false,
         );
         report.prefilter_seconds = t.elapsed().as_secs_f64();
     }
@@ -912,7 +911,6 @@ pub fn denoise_against(
             &fixed,
             params.vertex_update.iterations,
             fold_guard.as_mut(),
-            false,
         );
         ir.vertex_update_seconds = t.elapsed().as_secs_f64();
         report.iterations.push(ir);

@@ -21,14 +21,12 @@ pub fn update_vertices(
     fixed: &[bool],
     iterations: usize,
 ) {
-    update_vertices_guarded(
-        faces, topo, positions, normals, fixed, iterations, None, false,
-    );
+    update_vertices_guarded(faces, topo, positions, normals, fixed, iterations, None);
 }
 
-/// [`update_vertices`] under a [`FoldGuard`]: every step is checked for turned faces, and, with
-/// `crossings`, the whole call for self-intersections (else the caller checks them later); the
-/// steps that would fold are shortened or undone.
+/// [`update_vertices`] under a [`FoldGuard`]: every step is checked for turned faces and the
+/// steps that would turn one too far are shortened or undone. Crossings are the caller's to check
+/// ([`FoldGuard::enforce`] with `intersections`), once for all its vertex steps.
 pub fn update_vertices_guarded(
     faces: &[[u32; 3]],
     topo: &Topology,
@@ -37,9 +35,7 @@ pub fn update_vertices_guarded(
     fixed: &[bool],
     iterations: usize,
     mut guard: Option<&mut FoldGuard<'_>>,
-    crossings: bool,
 ) {
-    let start = guard.as_ref().map(|_| positions.clone());
     let mut centroids = vec![Point3::origin(); faces.len()];
     let mut next = positions.clone();
     for _ in 0..iterations {
@@ -68,8 +64,5 @@ pub fn update_vertices_guarded(
             g.enforce(positions, &mut next, false);
         }
         std::mem::swap(positions, &mut next);
-    }
-    if let (Some(g), Some(start), true) = (guard, start, crossings) {
-        g.enforce(&start, positions, true);
     }
 }
