@@ -193,11 +193,17 @@ impl Default for BilateralParams {
 pub struct VertexUpdateParams {
     /// Iterations per external iteration.
     pub iterations: usize,
+    /// Tangential relaxation steps at the end of the pass (triangle shape only; 5 in the
+    /// staircase and noise presets, 0 in the thesis presets).
+    pub tangential_iterations: usize,
 }
 
 impl Default for VertexUpdateParams {
     fn default() -> Self {
-        VertexUpdateParams { iterations: 10 }
+        VertexUpdateParams {
+            iterations: 10,
+            tangential_iterations: 0,
+        }
     }
 }
 
@@ -375,7 +381,13 @@ impl DenoiseParams {
                 sigma_s: if preset == Preset::Noise { 0.7 } else { 0.35 },
                 ..BilateralParams::default()
             },
-            vertex_update: VertexUpdateParams { iterations: ver },
+            vertex_update: VertexUpdateParams {
+                iterations: ver,
+                tangential_iterations: match preset {
+                    Preset::Staircase | Preset::Noise => 5,
+                    _ => 0,
+                },
+            },
             prefilter: PrefilterParams {
                 normal_iterations: pre.0,
                 vertex_iterations: pre.1,
@@ -519,6 +531,8 @@ pub struct DenoiseOverrides {
     /// Fold guard: largest turn of a face in one vertex step, and in pipelines against the
     /// pass input, degrees (default 90).
     pub max_turn_degrees: Option<f64>,
+    /// Tangential relaxation steps at the end of the pass (5 in the staircase and noise presets).
+    pub tangential_iterations: Option<usize>,
     /// Volume preservation: `local` (the medical presets' default) or `off` (thesis presets).
     pub volume: Option<volume::VolumeMode>,
     /// Width of the local volume correction, in mean edge lengths (default 4).
@@ -558,6 +572,7 @@ impl DenoiseOverrides {
         set!(tolerance => patches.solver.tolerance);
         set!(guard => guard.enabled);
         set!(max_turn_degrees => guard.max_turn_degrees);
+        set!(tangential_iterations => vertex_update.tangential_iterations);
         set!(volume => volume.mode);
         set!(volume_radius => volume.radius);
         set!(report_convexity => report_convexity);
@@ -932,6 +947,16 @@ pub fn denoise_against(
         };
         if let (Some(g), 0) = (fold_guard.as_mut(), round) {
             g.relax_held(&mut pos, &fixed, params.guard.relax_iterations);
+        }
+        if round == 0 {
+            vertex_update::relax_tangentially(
+                &faces,
+                &topo,
+                &mut pos,
+                &fixed,
+                params.vertex_update.tangential_iterations,
+                fold_guard.as_mut(),
+            );
         }
         if params.volume.mode != volume::VolumeMode::Off {
             let vr = volume::preserve_volume(

@@ -66,3 +66,77 @@ pub fn update_vertices_guarded(
         std::mem::swap(positions, &mut next);
     }
 }
+
+/// The neighbours of every vertex (the other corners of its faces) as CSR `(offsets, list)`,
+/// each row sorted.
+pub fn vertex_rings(
+    faces: &[[u32; 3]],
+    topo: &Topology,
+    n_vertices: usize,
+) -> (Vec<u32>, Vec<u32>) {
+    let rows: Vec<Vec<u32>> = (0..n_vertices)
+        .into_par_iter()
+        .map(|v| {
+            let mut r: Vec<u32> = topo
+                .vertex_faces(v)
+                .iter()
+                .flat_map(|&f| faces[f as usize])
+                .filter(|&u| u as usize != v)
+                .collect();
+            r.sort_unstable();
+            r.dedup();
+            r
+        })
+        .collect();
+    let mut offsets = Vec::with_capacity(n_vertices + 1);
+    offsets.push(0u32);
+    let mut list = Vec::new();
+    for r in rows {
+        list.extend_from_slice(&r);
+        offsets.push(list.len() as u32);
+    }
+    (offsets, list)
+}
+
+/// Tangential relaxation: `iterations` steps moving every free vertex half-way to the mean of its
+/// neighbours *within its tangent plane* (the normal component of the umbrella vector removed),
+/// so that the triangles become more regular while the surface keeps its place; each step under
+/// the guard's per-step test. Marching cubes of intensities makes slivers (a vertex close to a
+/// grid corner); their normals are noisy even where the surface is smooth.
+pub fn relax_tangentially(
+    faces: &[[u32; 3]],
+    topo: &Topology,
+    positions: &mut Vec<Point3<f64>>,
+    fixed: &[bool],
+    iterations: usize,
+    mut guard: Option<&mut FoldGuard<'_>>,
+) {
+    if iterations == 0 {
+        return;
+    }
+    let (off, ring) = vertex_rings(faces, topo, positions.len());
+    let mut next = positions.clone();
+    for _ in 0..iterations {
+        let pos = &*positions;
+        let normals = crate::mesh::vertex_normals_of(pos, faces);
+        next.par_iter_mut().enumerate().for_each(|(v, out)| {
+            let r = &ring[off[v] as usize..off[v + 1] as usize];
+            let x = pos[v];
+            if fixed[v] || r.is_empty() {
+                *out = x;
+                return;
+            }
+            let c = r
+                .iter()
+                .fold(Vector3::zeros(), |s, &u| s + pos[u as usize].coords)
+                / r.len() as f64;
+            let d = c - x.coords;
+            let n = normals[v];
+            *out = x + (d - n * n.dot(&d)) * 0.5;
+        });
+        if let Some(g) = guard.as_deref_mut() {
+            g.enforce(positions, &mut next, false);
+        }
+        std::mem::swap(positions, &mut next);
+    }
+}
