@@ -96,27 +96,36 @@ fn run_guarded(dir: &Dir, pipeline: &str, input: &std::path::Path, sets: &[&str]
     r
 }
 
+/// `medsurf phantom` into `dir/name` with the given options; returns the volume's path.
+fn phantom(dir: &Dir, name: &str, options: &[&str]) -> std::path::PathBuf {
+    let vol = dir.join(name);
+    let mut args = vec!["phantom"];
+    args.extend_from_slice(options);
+    args.extend_from_slice(&["-o", vol.to_str().unwrap()]);
+    assert_exit(&medsurf(&args), 0);
+    vol
+}
+
 /// A speckled ultrasound-like ellipsoid in 4:1 slices (the bundled sample's recipe).
 #[test]
 fn speckled_thick_slices_do_not_fold() {
     let dir = Dir::new("fold-speckle");
-    let vol = dir.join("v.nii.gz");
-    let o = medsurf([
-        "phantom",
-        "--shape",
-        "ellipsoid",
-        "--dims",
-        "64,64,16",
-        "--spacing",
-        "0.5,0.5,2",
-        "--speckle",
-        "0.3",
-        "--seed",
-        "5",
-        "-o",
-        vol.to_str().unwrap(),
-    ]);
-    assert_exit(&o, 0);
+    let vol = phantom(
+        &dir,
+        "v.nii.gz",
+        &[
+            "--shape",
+            "ellipsoid",
+            "--dims",
+            "64,64,16",
+            "--spacing",
+            "0.5,0.5,2",
+            "--speckle",
+            "0.3",
+            "--seed",
+            "5",
+        ],
+    );
     run_guarded(
         &dir,
         "pipelines/ultrasound.yaml",
@@ -129,23 +138,22 @@ fn speckled_thick_slices_do_not_fold() {
 #[test]
 fn thin_speckled_wire_keeps_its_volume() {
     let dir = Dir::new("fold-wire");
-    let vol = dir.join("w.nii.gz");
-    let o = medsurf([
-        "phantom",
-        "--shape",
-        "wire",
-        "--dims",
-        "96,96,24",
-        "--spacing",
-        "0.5,0.5,2",
-        "--speckle",
-        "0.3",
-        "--seed",
-        "3",
-        "-o",
-        vol.to_str().unwrap(),
-    ]);
-    assert_exit(&o, 0);
+    let vol = phantom(
+        &dir,
+        "w.nii.gz",
+        &[
+            "--shape",
+            "wire",
+            "--dims",
+            "96,96,24",
+            "--spacing",
+            "0.5,0.5,2",
+            "--speckle",
+            "0.3",
+            "--seed",
+            "3",
+        ],
+    );
     run_guarded(
         &dir,
         "pipelines/ultrasound.yaml",
@@ -159,21 +167,20 @@ fn thin_speckled_wire_keeps_its_volume() {
 #[test]
 fn thick_slice_thin_structures_do_not_fold() {
     let dir = Dir::new("fold-ct");
-    let vol = dir.join("ct.nii.gz");
-    let o = medsurf([
-        "phantom",
-        "--shape",
-        "wire",
-        "--dims",
-        "64,64,24",
-        "--spacing",
-        "1,1,3",
-        "--blur",
-        "0.7",
-        "-o",
-        vol.to_str().unwrap(),
-    ]);
-    assert_exit(&o, 0);
+    let vol = phantom(
+        &dir,
+        "ct.nii.gz",
+        &[
+            "--shape",
+            "wire",
+            "--dims",
+            "64,64,24",
+            "--spacing",
+            "1,1,3",
+            "--blur",
+            "0.7",
+        ],
+    );
     run_guarded(
         &dir,
         "pipelines/mri_brain.yaml",
