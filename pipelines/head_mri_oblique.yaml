@@ -5,9 +5,11 @@
 # that expect DICOM space.
 #
 # Smoothing is gentle on purpose: with 4-5 mm voxels the head's thin structures are one or two
-# voxels thick, and the full recipe (10 vertex iterations per pass) folds them into each other
-# (the report's `self_intersections` counts about 3,000 crossing face pairs). One staircase pass
-# with 3 vertex iterations leaves about 10, and `restore_volume` undoes its shrinkage.
+# voxels thick. One staircase pass with 3 vertex iterations keeps the coarse anatomy; the fold
+# guard keeps it free of crossing and flipped faces (the report's `self_intersections`,
+# `flipped_faces`: 0), and the local volume correction plus `restore_volume` keep its volume.
+# (For a smoother surface, the full two-pass recipe of pipelines/ultrasound.yaml is fold-free
+# on this volume too: `medsurf run pipelines/ultrasound.yaml --input ... --set threshold.lower=300`.)
 #
 #   cargo run --release -- run pipelines/head_mri_oblique.yaml
 name: head_mri_oblique
