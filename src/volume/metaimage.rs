@@ -475,10 +475,7 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
         Volume::new([nx as usize, ny as usize, nz as usize], values, affine).map_err(|_| {
             MetaImageError::BadAffine {
                 path: p(),
-                matrix: format!(
-                    "{:?}",
-                    [0, 1, 2].map(|i| [0, 1, 2, 3].map(|j| affine[(i, j)]))
-                ),
+                matrix: super::affine_text(&affine),
             }
         })?;
     for w in &warnings {

@@ -161,6 +161,14 @@ impl<T> Volume<T> {
     }
 }
 
+/// The top three rows of an affine, for error messages.
+pub(crate) fn affine_text(affine: &Matrix4<f64>) -> String {
+    format!(
+        "{:?}",
+        [0, 1, 2].map(|i| [0, 1, 2, 3].map(|j| affine[(i, j)]))
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

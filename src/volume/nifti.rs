@@ -830,10 +830,7 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
             NiftiError::BadAffine {
                 path: p(),
                 source_name,
-                matrix: format!(
-                    "{:?}",
-                    [0, 1, 2].map(|i| [0, 1, 2, 3].map(|j| affine[(i, j)]))
-                ),
+                matrix: super::affine_text(&affine),
             }
         })?;
     for w in &warnings {

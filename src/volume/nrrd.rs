@@ -753,10 +753,7 @@ pub fn load_nrrd(path: &Path, params: &LoadParams) -> Result<LoadedVolume, NrrdE
     let volume = Volume::new(dims, values, affine).map_err(|_| NrrdError::BadAffine {
         path: p(),
         fields: affine_fields.clone(),
-        matrix: format!(
-            "{:?}",
-            [0, 1, 2].map(|i| [0, 1, 2, 3].map(|j| affine[(i, j)]))
-        ),
+        matrix: super::affine_text(&affine),
     })?;
     for w in &warnings {
         tracing::warn!("{}: {w}", path.display());
