@@ -295,29 +295,16 @@ impl<'a> FoldGuard<'a> {
             .collect();
         region.sort_unstable();
         region.dedup();
-        let rings: Vec<Vec<u32>> = region
-            .par_iter()
-            .map(|&v| {
-                let mut r: Vec<u32> = self
-                    .topo
-                    .vertex_faces(v as usize)
-                    .iter()
-                    .flat_map(|&f| self.faces[f as usize])
-                    .filter(|&u| u != v)
-                    .collect();
-                r.sort_unstable();
-                r.dedup();
-                r
-            })
-            .collect();
+        let (off, ring_list) = super::vertex_update::vertex_rings(self.faces, self.topo, pos.len());
+        let ring_of = |v: u32| &ring_list[off[v as usize] as usize..off[v as usize + 1] as usize];
         let held_before = self.held.clone();
         for _ in 0..iterations {
             let mut next = pos.clone();
             let cur = &*pos;
             let moved: Vec<Point3<f64>> = region
                 .par_iter()
-                .zip(&rings)
-                .map(|(&v, ring)| {
+                .map(|&v| {
+                    let ring = ring_of(v);
                     let x = cur[v as usize];
                     if ring.is_empty() {
                         return x;
