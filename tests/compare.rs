@@ -261,6 +261,43 @@ fn cli_denoise_method_and_bench() {
     let r = medsurf::mesh::io::read_mesh(&out).unwrap();
     assert_eq!(r.faces(), c.faces());
 
+    // The adaptive method takes the keys of a pipeline's denoise stage through --param; flags
+    // win over --param; an unknown key is refused with the list of keys.
+    let report = dir.join("adaptive.json");
+    let o = medsurf([
+        "denoise",
+        noisy_p.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--param",
+        "sigma_s=0.5",
+        "--param",
+        "delta=3",
+        "--delta",
+        "4",
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert_exit(&o, 0);
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["params"]["bilateral"]["sigma_s"], 0.5, "{}", r["params"]);
+    assert_eq!(r["params"]["patches"]["delta"], 4.0, "{}", r["params"]);
+    let o = medsurf([
+        "denoise",
+        noisy_p.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--param",
+        "sigma_z=0.5",
+    ]);
+    assert_exit(&o, 1);
+    assert!(
+        stderr(&o).contains("unknown field `sigma_z`") && stderr(&o).contains("sigma_s"),
+        "{}",
+        stderr(&o)
+    );
+
     let o = medsurf([
         "denoise",
         noisy_p.to_str().unwrap(),

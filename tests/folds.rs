@@ -154,12 +154,97 @@ fn thin_speckled_wire_keeps_its_volume() {
             "3",
         ],
     );
-    run_guarded(
+    let r = run_guarded(
         &dir,
         "pipelines/ultrasound.yaml",
         &vol,
         &["threshold.lower=50", "threshold.largest_component=false"],
     );
+    // Speckle islands (closed blobs of a voxel or two) are smoothed at their volume, not
+    // flattened by patches wider than they are nor rounded off by the volume correction: their
+    // dihedral angles stay at those of the marching-cubes blobs or below, and the whole surface
+    // ends up smoother than marching cubes.
+    for s in r["stages"].as_array().unwrap() {
+        if s["kind"] == "denoise" {
+            assert!(
+                s["denoise"]["small_components"].as_u64().unwrap() > 10,
+                "{s}"
+            );
+        }
+    }
+    let mc = dir.join("mc.ply");
+    assert_exit(
+        &medsurf([
+            "extract",
+            vol.to_str().unwrap(),
+            "-o",
+            mc.to_str().unwrap(),
+            "--lower",
+            "50",
+            "--fill-holes",
+            "--surface",
+            "scalar",
+        ]),
+        0,
+    );
+    let (mc_all, mc_islands) = mean_dihedral_degrees(&mc);
+    let (out_all, out_islands) = mean_dihedral_degrees(&dir.join("out.ply"));
+    assert!(
+        out_all < 0.9 * mc_all,
+        "mean dihedral {out_all} vs MC {mc_all}"
+    );
+    assert!(
+        out_islands < mc_islands + 1.0,
+        "islands: mean dihedral {out_islands} vs MC {mc_islands}"
+    );
+}
+
+/// Mean angle (degrees) between the normals of edge-adjacent faces: over the whole mesh, and over
+/// its components of at most 8 faces (one-voxel islands).
+fn mean_dihedral_degrees(path: &std::path::Path) -> (f64, f64) {
+    use medsurf::mesh::{Topology, face_normals, topology::NONE};
+    let m = medsurf::mesh::io::read_mesh(path).unwrap();
+    let topo = Topology::build(&m);
+    let n = face_normals(&m);
+    // Face components by union-find over edge neighbours.
+    let mut parent: Vec<usize> = (0..m.n_faces()).collect();
+    fn root(p: &mut [usize], mut x: usize) -> usize {
+        while p[x] != x {
+            p[x] = p[p[x]];
+            x = p[x];
+        }
+        x
+    }
+    for (f, nb) in topo.face_neighbors.iter().enumerate() {
+        for &g in nb {
+            if g != NONE {
+                let (a, b) = (root(&mut parent, f), root(&mut parent, g as usize));
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    let mut size = vec![0usize; m.n_faces()];
+    for f in 0..m.n_faces() {
+        size[root(&mut parent, f)] += 1;
+    }
+    let (mut all, mut n_all, mut isl, mut n_isl) = (0.0, 0usize, 0.0, 0usize);
+    for (f, nb) in topo.face_neighbors.iter().enumerate() {
+        for &g in nb.iter().filter(|&&g| g != NONE && (g as usize) > f) {
+            let a = n[f]
+                .dot(&n[g as usize])
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees();
+            all += a;
+            n_all += 1;
+            if size[root(&mut parent, f)] <= 8 {
+                isl += a;
+                n_isl += 1;
+            }
+        }
+    }
+    assert!(n_isl > 0, "no one-voxel islands in {}", path.display());
+    (all / n_all as f64, isl / n_isl as f64)
 }
 
 /// CT-like thin structure at 3 mm slices through the MRI recipe, and the real 4 x 4 x 5 mm head

@@ -21,8 +21,9 @@ pub struct Args {
     /// laplacian, taubin, hc-laplacian, fleishman, jones, sun, bilateral-normal, guided, l0.
     #[arg(short, long, default_value = "adaptive")]
     pub method: String,
-    /// A parameter of a peer method, e.g. `--param iterations=20` (repeatable; see
-    /// `--list-methods`). The adaptive method takes the flags below instead.
+    /// A parameter, e.g. `--param iterations=20` (repeatable): of a peer method (see
+    /// `--list-methods`), or for the adaptive method any key of the pipeline's `denoise` stage
+    /// (`medsurf stages`), e.g. `--param sigma_s=0.5`; flags below override `--param`.
     #[arg(short, long = "param", value_name = "KEY=VALUE")]
     pub params: Vec<String>,
     /// List the methods with their parameters and defaults, and exit.
@@ -115,6 +116,26 @@ impl Args {
     }
 }
 
+/// `--param KEY=VALUE` pairs of the adaptive method, read as the YAML mapping of a pipeline's
+/// `denoise` stage (so the keys, types and error messages are the pipeline's).
+fn adaptive_param_overrides(pairs: &[String]) -> Result<DenoiseOverrides> {
+    let mut yaml = String::new();
+    for pair in pairs {
+        let Some((key, value)) = pair.split_once('=') else {
+            anyhow::bail!("--param {pair:?}: expected KEY=VALUE, e.g. --param sigma_s=0.5");
+        };
+        yaml.push_str(&format!("{}: {}\n", key.trim(), value.trim()));
+    }
+    if yaml.is_empty() {
+        return Ok(DenoiseOverrides::default());
+    }
+    serde_saphyr::from_str::<DenoiseOverrides>(&yaml).map_err(|e| {
+        anyhow::anyhow!(
+            "--param: {e}\n(the adaptive method takes the keys of a pipeline's denoise stage; see `medsurf stages`)"
+        )
+    })
+}
+
 /// Text of `--list-methods`: every method, its parameters, defaults and help.
 pub fn method_listing() -> String {
     let mut s = String::from(
@@ -168,13 +189,9 @@ pub fn run(args: Args) -> Result<()> {
     if args.method != "adaptive" {
         return run_peer(&args, &input, &output);
     }
-    if !args.params.is_empty() {
-        anyhow::bail!(
-            "--param is for the peer methods; the adaptive method takes flags (--alpha, --max-vars, ...)"
-        );
-    }
     let preset: Preset = args.preset.parse()?;
     let mut params = DenoiseParams::from_preset(preset);
+    adaptive_param_overrides(&args.params)?.apply(&mut params);
     args.overrides().apply(&mut params);
     params.validate()?;
     if args.threads == Some(0) {

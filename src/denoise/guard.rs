@@ -25,6 +25,7 @@
 
 use crate::mesh::Topology;
 use crate::mesh::intersect::{FaceGrid, corners, tri_box, triangles_intersect};
+use crate::mesh::topology::NONE;
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -138,13 +139,28 @@ impl<'a> FoldGuard<'a> {
         if !(l > 0.0 && l.is_finite()) {
             return false;
         }
-        let step_ok = !step || n.dot(&n0) > self.cos_max * l * l0;
+        let step_ok = !step || n.dot(&n0) > self.cos_max * l * l0 || self.folded_in(from, f, &n0);
         let within = |r: &Vector3<f64>| *r == Vector3::zeros() || n.dot(r) > self.cos_max * l;
         let reference_ok = self
             .reference
             .as_ref()
             .is_none_or(|(r, i)| within(&r[f]) && within(&i[f]));
         step_ok && reference_ok
+    }
+
+    /// True when face `f` (raw normal `n0` in `from`) is folded over in `from`: its normal points
+    /// away (more than 90 degrees) from the area-weighted mean normal of its edge neighbours.
+    /// Straightening such a face (strong noise folds some faces of its input) turns it by more
+    /// than 90 degrees and is a repair, not a fold, so the turn test lets it pass; the crossing
+    /// test still applies.
+    fn folded_in(&self, from: &[Point3<f64>], f: usize, n0: &Vector3<f64>) -> bool {
+        let mut m = Vector3::zeros();
+        for &g in &self.topo.face_neighbors[f] {
+            if g != NONE {
+                m += raw_normal(&corners(from, self.faces[g as usize]));
+            }
+        }
+        m.dot(n0) < 0.0
     }
 
     /// Faces that have a vertex listed in `vertices` (sorted, without repeats).
@@ -401,5 +417,29 @@ mod tests {
         g.enforce(&from, &mut to, true);
         assert_eq!(to, want);
         assert!(g.finish(&to, |p| *p).is_clean());
+    }
+
+    #[test]
+    fn straightening_a_folded_face_is_not_held_back() {
+        let m = shapes::icosphere(3, 1.0);
+        let topo = Topology::build(&m);
+        let clean = m.positions().to_vec();
+        // Vertex 0 dragged across a neighbour: the faces around it fold over.
+        let t = m.faces().iter().find(|t| t.contains(&0)).unwrap();
+        let nb = if t[0] == 0 { t[1] } else { t[0] } as usize;
+        let mut from = clean.clone();
+        from[0] = clean[0] + (clean[nb] - clean[0]) * 2.2;
+        let folded = TriMesh::new(from.clone(), m.faces().to_vec()).unwrap();
+        let turned = crate::mesh::face_normals(&folded)
+            .iter()
+            .zip(&crate::mesh::face_normals(&m))
+            .filter(|(a, b)| a.dot(b) < 0.0)
+            .count();
+        assert!(turned > 0, "the setup must fold faces");
+        // The step back to the clean sphere turns those faces by more than 90 degrees: a repair.
+        let mut to = clean.clone();
+        let mut g = FoldGuard::new(m.faces(), &topo, &from, None, &GuardParams::default());
+        g.enforce(&from, &mut to, false);
+        assert_eq!(to, clean);
     }
 }

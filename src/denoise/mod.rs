@@ -671,6 +671,12 @@ pub struct DenoiseReport {
     pub guard: Option<guard::GuardReport>,
     /// What the volume correction did (`None` when it was off).
     pub volume: Option<volume::VolumeReport>,
+    /// Closed components smaller than the patch neighbourhoods (a few voxels: speckle islands,
+    /// pieces of a sub-voxel wire), smoothed by Taubin's filter and rescaled to their volume
+    /// instead of by the adaptive patches (with `volume: local` only; see `denoise::volume`).
+    pub small_components: usize,
+    /// Vertices in those components.
+    pub small_component_vertices: usize,
     /// Time of the end of the pass: the fold guard's crossing checks, relaxation, volume
     /// correction (the per-step checks are in each iteration's `vertex_update_seconds`).
     pub guard_and_volume_seconds: f64,
@@ -786,10 +792,29 @@ pub fn denoise_against(
         qp: QpStats::default(),
         guard: None,
         volume: None,
+        small_components: 0,
+        small_component_vertices: 0,
         guard_and_volume_seconds: 0.0,
         total_seconds: 0.0,
     };
     let input_pos = pos.clone();
+    // Small closed components stay still through the adaptive steps (see `volume`).
+    let small = (params.volume.mode != volume::VolumeMode::Off).then(|| {
+        volume::SmallComponents::find(
+            &faces,
+            &pos,
+            &fixed,
+            volume::SMALL_EXTENT * params.volume.radius,
+        )
+    });
+    let still: Vec<bool> = match &small {
+        Some(sc) if sc.count > 0 => (0..pos.len()).map(|v| fixed[v] || sc.contains(v)).collect(),
+        _ => fixed.clone(),
+    };
+    if let Some(sc) = &small {
+        report.small_components = sc.count;
+        report.small_component_vertices = sc.vertices;
+    }
     let mut fold_guard = params
         .guard
         .enabled
@@ -825,7 +850,7 @@ pub fn denoise_against(
             &topo,
             &mut pos,
             &normals,
-            &fixed,
+            &still,
             pre.vertex_iterations,
             fold_guard.as_mut(),
         );
@@ -923,7 +948,7 @@ pub fn denoise_against(
             &topo,
             &mut pos,
             &normals,
-            &fixed,
+            &still,
             params.vertex_update.iterations,
             fold_guard.as_mut(),
         );
@@ -946,14 +971,14 @@ pub fn denoise_against(
             pos.clone()
         };
         if let (Some(g), 0) = (fold_guard.as_mut(), round) {
-            g.relax_held(&mut pos, &fixed, params.guard.relax_iterations);
+            g.relax_held(&mut pos, &still, params.guard.relax_iterations);
         }
         if round == 0 {
             vertex_update::relax_tangentially(
                 &faces,
                 &topo,
                 &mut pos,
-                &fixed,
+                &still,
                 params.vertex_update.tangential_iterations,
                 fold_guard.as_mut(),
             );
@@ -964,10 +989,18 @@ pub fn denoise_against(
                 &topo,
                 &input_pos,
                 &mut pos,
-                &fixed,
+                &still,
                 &params.volume,
             );
             report.volume.get_or_insert(vr);
+        }
+        if let Some(sc) = small.as_ref().filter(|sc| sc.count > 0) {
+            if round == 0 {
+                let (ro, rl) = vertex_update::vertex_rings(&faces, &topo, pos.len());
+                sc.smooth(&faces, (&ro, &rl), &input_pos, &mut pos);
+            } else {
+                sc.rescale(&faces, &input_pos, &mut pos);
+            }
         }
         let Some(g) = fold_guard.as_mut() else { break };
         g.enforce(&start, &mut pos, true);

@@ -55,6 +55,11 @@ pub struct DenoiseSummary {
     /// What the volume correction did (absent when it was off).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub volume: Option<crate::denoise::volume::VolumeReport>,
+    /// Closed components smaller than the patch neighbourhoods (speckle islands, pieces of a
+    /// sub-voxel wire), smoothed by Taubin's filter at their volume instead of by the adaptive
+    /// patches; and the vertices in them.
+    pub small_components: usize,
+    pub small_component_vertices: usize,
 }
 
 /// One stage of the run, in order.

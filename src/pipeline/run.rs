@@ -372,6 +372,8 @@ impl Pipeline {
                     mean_edge_length_mm: rep.mean_edge_length,
                     guard: rep.guard.clone(),
                     volume: rep.volume.clone(),
+                    small_components: rep.small_components,
+                    small_component_vertices: rep.small_component_vertices,
                 });
                 if let Some(g) = rep.guard.as_ref().filter(|g| !g.is_clean()) {
                     let at = g
