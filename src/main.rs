@@ -34,6 +34,8 @@ enum Command {
     Compare(cli::compare::Args),
     /// Run a YAML pipeline: load -> threshold -> marching cubes -> denoise passes -> PLY.
     Run(cli::run::RunArgs),
+    /// Run a pipeline over a table of subjects (TSV), several at a time; reruns skip up-to-date subjects.
+    Batch(cli::batch::Args),
     /// Check a pipeline file (keys, types, ranges, stage order) without reading any voxel.
     Validate(cli::run::ValidateArgs),
     /// List every pipeline stage kind with its parameters, defaults and documentation.
@@ -66,6 +68,7 @@ fn main() -> ExitCode {
         Command::Noise(a) => cli::noise::run(a),
         Command::Compare(a) => cli::compare::run(a),
         Command::Run(a) => cli::run::run(a),
+        Command::Batch(a) => cli::batch::run(a),
         Command::Validate(a) => cli::run::validate(a),
         Command::Stages(a) => cli::run::stages(a),
         Command::Phantom(a) => cli::phantom::run(a),

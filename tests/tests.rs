@@ -7,6 +7,7 @@ mod render;
 mod surface;
 mod util;
 
+mod batch;
 mod cli_foundation;
 mod compare;
 mod mesh_io;

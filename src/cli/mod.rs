@@ -1,5 +1,6 @@
 //! Subcommands of the `medsurf` binary, one file each.
 
+pub mod batch;
 pub mod bench;
 pub mod colorize;
 pub mod compare;

@@ -7,6 +7,7 @@
 //! folder, `--set` overrides applied, stage order checked). [`Pipeline::run`] executes it and
 //! always returns a [`report::RunReport`], also when it fails.
 
+pub mod batch;
 pub mod checks;
 pub mod report;
 pub mod run;
@@ -239,7 +240,7 @@ pub struct Pipeline {
 
 /// `p` relative to `base` (unless absolute), with `.` and `name/..` removed lexically (no
 /// file-system access, so the path need not exist yet).
-fn resolve(base: &Path, p: &Path) -> PathBuf {
+pub(crate) fn resolve(base: &Path, p: &Path) -> PathBuf {
     use std::path::Component;
     let joined = if p.is_absolute() {
         p.to_path_buf()
@@ -372,6 +373,39 @@ impl Pipeline {
         })
     }
 
+    /// Checks that `STAGE.PARAM` names a parameter of a stage of this pipeline, as `--set` would,
+    /// without setting it (for override columns whose cells may all be empty).
+    pub fn check_set_key(&self, lhs: &str) -> Result<(), String> {
+        let mut spec = self.spec.clone();
+        let (s, key) = find_stage(&mut spec, lhs)?;
+        let known = StageSpec::known_keys(s.kind()).unwrap_or_default();
+        spec::check_key(&known, key)
+    }
+
+    /// Every file a run writes, with the stage (or `report`) that writes it: the report, each
+    /// `write_ply` destination and each `render` picture.
+    pub fn written_files(&self) -> Vec<(String, PathBuf)> {
+        let base = self.file.parent().unwrap_or(Path::new(""));
+        let mut files = vec![("report".to_string(), self.report.clone())];
+        for s in &self.spec.stages {
+            match s {
+                StageSpec::WritePly(w) => files.push((
+                    s.name().to_string(),
+                    w.params
+                        .path
+                        .as_ref()
+                        .map(|p| resolve(base, p))
+                        .unwrap_or_else(|| self.output.clone()),
+                )),
+                StageSpec::Render(r) => {
+                    files.push((s.name().to_string(), resolve(base, &r.params.output)))
+                }
+                _ => {}
+            }
+        }
+        files
+    }
+
     /// SHA-256 (hex) of the resolved stage list: two runs with the same hash used the same
     /// parameters.
     pub fn params_hash(&self) -> String {
@@ -414,6 +448,28 @@ fn check_keys(path: &Path, raw: &[RawStage]) -> Result<(), PipelineError> {
     Ok(())
 }
 
+/// The stage called `stage` and the parameter key of a `STAGE.PARAM` override, or why there is
+/// no such stage.
+fn find_stage<'a>(
+    spec: &'a mut PipelineSpec,
+    lhs: &'a str,
+) -> Result<(&'a mut StageSpec, &'a str), String> {
+    let (stage, key) = lhs
+        .split_once('.')
+        .ok_or_else(|| "expected STAGE.PARAM=VALUE, e.g. noise.delta=10".to_string())?;
+    let names: Vec<String> = spec.stages.iter().map(|s| s.name().to_string()).collect();
+    let Some(s) = spec.stages.iter_mut().find(|s| s.name() == stage) else {
+        let hint = spec::suggest(stage, &names)
+            .map(|s| format!(" (did you mean `{s}`?)"))
+            .unwrap_or_default();
+        return Err(format!(
+            "no stage is called `{stage}`{hint}; the stages are: {}",
+            names.join(", ")
+        ));
+    };
+    Ok((s, key.trim()))
+}
+
 fn apply_set(spec: &mut PipelineSpec, arg: &str) -> Result<(), PipelineError> {
     let err = |message: String| PipelineError::Set {
         arg: arg.to_string(),
@@ -422,20 +478,8 @@ fn apply_set(spec: &mut PipelineSpec, arg: &str) -> Result<(), PipelineError> {
     let (lhs, value) = arg
         .split_once('=')
         .ok_or_else(|| err("expected STAGE.PARAM=VALUE, e.g. threshold.lower=0.5".into()))?;
-    let (stage, key) = lhs
-        .split_once('.')
-        .ok_or_else(|| err("expected STAGE.PARAM=VALUE, e.g. noise.delta=10".into()))?;
-    let names: Vec<String> = spec.stages.iter().map(|s| s.name().to_string()).collect();
-    let Some(s) = spec.stages.iter_mut().find(|s| s.name() == stage) else {
-        let hint = spec::suggest(stage, &names)
-            .map(|s| format!(" (did you mean `{s}`?)"))
-            .unwrap_or_default();
-        return Err(err(format!(
-            "no stage is called `{stage}`{hint}; the stages are: {}",
-            names.join(", ")
-        )));
-    };
-    s.set(key.trim(), value.trim()).map_err(err)
+    let (s, key) = find_stage(spec, lhs).map_err(err)?;
+    s.set(key, value.trim()).map_err(err)
 }
 
 fn check_stages(path: &Path, spec: &PipelineSpec, positions: &[Pos]) -> Result<(), PipelineError> {

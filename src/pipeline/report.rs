@@ -145,6 +145,12 @@ pub struct RunReport {
     /// SHA-256 of the resolved stage parameters.
     pub params_sha256: String,
     pub input: String,
+    /// Size of the input file in bytes when the run started (`null` when it could not be read).
+    pub input_bytes: Option<u64>,
+    /// Modification time of the input file when the run started, in nanoseconds since the Unix
+    /// epoch (`null` when unknown). With `input_bytes` and `params_sha256`, what `medsurf batch`
+    /// compares to skip an up-to-date subject.
+    pub input_mtime_ns: Option<u64>,
     /// The written surface (`null` when the run failed: nothing was written).
     pub output: Option<String>,
     /// `ok` or `failed`.
@@ -171,6 +177,18 @@ pub struct RunReport {
     pub total_seconds: f64,
     /// Peak resident memory of the process (MiB), where the OS reports it.
     pub peak_memory_mib: Option<f64>,
+}
+
+/// Size (bytes) and modification time (nanoseconds since the Unix epoch) of a file, `None`
+/// when it cannot be read or its time is before the epoch.
+pub fn file_stamp(path: &std::path::Path) -> Option<(u64, u64)> {
+    let meta = std::fs::metadata(path).ok()?;
+    let since = meta
+        .modified()
+        .ok()?
+        .duration_since(std::time::UNIX_EPOCH)
+        .ok()?;
+    Some((meta.len(), u64::try_from(since.as_nanos()).ok()?))
 }
 
 /// Peak resident set size of this process in MiB (Linux `VmHWM`).

@@ -7,7 +7,7 @@
 
 use super::report::{
     DenoiseSummary, DistanceSummary, RunReport, SegmentationSummary, StageReport,
-    VolumeCheckReport, peak_memory_mib,
+    VolumeCheckReport, file_stamp, peak_memory_mib,
 };
 use super::stages::{OnViolation, VolumeReference};
 use super::{Pipeline, StageSpec, checks};
@@ -146,12 +146,15 @@ impl Pipeline {
     /// the outcome; the report is not written here (see [`Pipeline::run_and_report`]).
     pub fn run(&self) -> (RunReport, Result<(), RunError>) {
         let t0 = Instant::now();
+        let stamp = file_stamp(&self.input);
         let mut report = RunReport {
             medsurf_version: env!("CARGO_PKG_VERSION").to_string(),
             pipeline: self.spec.name.clone(),
             pipeline_file: self.file.display().to_string(),
             params_sha256: self.params_hash(),
             input: self.input.display().to_string(),
+            input_bytes: stamp.map(|s| s.0),
+            input_mtime_ns: stamp.map(|s| s.1),
             output: None,
             status: "running".into(),
             exit_code: 0,

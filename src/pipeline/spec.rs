@@ -246,17 +246,12 @@ pub fn raw_stages(text: &str) -> Result<Vec<RawStage>, String> {
     Ok(out)
 }
 
-/// Sets `key` (a field of the stage, possibly dotted into a nested struct) of a stage body to
-/// `value`, given as YAML text (`20`, `true`, `staircase`, `[1, 2]`), re-checking its type.
-pub fn set_param<T: StageParams>(
-    body: &mut Named<T>,
-    key: &str,
-    value: &str,
-) -> Result<(), String> {
-    let known = known_keys::<T>();
+/// Checks that `key` (possibly dotted into a nested struct) starts with one of the `known` keys
+/// of a stage body; the message suggests the closest one.
+pub fn check_key(known: &[String], key: &str) -> Result<(), String> {
     let top = key.split('.').next().unwrap_or(key);
     if !known.iter().any(|k| k == top) {
-        let hint = suggest(top, &known)
+        let hint = suggest(top, known)
             .map(|s| format!(" (did you mean `{s}`?)"))
             .unwrap_or_default();
         return Err(format!(
@@ -264,6 +259,17 @@ pub fn set_param<T: StageParams>(
             known.join(", ")
         ));
     }
+    Ok(())
+}
+
+/// Sets `key` (a field of the stage, possibly dotted into a nested struct) of a stage body to
+/// `value`, given as YAML text (`20`, `true`, `staircase`, `[1, 2]`), re-checking its type.
+pub fn set_param<T: StageParams>(
+    body: &mut Named<T>,
+    key: &str,
+    value: &str,
+) -> Result<(), String> {
+    check_key(&known_keys::<T>(), key)?;
     let parsed: serde_json::Value = serde_saphyr::from_str(value)
         .map_err(|e| format!("cannot read the value `{value}`: {e}"))?;
     let mut tree = serde_json::to_value(&*body).map_err(|e| e.to_string())?;

@@ -159,6 +159,19 @@ fn read_header(path: &Path) -> Result<Header, MetaImageError> {
     Ok(Header { fields, end })
 }
 
+/// The number of voxels (`DimSize` multiplied out) the header of a MetaImage file declares,
+/// reading only the header; `None` when it cannot be read.
+pub(crate) fn header_values(path: &Path) -> Option<u64> {
+    let h = read_header(path).ok()?;
+    let (_, dims) = h.get(&["DimSize"])?;
+    dims.split_whitespace().try_fold(1u64, |acc, t| {
+        t.parse::<u64>()
+            .ok()
+            .filter(|&d| d >= 1)
+            .and_then(|d| acc.checked_mul(d))
+    })
+}
+
 /// True when `head` (the first bytes of a file) starts like a MetaImage header: its first
 /// non-blank line is `ObjectType = ...` or `NDims = ...`.
 pub fn looks_like_metaimage(head: &[u8]) -> bool {

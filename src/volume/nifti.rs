@@ -510,6 +510,37 @@ fn open(path: &Path) -> Result<Opened, NiftiError> {
     }
 }
 
+/// The number of values the header of a NIfTI file declares (voxels times frames), reading only
+/// the header; `None` when it is not a readable NIfTI header.
+pub(crate) fn header_values(path: &Path) -> Option<u64> {
+    let (mut r, _, _) = open(path).ok()?;
+    let mut buf = vec![0u8; 540];
+    let got = read_full(&mut r, &mut buf).ok()?;
+    buf.truncate(got);
+    let first: [u8; 4] = buf.get(..4)?.try_into().ok()?;
+    let (version, big) = match (i32::from_le_bytes(first), i32::from_be_bytes(first)) {
+        (348, _) => (1, false),
+        (_, 348) => (1, true),
+        (540, _) => (2, false),
+        (_, 540) => (2, true),
+        _ => return None,
+    };
+    let h = match version {
+        1 if got >= 348 => parse_nifti1(path, &buf, big).ok()?.0,
+        2 if got >= 540 => parse_nifti2(&buf, big).0,
+        _ => return None,
+    };
+    let ndim = usize::try_from(h.dim[0])
+        .ok()
+        .filter(|n| (1..=7).contains(n))?;
+    h.dim[1..=ndim].iter().try_fold(1u64, |acc, &d| {
+        u64::try_from(d)
+            .ok()
+            .filter(|&d| d >= 1)
+            .and_then(|d| acc.checked_mul(d))
+    })
+}
+
 /// Reads one 3D frame of a NIfTI-1 or NIfTI-2 file into world coordinates.
 ///
 /// # Parameters

@@ -109,6 +109,18 @@ pub enum NrrdError {
     },
 }
 
+/// The number of values (`sizes` multiplied out) the header of a NRRD file declares, reading
+/// only the header; `None` when it cannot be read.
+pub(crate) fn header_values(path: &Path) -> Option<u64> {
+    let h = read_header(path).ok()?;
+    h.get("sizes")?.split_whitespace().try_fold(1u64, |acc, t| {
+        t.parse::<u64>()
+            .ok()
+            .filter(|&d| d >= 1)
+            .and_then(|d| acc.checked_mul(d))
+    })
+}
+
 /// True when `head` (the first bytes of a file) starts with the NRRD magic `NRRD000`.
 pub fn looks_like_nrrd(head: &[u8]) -> bool {
     head.starts_with(b"NRRD000")

@@ -128,6 +128,18 @@ pub fn detect_format(path: &Path) -> Result<Option<VolumeFormat>, VolumeReadErro
     Ok(by_name)
 }
 
+/// The number of values a volume file's header declares (voxels, times frames or channels when
+/// there are several), reading only the header: a cheap size estimate before loading (the
+/// Snakemake workflow sizes its memory requests with it). `None` when the file cannot be read
+/// or its header is not understood; [`read_volume`] then says why.
+pub fn header_values(path: &Path) -> Option<u64> {
+    match detect_format(path).ok()?? {
+        VolumeFormat::Nifti1 | VolumeFormat::Nifti2 => super::nifti::header_values(path),
+        VolumeFormat::MetaImage => super::metaimage::header_values(path),
+        VolumeFormat::Nrrd => super::nrrd::header_values(path),
+    }
+}
+
 /// Reads one 3D volume (one frame of a 4D one) of any supported format into RAS world
 /// millimetres: detects the format with [`detect_format`] and calls [`load_nifti`],
 /// [`load_metaimage`] or [`load_nrrd`].
