@@ -455,3 +455,34 @@ fn multi_file_refused_and_2d_is_one_slice() {
     );
     assert!(l.volume.voxel_volume() > 0.0);
 }
+
+/// The header-only size estimate (for the Snakemake workflow's memory requests) agrees with
+/// what the readers load, in every format, without reading the data.
+#[test]
+fn header_values_count_voxels_and_frames() {
+    use medsurf::volume::read::header_values;
+    for (name, values) in [
+        ("formats/sphere_i16.nii.gz", 12 * 10 * 8),
+        ("formats/sphere_be.mha", 12 * 10 * 8),
+        ("formats/sphere_f32.mhd", 12 * 10 * 8),
+        ("formats/sphere_ascii.nrrd", 12 * 10 * 8),
+        ("formats/sphere_las_detached.nhdr", 12 * 10 * 8),
+        ("formats/sphere_4d.mha", 12 * 10 * 8 * 2),
+        ("volumes/example_nifti2.nii.gz", 32 * 20 * 12 * 2),
+    ] {
+        assert_eq!(
+            header_values(&repo_path(&format!("tests/data/{name}"))),
+            Some(values),
+            "{name}"
+        );
+    }
+    let l = load("sphere_be.mha", 0);
+    let [nx, ny, nz] = l.volume.dims();
+    assert_eq!(
+        header_values(&data("sphere_be.mha")),
+        Some((nx * ny * nz) as u64)
+    );
+    for bad in ["bad_magic.nrrd", "no_such_file.nii"] {
+        assert_eq!(header_values(&data(bad)), None, "{bad}");
+    }
+}

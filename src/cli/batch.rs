@@ -135,6 +135,7 @@ pub fn run(args: Args) -> Result<()> {
 
     let n = plan.jobs.len();
     let pb = medsurf::progress::bar(n as u64, "subjects");
+    medsurf::progress::hide_later_bars();
     let say = |msg: String| pb.suspend(|| eprintln!("medsurf: {msg}"));
     let mut outcomes: Vec<Option<Outcome>> = (0..n).map(|_| None).collect();
     let mut todo = Vec::new();

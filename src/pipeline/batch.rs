@@ -37,13 +37,19 @@ pub enum BatchError {
         path: PathBuf,
         line: u64,
         subject: String,
-        source: PipelineError,
+        source: Box<PipelineError>,
     },
     /// The pipeline file itself is invalid.
     #[error(transparent)]
-    Pipeline(#[from] PipelineError),
+    Pipeline(Box<PipelineError>),
     #[error("{path}: the table has no subjects (only a header)")]
     Empty { path: PathBuf },
+}
+
+impl From<PipelineError> for BatchError {
+    fn from(e: PipelineError) -> BatchError {
+        BatchError::Pipeline(Box::new(e))
+    }
 }
 
 /// One row of the table.
@@ -433,7 +439,7 @@ impl Plan {
                         path: table.path.clone(),
                         line: row.line,
                         subject: row.subject.clone(),
-                        source,
+                        source: Box::new(source),
                     },
                 })?;
             jobs.push(Job {
