@@ -531,6 +531,9 @@ pub struct DenoiseOverrides {
     /// Fold guard: largest turn of a face in one vertex step, and in pipelines against the
     /// pass input, degrees (default 90).
     pub max_turn_degrees: Option<f64>,
+    /// Fold guard: guarded umbrella steps relaxing the spots where steps were held back (10 in
+    /// the staircase and noise presets, 0 in the thesis presets).
+    pub relax_iterations: Option<usize>,
     /// Tangential relaxation steps at the end of the pass (5 in the staircase and noise presets).
     pub tangential_iterations: Option<usize>,
     /// Volume preservation: `local` (the medical presets' default) or `off` (thesis presets).
@@ -572,6 +575,7 @@ impl DenoiseOverrides {
         set!(tolerance => patches.solver.tolerance);
         set!(guard => guard.enabled);
         set!(max_turn_degrees => guard.max_turn_degrees);
+        set!(relax_iterations => guard.relax_iterations);
         set!(tangential_iterations => vertex_update.tangential_iterations);
         set!(volume => volume.mode);
         set!(volume_radius => volume.radius);
