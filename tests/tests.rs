@@ -13,4 +13,5 @@ mod mesh_io;
 mod metrics;
 mod pipeline;
 mod volume;
+mod volume_dicom;
 mod volume_formats;

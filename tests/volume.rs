@@ -86,6 +86,7 @@ fn anatomical_big_endian_las() {
         &LoadParams {
             xform: XformChoice::Qform,
             frame: 0,
+            ..Default::default()
         },
     )
     .unwrap();
@@ -145,6 +146,7 @@ fn nifti2_frames() {
         &LoadParams {
             xform: XformChoice::Qform,
             frame: 0,
+            ..Default::default()
         },
     )
     .unwrap();
@@ -195,6 +197,7 @@ fn standard_and_aniso() {
         &LoadParams {
             xform: XformChoice::Qform,
             frame: 0,
+            ..Default::default()
         },
     )
     .unwrap_err();
@@ -218,6 +221,7 @@ fn standard_and_aniso() {
         &LoadParams {
             xform: XformChoice::Qform,
             frame: 0,
+            ..Default::default()
         },
     )
     .unwrap();
@@ -443,6 +447,7 @@ fn header_field_checks() {
         &LoadParams {
             xform: XformChoice::Sform,
             frame: 0,
+            ..Default::default()
         },
     )
     .unwrap_err();
@@ -494,7 +499,8 @@ fn load_params_yaml() {
         p,
         LoadParams {
             xform: XformChoice::Qform,
-            frame: 1
+            frame: 1,
+            ..Default::default()
         }
     );
     let p: LoadParams = serde_saphyr::from_str("{}").unwrap();
@@ -577,6 +583,7 @@ mod writer {
                     &LoadParams {
                         xform: XformChoice::Qform,
                         frame: 0,
+                        ..Default::default()
                     },
                 )
                 .unwrap();
@@ -608,7 +615,15 @@ mod writer {
         let q = affine_to_qform(&las).unwrap();
         assert_eq!(q.qfac, -1.0);
         for xform in [XformChoice::Sform, XformChoice::Qform] {
-            let l = load_nifti(&p, &LoadParams { xform, frame: 0 }).unwrap();
+            let l = load_nifti(
+                &p,
+                &LoadParams {
+                    xform,
+                    frame: 0,
+                    ..Default::default()
+                },
+            )
+            .unwrap();
             assert_affine(l.volume.voxel_to_world(), rows(&las), 1e-6);
             assert_eq!(
                 l.volume.data(),
@@ -629,6 +644,7 @@ mod writer {
             &LoadParams {
                 xform: XformChoice::Qform,
                 frame: 0,
+                ..Default::default()
             },
         )
         .unwrap_err();

@@ -1,4 +1,4 @@
-//! `medsurf extract VOLUME -o OUT.ply`: load a volume (NIfTI, MetaImage or NRRD), segment it, run marching cubes and
+//! `medsurf extract VOLUME -o OUT.ply`: load a volume (NIfTI, MetaImage, NRRD or a DICOM series), segment it, run marching cubes and
 //! write a closed, outward surface mesh (PLY with `comment SPACE=RAS|LPS`), with an optional
 //! JSON report.
 
@@ -42,7 +42,8 @@ pub enum XformArg {
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Input volume (.nii, .nii.gz, .mha, .mhd, .nrrd, .nhdr; detected from the content).
+    /// Input volume (.nii, .nii.gz, .mha, .mhd, .nrrd, .nhdr; detected from the content), or a
+    /// folder of DICOM files (or one file in it).
     pub volume: PathBuf,
     /// Output mesh (.ply, .obj, .off, .stl; PLY gets `comment SPACE=...`).
     #[arg(short, long)]
@@ -77,6 +78,9 @@ pub struct Args {
     /// Frame of a 4D volume (from 0).
     #[arg(long, default_value_t = 0)]
     pub frame: usize,
+    /// DICOM: the SeriesInstanceUID to read when the folder holds several series.
+    #[arg(long, value_name = "UID")]
+    pub series: Option<String>,
     /// Write a JSON report (affine, counts, volume, area, flags, timings).
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -87,8 +91,11 @@ pub struct Args {
 struct Report {
     input: String,
     output: String,
-    /// `nifti1`, `nifti2`, `metaimage` or `nrrd`.
+    /// `nifti1`, `nifti2`, `metaimage`, `nrrd` or `dicom`.
     format: &'static str,
+    /// For a DICOM series: the series read, its slices and transfer syntax.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    dicom: Option<medsurf::volume::DicomSeriesInfo>,
     dims: [usize; 3],
     /// Voxel -> world (RAS mm) affine, row-major 4x4.
     affine: [[f64; 4]; 4],
@@ -169,6 +176,7 @@ pub fn run(args: Args) -> Result<()> {
             XformArg::Qform => XformChoice::Qform,
         },
         frame: args.frame,
+        series: args.series.clone(),
     };
     let mut timings = Timings::default();
 
@@ -233,6 +241,7 @@ pub fn run(args: Args) -> Result<()> {
         input: args.volume.display().to_string(),
         output: args.output.display().to_string(),
         format: loaded.format.as_str(),
+        dicom: loaded.dicom.clone(),
         dims: vol.dims(),
         affine,
         affine_source: loaded.affine_fields.clone(),

@@ -1,7 +1,8 @@
 //! `medsurf info FILE`: for a mesh, counts, bounding box, area, volume, mean edge length and
 //! the validation report (closed, manifold, oriented, components, genus); for a volume
-//! (NIfTI, MetaImage, NRRD), the format, grid, spacing, affine, where the affine came from, the
-//! voxel type and the intensity range.
+//! (NIfTI, MetaImage, NRRD, or a folder holding a DICOM series), the format, grid, spacing,
+//! affine, where the affine came from, the voxel type and the intensity range, and for DICOM
+//! the series read (UID, modality, description, slices, transfer syntax).
 
 use anyhow::{Context, Result};
 use medsurf::mesh::intersect::{SelfIntersections, self_intersections};
@@ -18,9 +19,13 @@ use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Mesh file (.ply, .obj, .off, .stl) or volume (.nii, .nii.gz, .mha, .mhd, .nrrd, .nhdr).
+    /// Mesh file (.ply, .obj, .off, .stl), volume (.nii, .nii.gz, .mha, .mhd, .nrrd, .nhdr), or
+    /// a folder of DICOM files (or one file in it).
     #[arg(value_name = "FILE")]
     pub mesh: PathBuf,
+    /// DICOM: the SeriesInstanceUID to describe when the folder holds several series.
+    #[arg(long, value_name = "UID")]
+    pub series: Option<String>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -69,12 +74,18 @@ struct VolumeInfo {
     /// World (RAS mm) bounding box of the voxel centres.
     world_min: [f64; 3],
     world_max: [f64; 3],
+    /// For a DICOM series: the series read, its slices and transfer syntax.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    dicom: Option<medsurf::volume::DicomSeriesInfo>,
     warnings: Vec<String>,
 }
 
-/// True when `path` is to be described as a volume: not a mesh extension, and a volume format
-/// by content or name.
+/// True when `path` is to be described as a volume: a folder (a DICOM series), or not a mesh
+/// extension and a volume format by content or name.
 fn is_volume(path: &std::path::Path) -> bool {
+    if path.is_dir() {
+        return true;
+    }
     let ext = path
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
@@ -86,7 +97,11 @@ fn is_volume(path: &std::path::Path) -> bool {
 }
 
 fn volume_info(args: &Args) -> Result<()> {
-    let l = read_volume(&args.mesh, &LoadParams::default())?;
+    let params = LoadParams {
+        series: args.series.clone(),
+        ..LoadParams::default()
+    };
+    let l = read_volume(&args.mesh, &params)?;
     let v = &l.volume;
     let m = v.voxel_to_world();
     let affine: [[f64; 4]; 4] = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
@@ -119,6 +134,7 @@ fn volume_info(args: &Args) -> Result<()> {
         nonfinite_voxels: l.nonfinite_voxels,
         world_min: lo,
         world_max: hi,
+        dicom: l.dicom.clone(),
         warnings: l.warnings.clone(),
     };
     if args.json {
@@ -127,6 +143,28 @@ fn volume_info(args: &Args) -> Result<()> {
     }
     println!("file              {}", info.file);
     println!("format            {}", info.format);
+    if let Some(d) = &info.dicom {
+        println!("series UID        {}", d.series_uid);
+        println!(
+            "series            {} {:?}, {} slice(s), {:.6} mm apart",
+            if d.modality.is_empty() {
+                "?"
+            } else {
+                &d.modality
+            },
+            d.description,
+            d.slices,
+            d.slice_spacing
+        );
+        println!("transfer syntax   {}", d.transfer_syntax);
+        if !d.other_series.is_empty() {
+            println!(
+                "other series      {} (choose with --series UID): {}",
+                d.other_series.len(),
+                d.other_series.join(", ")
+            );
+        }
+    }
     println!("dims              {} x {} x {}", nx, ny, nz);
     if info.frames > 1 {
         println!("frames            {} (frame 0 shown)", info.frames);
@@ -162,6 +200,12 @@ fn volume_info(args: &Args) -> Result<()> {
 pub fn run(args: Args) -> Result<()> {
     if is_volume(&args.mesh) {
         return volume_info(&args);
+    }
+    if args.series.is_some() {
+        anyhow::bail!(
+            "--series applies to DICOM series, but {} is not a volume",
+            args.mesh.display()
+        );
     }
     let mesh = read_mesh(&args.mesh).context("cannot read the mesh")?;
     let report = Topology::build(&mesh).validate(&mesh);

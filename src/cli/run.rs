@@ -9,9 +9,14 @@ use std::path::PathBuf;
 pub struct RunArgs {
     /// Pipeline file (YAML).
     pub pipeline: PathBuf,
-    /// Input volume (NIfTI, MetaImage or NRRD); overrides the file's `input`.
+    /// Input volume (NIfTI, MetaImage, NRRD, or a folder of DICOM files); overrides the file's
+    /// `input`.
     #[arg(long)]
     pub input: Option<PathBuf>,
+    /// DICOM: the SeriesInstanceUID to read when the input folder holds several series (sets
+    /// `series` of every load stage).
+    #[arg(long, value_name = "UID")]
+    pub series: Option<String>,
     /// Output surface (.ply); overrides the file's `output`.
     #[arg(long, short)]
     pub output: Option<PathBuf>,
@@ -57,6 +62,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         output: args.output,
         report: args.report,
         sets: args.sets,
+        series: args.series,
     };
     let pipeline = Pipeline::load(&args.pipeline, &ov).map_err(invalid)?;
     let pool = super::thread_pool(args.threads)?;

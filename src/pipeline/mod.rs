@@ -23,7 +23,7 @@ pub use run::RunError;
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StageSpec {
-    /// Read the input volume (NIfTI, MetaImage or NRRD).
+    /// Read the input volume (NIfTI, MetaImage, NRRD or a DICOM series).
     Load(Named<crate::volume::nifti::LoadParams>),
     /// Segment by threshold, label or Otsu, with clean-up.
     Threshold(Named<crate::volume::threshold::ThresholdParams>),
@@ -129,7 +129,7 @@ pub fn stage_catalog() -> Vec<(&'static str, &'static str, Vec<spec::ParamDoc>)>
     vec![
         (
             "load",
-            "Read the input volume (NIfTI-1/2 .nii / .nii.gz, MetaImage .mha / .mhd, NRRD .nrrd / .nhdr; format detected from the content) into world mm (RAS).",
+            "Read the input volume (NIfTI-1/2 .nii / .nii.gz, MetaImage .mha / .mhd, NRRD .nrrd / .nhdr; format detected from the content, or a folder of DICOM files holding a series) into world mm (RAS).",
             spec::param_docs::<crate::volume::nifti::LoadParams>(),
         ),
         (
@@ -221,6 +221,8 @@ pub struct Overrides {
     pub report: Option<PathBuf>,
     /// `--set STAGE.PARAM=VALUE`, applied in order.
     pub sets: Vec<String>,
+    /// `--series UID`: the DICOM series of every load stage (after the `--set`s).
+    pub series: Option<String>,
 }
 
 /// A validated, resolved pipeline, ready to run.
@@ -311,6 +313,13 @@ impl Pipeline {
         }
         for arg in &ov.sets {
             apply_set(&mut spec, arg)?;
+        }
+        if let Some(uid) = &ov.series {
+            for s in &mut spec.stages {
+                if let StageSpec::Load(l) = s {
+                    l.params.series = Some(uid.clone());
+                }
+            }
         }
         check_stages(&path, &spec, &positions)?;
         let base = file.parent().map(Path::to_path_buf).unwrap_or_default();

@@ -520,5 +520,6 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
         header,
         warnings,
         nonfinite_voxels: nonfinite,
+        dicom: None,
     })
 }

@@ -1,13 +1,14 @@
 //! Image volumes in physical space: a 3D array plus the affine that maps voxel indices to
 //! world millimetres (RAS), as nibabel and SimpleITK model images.
 //!
-//! Files: [`read_volume`] reads NIfTI-1/2, MetaImage and NRRD (format detected from the
-//! content), each into the same [`LoadedVolume`].
+//! Files: [`read_volume`] reads NIfTI-1/2, MetaImage, NRRD and DICOM series (format detected
+//! from the content), each into the same [`LoadedVolume`].
 //!
 //! Linear index: voxel `(i, j, k)` of a volume with dims `(nx, ny, nz)` is
 //! `data[i + nx * (j + ny * k)]` (x varies fastest, as NIfTI stores it). The affine maps the
 //! voxel centre `(i, j, k)` to world coordinates.
 
+pub mod dicom;
 pub mod metaimage;
 pub mod nifti;
 pub mod nifti_write;
@@ -17,6 +18,7 @@ mod rawdata;
 pub mod read;
 pub mod threshold;
 
+pub use dicom::{DicomError, DicomSeriesInfo, load_dicom};
 pub use metaimage::{MetaImageError, load_metaimage};
 pub use nifti::{
     AffineSource, HeaderSummary, LoadParams, LoadedVolume, NiftiError, XformChoice, load_nifti,

@@ -57,10 +57,9 @@ pub enum XformChoice {
     Qform,
 }
 
-/// Parameters of the `load` stage (YAML keys `xform: auto|sform|qform`, `frame: 0`).
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
-)]
+/// Parameters of the `load` stage (YAML keys `xform: auto|sform|qform`, `frame: 0`,
+/// `series: UID`).
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct LoadParams {
     /// Affine choice (default `auto`); `sform` / `qform` apply to NIfTI only (MetaImage and
@@ -68,8 +67,13 @@ pub struct LoadParams {
     pub xform: XformChoice,
     /// Frame (volume) of a 4D image, counted from 0 (default 0): NIfTI's 4th dimension,
     /// MetaImage's 4th `DimSize`, or the index along NRRD's non-spatial axis (a `list`,
-    /// `vector` or `time` kind, or `none` in `space directions`). For 3D images it must be 0.
+    /// `vector` or `time` kind, or `none` in `space directions`). For 3D images and DICOM
+    /// series it must be 0.
     pub frame: usize,
+    /// DICOM only: the `SeriesInstanceUID` of the series to read when the input folder holds
+    /// several (default: the only series, or the series of the file given).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub series: Option<String>,
 }
 
 /// Where the voxel -> world affine of a loaded volume came from.
@@ -89,6 +93,9 @@ pub enum AffineSource {
     /// A NRRD header: `space directions` and `space origin`, or `spacings` (see
     /// [`LoadedVolume::affine_fields`]), in the header's `space`.
     Nrrd,
+    /// A DICOM series: `ImageOrientationPatient`, `ImagePositionPatient` (of the first slice,
+    /// and of all for the slice spacing) and `PixelSpacing`, in DICOM's LPS patient space.
+    Dicom,
 }
 
 /// Byte order of a file.
@@ -138,7 +145,8 @@ pub struct HeaderSummary {
     pub frames: usize,
 }
 
-/// A volume read from a file (NIfTI, MetaImage or NRRD; see [`super::read::read_volume`]).
+/// A volume read from a file (NIfTI, MetaImage, NRRD) or a DICOM series (see
+/// [`super::read::read_volume`]).
 #[derive(Debug, Clone)]
 pub struct LoadedVolume {
     /// The file format.
@@ -162,6 +170,8 @@ pub struct LoadedVolume {
     pub warnings: Vec<String>,
     /// Number of NaN / infinite voxels in the chosen frame (they are never foreground).
     pub nonfinite_voxels: usize,
+    /// For a DICOM series: which series was read, its slices and transfer syntax.
+    pub dicom: Option<super::dicom::DicomSeriesInfo>,
 }
 
 /// Errors reading a NIfTI file. Every variant names the file.
@@ -801,7 +811,9 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
             m
         }
         AffineSource::Qform => qform_affine(h.quatern, h.qoffset, spacing, qfac),
-        AffineSource::MetaImage | AffineSource::Nrrd => unreachable!("NIfTI sources only"),
+        AffineSource::MetaImage | AffineSource::Nrrd | AffineSource::Dicom => {
+            unreachable!("NIfTI sources only")
+        }
         AffineSource::Pixdim => {
             warnings.push(
                 "sform_code and qform_code are both 0: no orientation in the header; using diag(pixdim) with origin 0 (NIfTI method 1)"
@@ -823,7 +835,9 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
         AffineSource::Sform => "sform",
         AffineSource::Qform => "qform",
         AffineSource::Pixdim => "pixdim",
-        AffineSource::MetaImage | AffineSource::Nrrd => unreachable!("NIfTI sources only"),
+        AffineSource::MetaImage | AffineSource::Nrrd | AffineSource::Dicom => {
+            unreachable!("NIfTI sources only")
+        }
     };
     let volume =
         Volume::new([nx as usize, ny as usize, nz as usize], values, affine).map_err(|_| {
@@ -867,6 +881,7 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
         header,
         warnings,
         nonfinite_voxels: nonfinite,
+        dicom: None,
     })
 }
 

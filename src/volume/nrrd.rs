@@ -793,5 +793,6 @@ pub fn load_nrrd(path: &Path, params: &LoadParams) -> Result<LoadedVolume, NrrdE
         header,
         warnings,
         nonfinite_voxels: nonfinite,
+        dicom: None,
     })
 }

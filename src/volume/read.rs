@@ -1,7 +1,9 @@
 //! One entry point for every volume format: [`read_volume`] detects the format of a file from
-//! its content (then its name) and dispatches to the NIfTI, MetaImage or NRRD reader; all give
-//! the same [`LoadedVolume`] (voxels in RAS millimetres).
+//! its content (then its name), or takes a folder as a DICOM series, and dispatches to the
+//! NIfTI, MetaImage, NRRD or DICOM reader; all give the same [`LoadedVolume`] (voxels in RAS
+//! millimetres).
 
+use super::dicom::{DicomError, has_dicom_magic, is_dicom_dir, load_dicom};
 use super::metaimage::{MetaImageError, load_metaimage, looks_like_metaimage};
 use super::nifti::{LoadParams, LoadedVolume, NiftiError, load_nifti};
 use super::nrrd::{NrrdError, load_nrrd, looks_like_nrrd};
@@ -23,16 +25,19 @@ pub enum VolumeFormat {
     MetaImage,
     /// NRRD (`.nrrd`, `.nhdr` + data file).
     Nrrd,
+    /// A DICOM series (a folder of files, or one file in it).
+    Dicom,
 }
 
 impl VolumeFormat {
-    /// A short name: `nifti1`, `nifti2`, `metaimage`, `nrrd`.
+    /// A short name: `nifti1`, `nifti2`, `metaimage`, `nrrd`, `dicom`.
     pub fn as_str(self) -> &'static str {
         match self {
             VolumeFormat::Nifti1 => "nifti1",
             VolumeFormat::Nifti2 => "nifti2",
             VolumeFormat::MetaImage => "metaimage",
             VolumeFormat::Nrrd => "nrrd",
+            VolumeFormat::Dicom => "dicom",
         }
     }
 }
@@ -46,6 +51,8 @@ pub enum VolumeReadError {
     MetaImage(#[from] MetaImageError),
     #[error(transparent)]
     Nrrd(#[from] NrrdError),
+    #[error(transparent)]
+    Dicom(#[from] DicomError),
     /// The file cannot be opened or read.
     #[error("cannot read {path}: {source}")]
     Io {
@@ -55,9 +62,14 @@ pub enum VolumeReadError {
     },
     /// Neither the content nor the name says which format the file is in.
     #[error(
-        "{path}: unknown volume format ({reason}); medsurf reads NIfTI (.nii, .nii.gz), MetaImage (.mha, .mhd) and NRRD (.nrrd, .nhdr)"
+        "{path}: unknown volume format ({reason}); medsurf reads NIfTI (.nii, .nii.gz), MetaImage (.mha, .mhd), NRRD (.nrrd, .nhdr) and DICOM series (a folder of DICOM files, or one file in it)"
     )]
     UnknownFormat { path: PathBuf, reason: String },
+    /// `series` was given for an input that is not DICOM.
+    #[error(
+        "{path}: a series (--series / `series:`) was given, but this is a {format} file: series apply to DICOM folders only"
+    )]
+    SeriesNotDicom { path: PathBuf, format: &'static str },
 }
 
 /// Reads up to `n` bytes of `r`.
@@ -81,14 +93,18 @@ fn looks_like_nifti(head: &[u8]) -> bool {
     (le == 348 || be == 348) && head.len() >= 348 && matches!(&head[344..348], b"n+1\0" | b"ni1\0")
 }
 
-/// The format of `path`, from its content first: the NIfTI header (also inside gzip), the
-/// `NRRD000` magic, a MetaImage `ObjectType` / `NDims` first line; then from the extension
-/// (`.nii`, `.nii.gz`, `.mha`, `.mhd`, `.nrrd`, `.nhdr`). `Ok(None)` when neither says.
+/// The format of `path`, from its content first: a folder holding a file with the DICOM magic,
+/// the NIfTI header (also inside gzip), the `NRRD000` magic, a MetaImage `ObjectType` /
+/// `NDims` first line, the DICOM magic `DICM` at byte 128; then from the extension (`.nii`,
+/// `.nii.gz`, `.mha`, `.mhd`, `.nrrd`, `.nhdr`). `Ok(None)` when neither says.
 pub fn detect_format(path: &Path) -> Result<Option<VolumeFormat>, VolumeReadError> {
     let io_err = |source| VolumeReadError::Io {
         path: path.to_path_buf(),
         source,
     };
+    if path.is_dir() {
+        return Ok(is_dicom_dir(path).then_some(VolumeFormat::Dicom));
+    }
     let head = head_of(File::open(path).map_err(io_err)?, 544).map_err(io_err)?;
     let nifti_version = |h: &[u8]| {
         let first = [h[0], h[1], h[2], h[3]];
@@ -111,6 +127,8 @@ pub fn detect_format(path: &Path) -> Result<Option<VolumeFormat>, VolumeReadErro
         return Ok(Some(VolumeFormat::Nrrd));
     } else if looks_like_metaimage(&head) {
         return Ok(Some(VolumeFormat::MetaImage));
+    } else if has_dicom_magic(&head) {
+        return Ok(Some(VolumeFormat::Dicom));
     }
     let name = path
         .file_name()
@@ -130,17 +148,34 @@ pub fn detect_format(path: &Path) -> Result<Option<VolumeFormat>, VolumeReadErro
 
 /// Reads one 3D volume (one frame of a 4D one) of any supported format into RAS world
 /// millimetres: detects the format with [`detect_format`] and calls [`load_nifti`],
-/// [`load_metaimage`] or [`load_nrrd`].
+/// [`load_metaimage`], [`load_nrrd`] or, for a folder or a file with the DICOM magic,
+/// [`load_dicom`] (which reads the folder's series).
 ///
 /// # Errors
 /// The reader's error (naming the file and the field), or
-/// [`VolumeReadError::UnknownFormat`] when neither content nor name identifies the file
-/// (DICOM is not read: convert a series to NIfTI, e.g. with dcm2niix).
+/// [`VolumeReadError::UnknownFormat`] when neither content nor name identifies the file (or a
+/// folder holds no DICOM file), or [`VolumeReadError::SeriesNotDicom`] when `params.series` is
+/// set for another format.
 pub fn read_volume(path: &Path, params: &LoadParams) -> Result<LoadedVolume, VolumeReadError> {
-    match detect_format(path)? {
+    let format = detect_format(path)?;
+    if let Some(f) = format
+        && f != VolumeFormat::Dicom
+        && params.series.is_some()
+    {
+        return Err(VolumeReadError::SeriesNotDicom {
+            path: path.to_path_buf(),
+            format: f.as_str(),
+        });
+    }
+    match format {
         Some(VolumeFormat::Nifti1 | VolumeFormat::Nifti2) => Ok(load_nifti(path, params)?),
         Some(VolumeFormat::MetaImage) => Ok(load_metaimage(path, params)?),
         Some(VolumeFormat::Nrrd) => Ok(load_nrrd(path, params)?),
+        Some(VolumeFormat::Dicom) => Ok(load_dicom(path, params)?),
+        None if path.is_dir() => Err(VolumeReadError::UnknownFormat {
+            path: path.to_path_buf(),
+            reason: dir_reason(path),
+        }),
         None => {
             let head = head_of(
                 File::open(path).map_err(|source| VolumeReadError::Io {
@@ -150,9 +185,7 @@ pub fn read_volume(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Vol
                 132,
             )
             .unwrap_or_default();
-            let reason = if head.len() >= 132 && &head[128..132] == b"DICM" {
-                "it is a DICOM file, which medsurf does not read; convert the series to NIfTI (for example with dcm2niix)".to_string()
-            } else if head.starts_with(&[0x1f, 0x8b]) {
+            let reason = if head.starts_with(&[0x1f, 0x8b]) {
                 "gzip-compressed, but not a NIfTI image".to_string()
             } else {
                 "no NIfTI header, NRRD magic or MetaImage header, and no known extension"
@@ -162,6 +195,26 @@ pub fn read_volume(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Vol
                 path: path.to_path_buf(),
                 reason,
             })
+        }
+    }
+}
+
+/// Why a folder is not a volume: what it holds.
+fn dir_reason(dir: &Path) -> String {
+    match std::fs::read_dir(dir) {
+        Err(e) => format!("a folder that cannot be listed: {e}"),
+        Ok(entries) => {
+            let files = entries
+                .filter_map(Result::ok)
+                .filter(|e| e.path().is_file())
+                .count();
+            if files == 0 {
+                "an empty folder (no files; sub-folders are not searched)".to_string()
+            } else {
+                format!(
+                    "a folder whose {files} file(s) are not DICOM (no DICM magic at byte 128); give the volume file itself, or the folder of a DICOM series"
+                )
+            }
         }
     }
 }
