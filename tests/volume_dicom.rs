@@ -147,12 +147,16 @@ fn a_file_reads_its_series() {
     assert_matches_sitk("t1 by file + series", &l, t1);
 }
 
-/// MR_small (NEMA WG04 via pydicom; Explicit VR LE and RLE) gives SimpleITK's volume (its
+/// MR_small (NEMA WG04 via pydicom; Explicit VR LE, big endian and RLE) gives SimpleITK's volume (its
 /// NIfTI written by SimpleITK) and the NIfTI path's surfaces.
 #[test]
 fn mr_small_matches_simpleitk_nifti() {
     let twin = read_volume(&data("pydicom/mr_small.nii.gz"), &LoadParams::default()).unwrap();
-    for name in ["pydicom/mr_small", "pydicom/mr_small_rle"] {
+    for name in [
+        "pydicom/mr_small",
+        "pydicom/mr_small_rle",
+        "pydicom/mr_small_bigendian",
+    ] {
         let l = load(name);
         assert_eq!(l.volume.dims(), twin.volume.dims(), "{name}");
         assert_eq!(l.volume.data(), twin.volume.data(), "{name}: voxels");

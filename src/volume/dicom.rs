@@ -58,7 +58,9 @@
 //!   the first and last slice) and `itkGDCMSeriesFileNames` (order along the normal).
 
 use super::Volume;
-use super::nifti::{AffineSource, ByteOrder, HeaderSummary, LoadParams, LoadedVolume, XformChoice};
+use super::nifti::{
+    AffineSource, ByteOrder, HeaderSummary, LoadParams, LoadedVolume, MAX_VOXELS, XformChoice,
+};
 use super::rawdata::{World, ras_affine};
 use super::read::VolumeFormat;
 use dicom_dictionary_std::tags;
@@ -310,6 +312,13 @@ fn read_slice(path: &Path) -> Result<Option<Slice>, DicomError> {
     ) else {
         return Ok(None);
     };
+    if rows == 0 || cols == 0 {
+        return Err(DicomError::BadField {
+            path: p,
+            field: "Rows (0028,0010) / Columns (0028,0011)",
+            reason: format!("{rows} x {cols}: an image needs at least one row and column"),
+        });
+    }
     let missing = |field: &'static str| DicomError::BadField {
         path: p.clone(),
         field,
@@ -647,11 +656,11 @@ fn grid(dir: &Path, uid: &str, slices: &[Slice]) -> Result<Grid, DicomError> {
     let spacing_k = if n == 1 {
         // As ITK (GDCM): SpacingBetweenSlices, else 1 mm; never SliceThickness.
         let (v, what) = match first.spacing_between {
-            Some(v) if v > 0.0 => (v, "SpacingBetweenSlices"),
-            _ => (1.0, "1 mm, as ITK assumes without SpacingBetweenSlices"),
+            Some(v) if v > 0.0 => (v, format!("SpacingBetweenSlices, {v} mm")),
+            _ => (1.0, "1 mm (no SpacingBetweenSlices; as ITK)".to_string()),
         };
         warnings.push(format!(
-            "a single slice: its spacing along the normal is {what} ({v} mm){}",
+            "a single slice: its spacing along the normal is {what}{}",
             first
                 .thickness
                 .map(|t| format!("; SliceThickness is {t} mm"))
@@ -875,16 +884,17 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
             ),
         });
     }
-    let uid = match (&params.series, &given) {
+    let wanted = params.series.as_deref().map(str::trim);
+    let uid = match (wanted, &given) {
         (Some(uid), _) => {
-            if !groups.contains_key(uid.as_str()) {
+            if !groups.contains_key(uid) {
                 return Err(DicomError::SeriesNotFound {
                     dir,
-                    uid: uid.clone(),
+                    uid: uid.to_string(),
                     list: series_list(&groups),
                 });
             }
-            uid.clone()
+            uid.to_string()
         }
         (None, Some(file)) => {
             let hit = groups
@@ -952,21 +962,34 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
     }
     if first.photometric == "MONOCHROME1" {
         warnings.push(
-            "PhotometricInterpretation MONOCHROME1: values are kept as stored (bright = low), as ITK does"
+            "PhotometricInterpretation MONOCHROME1: values are kept as stored (viewers show low values bright); thresholds apply to the stored, rescaled values"
                 .into(),
         );
     }
 
-    // --- pixels, slice by slice in k order
+    // --- pixels, slice by slice in k order (the first failing slice in k order is reported)
     let (nx, ny, nz) = (first.cols as usize, first.rows as usize, slices.len());
-    let per_slice: Vec<Result<Vec<f32>, DicomError>> = g
-        .order
-        .par_iter()
-        .map(|&i| slice_pixels(&slices[i]))
+    let total = (nx as u64) * (ny as u64) * (nz as u64);
+    if total > MAX_VOXELS {
+        return Err(DicomError::Geometry {
+            dir,
+            uid,
+            reason: format!(
+                "{nx} x {ny} x {nz} voxels exceed the limit of {MAX_VOXELS}; the series is too large"
+            ),
+        });
+    }
+    let mut values = vec![0f32; nx * ny * nz];
+    let results: Vec<Result<(), DicomError>> = values
+        .par_chunks_mut(nx * ny)
+        .zip(g.order.par_iter())
+        .map(|(chunk, &i)| {
+            chunk.copy_from_slice(&slice_pixels(&slices[i])?);
+            Ok(())
+        })
         .collect();
-    let mut values = Vec::with_capacity(nx * ny * nz);
-    for r in per_slice {
-        values.extend(r?);
+    for r in results {
+        r?;
     }
 
     // --- placement

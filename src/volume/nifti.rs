@@ -62,8 +62,8 @@ pub enum XformChoice {
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct LoadParams {
-    /// Affine choice (default `auto`); `sform` / `qform` apply to NIfTI only (MetaImage and
-    /// NRRD files need `auto`).
+    /// Affine choice (default `auto`); `sform` / `qform` apply to NIfTI only (MetaImage, NRRD
+    /// and DICOM need `auto`).
     pub xform: XformChoice,
     /// Frame (volume) of a 4D image, counted from 0 (default 0): NIfTI's 4th dimension,
     /// MetaImage's 4th `DimSize`, or the index along NRRD's non-spatial axis (a `list`,

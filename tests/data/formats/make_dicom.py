@@ -22,9 +22,10 @@ gives the slice order):
 * multiframe/    one file with NumberOfFrames = 3.
 * not_dicom/     a folder without DICOM files.
 * pydicom/       MR_small (64 x 64, from NEMA WG04 via pydicom's test files, MIT) in Explicit
-                 VR Little Endian, RLE Lossless and JPEG 2000 Lossless, each in its own folder
-                 (they share one SeriesInstanceUID and position), and mr_small.nii.gz: what
-                 SimpleITK read from the first (the same as from the RLE one), as NIfTI.
+                 VR Little Endian, Explicit VR Big Endian, RLE Lossless and JPEG 2000 Lossless,
+                 each in its own folder (they share one SeriesInstanceUID and position), and
+                 mr_small.nii.gz: what SimpleITK read from the first (the same as from the
+                 big-endian and RLE ones), as NIfTI.
 
 sitk_reference.json holds, for each readable synthetic series, what SimpleITK's
 ImageSeriesReader (file order from GetGDCMSeriesFileNames) gives: size, LPS origin, spacing,
@@ -114,7 +115,8 @@ def slice_file(path, *, series, k, instance, pixels, row_dir, col_dir, position,
     if syntax == RLELossless:
         meta.TransferSyntaxUID = ExplicitVRLittleEndian
         ds.PixelData = np.ascontiguousarray(pixels).tobytes()
-        ds.compress(RLELossless, np.ascontiguousarray(pixels), encoding_plugin="pydicom")
+        ds.compress(RLELossless, np.ascontiguousarray(pixels), encoding_plugin="pydicom",
+                    generate_instance_uid=False)
     else:
         ds.PixelData = np.ascontiguousarray(pixels).tobytes()
     os.makedirs(os.path.dirname(path), exist_ok=True)
@@ -286,14 +288,16 @@ def main():
 
     # --- MR_small from pydicom's test files, each variant in its own folder
     src = os.path.join(os.path.dirname(pydicom.__file__), "data", "test_files")
-    for name in ["MR_small.dcm", "MR_small_RLE.dcm", "MR_small_jp2klossless.dcm"]:
+    for name in ["MR_small.dcm", "MR_small_bigendian.dcm", "MR_small_RLE.dcm",
+                 "MR_small_jp2klossless.dcm"]:
         folder = os.path.join(HERE, "pydicom", name[:-4].lower())
         os.makedirs(folder)
         shutil.copyfile(os.path.join(src, name), os.path.join(folder, name))
     img, _ = sitk_record(os.path.join(HERE, "pydicom", "mr_small"))
-    rle, _ = sitk_record(os.path.join(HERE, "pydicom", "mr_small_rle"))
     arr = sitk.GetArrayFromImage(img)
-    assert np.array_equal(arr, sitk.GetArrayFromImage(rle))
+    for other in ["mr_small_rle", "mr_small_bigendian"]:
+        o, _ = sitk_record(os.path.join(HERE, "pydicom", other))
+        assert np.array_equal(arr, sitk.GetArrayFromImage(o)), other
     assert np.array_equal(arr, np.round(arr)) and abs(arr).max() < 32768
     sitk.WriteImage(sitk.Cast(img, sitk.sitkInt16), os.path.join(HERE, "pydicom", "mr_small.nii.gz"))
 
