@@ -319,8 +319,8 @@ fn extract_and_run_choose_a_series() {
     assert_exit(&out, 0);
 }
 
-/// A missing slice, a tilt, an odd slice size, duplicate positions, a multi-frame file and
-/// JPEG 2000: errors naming the files (one line each).
+/// A missing slice, a tilt, an odd slice size or orientation, duplicate positions, a
+/// multi-frame file and JPEG 2000: errors naming the files (one line each).
 #[test]
 fn bad_series_give_clear_errors() {
     let r = reference();
@@ -345,6 +345,14 @@ fn bad_series_give_clear_errors() {
         )),
         "{e}"
     );
+    let e = err("bad_orientation");
+    assert!(
+        e.contains(&format!(
+            "{} has ImageOrientationPatient",
+            r["bad_orientation_file"].as_str().unwrap()
+        )),
+        "{e}"
+    );
     let e = err("multiframe");
     assert!(
         e.contains("MF.dcm") && e.contains("NumberOfFrames = 3"),
@@ -361,6 +369,7 @@ fn bad_series_give_clear_errors() {
         err("bad_gap"),
         err("bad_tilt"),
         err("bad_size"),
+        err("bad_orientation"),
         err("multiframe"),
     ] {
         assert!(!e.contains('\n'), "{e}");

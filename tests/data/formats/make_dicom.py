@@ -19,6 +19,7 @@ gives the slice order):
 * bad_gap/       4 of 5 equally spaced slices (one missing).
 * bad_tilt/      slice positions sheared along the rows (gantry tilt).
 * bad_size/      one slice with other Rows / Columns.
+* bad_orientation/ one slice turned by 5 degrees in its plane.
 * multiframe/    one file with NumberOfFrames = 3.
 * not_dicom/     a folder without DICOM files.
 * pydicom/       MR_small (64 x 64, from NEMA WG04 via pydicom's test files, MIT) in Explicit
@@ -125,7 +126,8 @@ def slice_file(path, *, series, k, instance, pixels, row_dir, col_dir, position,
 
 
 def write_series(folder, name, *, nx, ny, nz, rot, spacing_rc, dz, origin, stored, seed,
-                 slopes=None, intercepts=None, skip=(), shear=None, odd_size=None, **kw):
+                 slopes=None, intercepts=None, skip=(), shear=None, odd_size=None, odd_rot=None,
+                 **kw):
     """Writes the slices k of a series (k along the normal) under shuffled names and
     InstanceNumbers. `stored[k]` is (rows, columns). Returns the file names by k."""
     rng = np.random.default_rng(seed)
@@ -142,9 +144,12 @@ def write_series(folder, name, *, nx, ny, nz, rot, spacing_rc, dz, origin, store
         pix = stored[k]
         if odd_size is not None and k == odd_size:
             pix = pix[:-1, :]
+        rd, cd = row_dir, col_dir
+        if odd_rot is not None and k == odd_rot[0]:
+            rd, cd = odd_rot[1][:, 0], odd_rot[1][:, 1]
         slice_file(
             os.path.join(folder, names[k]), series=name, k=k, instance=int(instances[k]),
-            pixels=pix, row_dir=row_dir, col_dir=col_dir, position=pos,
+            pixels=pix, row_dir=rd, col_dir=cd, position=pos,
             pixel_spacing=spacing_rc, slope=None if slopes is None else slopes[k],
             intercept=None if intercepts is None else intercepts[k], **kw)
         out[k] = names[k]
@@ -274,6 +279,10 @@ def main():
     write_series(os.path.join(HERE, "bad_tilt"), "tilt", seed=8, shear=0.5, **base)
     odd = write_series(os.path.join(HERE, "bad_size"), "size", seed=9, odd_size=3, **base)
     ref["bad_size_file"] = odd[3]
+    turned = base["rot"] @ rotation(0.0, 0.0, np.radians(5.0))
+    odd = write_series(os.path.join(HERE, "bad_orientation"), "orientation", seed=10,
+                       odd_rot=(2, turned), **base)
+    ref["bad_orientation_file"] = odd[2]
 
     # --- one multi-frame file
     mf = np.random.default_rng(41).integers(0, 100, size=(3, 4, 5)).astype(np.int16)
