@@ -410,6 +410,7 @@ impl Plan {
             output: Some(outdir.join(format!("{}.ply", row.subject))),
             report: Some(outdir.join(format!("{}.report.json", row.subject))),
             sets,
+            ..Overrides::default()
         };
         // The pipeline as written: its own errors are not the table's.
         let plain = Pipeline::from_str(&text, pipeline, &overrides(&table.rows[0], Vec::new()))?;
