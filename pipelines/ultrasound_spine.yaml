@@ -12,7 +12,7 @@ output: ../out/spine.ply
 stages:
   - load: {}
   - threshold: { lower: 128, largest_component: true, fill_holes: true }
-  - marching_cubes: { surface: mask }
+  - marching_cubes: { surface: scalar }   # mask topology, vertices placed by the intensities
   - denoise: { name: staircase, preset: staircase }
   - denoise: { name: noise, preset: noise }
   - volume_check: { reference: marching_cubes, tolerance: 0.02, on_violation: warn }
