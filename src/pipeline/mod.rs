@@ -21,6 +21,8 @@ use std::path::{Path, PathBuf};
 pub use run::RunError;
 
 /// The stages a pipeline can hold, in the YAML as `- KIND: { ... }`.
+// A handful of these per pipeline, parsed once: the size of the denoise variant costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StageSpec {
