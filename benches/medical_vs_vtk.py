@@ -68,7 +68,7 @@ from eval.common import (  # noqa: E402
 
 SPACINGS = {"0.5x0.5x2": (0.5, 0.5, 2.0), "1x1x3": (1.0, 1.0, 3.0), "0.4x0.4x1.6": (0.4, 0.4, 1.6)}
 VOLUME_SHAPES = ["metaballs", "torusknot"]
-ALL_SHAPES = C.MESH_SHAPES + ["metaballs2"]
+ALL_SHAPES = C.MESH_SHAPES + ["metaballs2", "gyri", "mni_cortex"]
 
 
 def volume_case_factories():

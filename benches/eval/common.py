@@ -790,6 +790,46 @@ def merge_meshes(meshes) -> Mesh:
     return Mesh(np.vstack(V), np.vstack(F))
 
 
+def gyri(seed=3, size_mm=50.0, step=0.5) -> Mesh:
+    """A cortex-like folded ball: a sphere whose radius is modulated by a few random plane
+    waves of 10-14 mm wavelength (gyri and sulci of ~3 mm depth), largest extent ~size_mm."""
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(7, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    k = 2 * np.pi / rng.uniform(10.0, 14.0, size=7)
+    ph = rng.uniform(0, 2 * np.pi, size=7)
+
+    def fn(X, Y, Z):
+        f = 21.0 - np.sqrt(X**2 + Y**2 + Z**2)
+        for di, ki, pi in zip(d, k, ph):
+            f += 0.9 * np.cos(ki * (di[0] * X + di[1] * Y + di[2] * Z) + pi)
+        return f
+
+    return normalize_mesh(implicit_mesh(fn, (-28, -28, -28), (28, 28, 28), step=step), size_mm)
+
+
+def mni_cortex(size_mm=70.0) -> Mesh:
+    """A real cortical surface: the MNI152 white-matter map (1 mm), blurred (Gaussian, 1 voxel)
+    inside a smooth ball window of radius 30 mm over the left superior frontal and parietal
+    lobes, medsurf's scalar marching-cubes surface at 0.5 (largest component, holes filled),
+    scaled to ~size_mm. No mesh smoothing: a truth made by a low-pass mesh filter would favour
+    the low-pass peers (their output lies in their own pass band)."""
+    import nibabel as nib
+    from scipy import ndimage
+
+    img = nib.load(str(SHARED / "volumes/nilearn/mni_icbm152_wm_tal_nlin_sym_09a_converted.nii.gz"))
+    a = np.asarray(img.dataobj, dtype=np.float32)
+    a = ndimage.gaussian_filter(a / max(float(a.max()), 1e-9), 1.0)
+    ijk = np.indices(a.shape, dtype=np.float32)
+    centre = np.array([0.35, 0.5, 0.72]) * np.array(a.shape)
+    r = np.sqrt(sum((ijk[i] - centre[i]) ** 2 for i in range(3)))
+    a = a * (1.0 / (1.0 + np.exp((r - 30.0) / 2.0))).astype(np.float32)
+    DEFAULT_SCRATCH.mkdir(parents=True, exist_ok=True)
+    vol = DEFAULT_SCRATCH / "mni_wm_ball.nii.gz"
+    nib.save(nib.Nifti1Image(a.astype(np.float32), img.affine), str(vol))
+    out = Medsurf(DEFAULT_MEDSURF).extract(vol, DEFAULT_SCRATCH / "mni_wm_ball_mc.ply", 0.5, surface="scalar")
+    return normalize_mesh(load_mesh(out), size_mm)
+
 def mesh_library(size_mm=50.0) -> dict:
     """name -> callable returning a closed, outward truth mesh scaled to ~size_mm."""
     files = {
@@ -803,6 +843,8 @@ def mesh_library(size_mm=50.0) -> dict:
     lib["metaballs"] = lambda: normalize_mesh(metaballs(seed=7), size_mm)
     lib["metaballs2"] = lambda: normalize_mesh(metaballs(seed=11, n=9), size_mm)
     lib["torusknot"] = lambda: normalize_mesh(torus_knot(), size_mm)
+    lib["gyri"] = lambda: normalize_mesh(gyri(), size_mm)
+    lib["mni_cortex"] = lambda: mni_cortex()
     return lib
 
 

@@ -2,9 +2,11 @@
 //!
 //! # What it guarantees
 //! The surface after every guarded move
-//! - has no pair of faces that intersect unless they did before the move (so a pass over a
-//!   surface without self-intersections never creates one) ([`crate::mesh::intersect`], exact predicates), checked
-//!   after every vertex-update call (and after the volume offsets), and
+//! - has no pair of faces that intersect unless they did before the move, or both crossed some
+//!   face in the pass input (a tangle of a noisy input may rearrange itself while it is undone,
+//!   but no face joins it; so a pass over a surface without self-intersections never creates
+//!   one) ([`crate::mesh::intersect`], exact predicates), checked after every vertex-update call
+//!   (and after the volume offsets), and
 //! - has no face whose normal turned by more than `max_turn_degrees` in one vertex step, nor a
 //!   face of zero area, checked after every single step, and
 //! - when the guard has a reference surface (in pipelines: the marching-cubes surface), no face
@@ -87,6 +89,10 @@ pub struct FoldGuard<'a> {
     /// Unit normals of the reference surface and of the pass input, if there is a reference.
     reference: Option<NormalPair>,
     cos_max: f64,
+    /// The pass input, and the faces that cross another face in it (a noisy input's own
+    /// tangles; found on first need).
+    input: Vec<Point3<f64>>,
+    tangled: std::sync::OnceLock<Vec<bool>>,
     held: Vec<bool>,
     report: GuardReport,
 }
@@ -120,6 +126,8 @@ impl<'a> FoldGuard<'a> {
             topo,
             reference: reference.map(|r| (unit_normals(r), unit_normals(input))),
             cos_max: params.max_turn_degrees.to_radians().cos(),
+            input: input.to_vec(),
+            tangled: std::sync::OnceLock::new(),
             held: vec![false; input.len()],
             report: GuardReport::default(),
         }
@@ -146,6 +154,18 @@ impl<'a> FoldGuard<'a> {
             .as_ref()
             .is_none_or(|(r, i)| within(&r[f]) && within(&i[f]));
         step_ok && reference_ok
+    }
+
+    /// Per face: does it cross another face in the pass input.
+    fn tangled(&self) -> &[bool] {
+        self.tangled.get_or_init(|| {
+            let mut t = vec![false; self.faces.len()];
+            for (f, g) in crate::mesh::intersect::intersecting_pairs(&self.input, self.faces) {
+                t[f as usize] = true;
+                t[g as usize] = true;
+            }
+            t
+        })
     }
 
     /// True when face `f` (raw normal `n0` in `from`) is folded over in `from`: its normal points
@@ -225,8 +245,11 @@ impl<'a> FoldGuard<'a> {
                         grid.for_each_overlap(&boxes[fu], &boxes, |g| {
                             let tg = self.faces[g as usize];
                             // Only new crossings: a pair that crosses in `from` already (noisy
-                            // input) is the denoiser's to straighten, not the guard's to freeze.
-                            // A pair of two checked faces is tested from its lower face.
+                            // input) is the denoiser's to straighten, not the guard's to freeze;
+                            // nor is a new pair of two faces that both crossed something in the
+                            // pass input (a tangle of the input rearranging itself as it is
+                            // undone: no face joins the tangle). A pair of two checked faces is
+                            // tested from its lower face.
                             let twice = in_check_now[g as usize] && g < f;
                             if g != f
                                 && !twice
@@ -237,6 +260,7 @@ impl<'a> FoldGuard<'a> {
                                     tg,
                                     &corners(from, tg),
                                 )
+                                && !(self.tangled()[fu] && self.tangled()[g as usize])
                             {
                                 partners.push(g);
                             }
@@ -404,6 +428,68 @@ mod tests {
             r.vertices_held_back >= 1 && r.prevented_flips > 0 && r.prevented_intersections > 0,
             "{r:?}"
         );
+    }
+
+    #[test]
+    fn a_tangle_of_the_input_may_rearrange_but_never_grows() {
+        use crate::mesh::intersect::intersecting_pairs;
+        use std::collections::BTreeSet;
+        let m = shapes::icosphere(3, 1.0);
+        let topo = Topology::build(&m);
+        // The input: vertex 0 pushed through the far side (its faces cross the far cap).
+        let mut input = m.positions().to_vec();
+        let q = input[0];
+        input[0] = Point3::from(-q.coords * 1.5);
+        let faces_of = |pairs: &[(u32, u32)]| -> BTreeSet<u32> {
+            pairs.iter().flat_map(|&(f, g)| [f, g]).collect()
+        };
+        let before = intersecting_pairs(&input, m.faces());
+        let tangled = faces_of(&before);
+        assert!(!before.is_empty());
+        // Steps that move the spike's tip about: some only rearrange the tangle (new pairs of
+        // two tangled faces), some would drag a face outside it in.
+        let e1 = q.coords.cross(&Vector3::x()).normalize();
+        let e2 = q.coords.cross(&e1).normalize();
+        let (mut rearranged, mut held) = (0, 0);
+        for s in [1.2, 1.45, 1.5, 1.55, 2.0] {
+            for lateral in [Vector3::zeros(), e1 * 0.03, e2 * 0.05, e1 * -0.1, e2 * 0.3] {
+                let mut to = input.clone();
+                to[0] = Point3::from(-q.coords * s + lateral);
+                let moved = intersecting_pairs(&to, m.faces());
+                let new: Vec<(u32, u32)> = moved
+                    .iter()
+                    .filter(|p| before.binary_search(p).is_err())
+                    .copied()
+                    .collect();
+                if new.is_empty() {
+                    continue;
+                }
+                let within = new
+                    .iter()
+                    .all(|&(f, g)| tangled.contains(&f) && tangled.contains(&g));
+                let mut g = FoldGuard::new(m.faces(), &topo, &input, None, &GuardParams::default());
+                let mut judged = to.clone();
+                g.enforce(&input, &mut judged, true);
+                // Never a face outside the input's tangle crossing anything.
+                let after = intersecting_pairs(&judged, m.faces());
+                assert!(faces_of(&after).is_subset(&tangled), "{after:?}");
+                // The step is kept exactly when it only rearranges the tangle.
+                assert_eq!(judged[0] == to[0], within, "new pairs {new:?}");
+                if within {
+                    rearranged += 1;
+                    // Without the exemption the same step is held back.
+                    let mut g0 =
+                        FoldGuard::new(m.faces(), &topo, &input, None, &GuardParams::default());
+                    g0.tangled = std::sync::OnceLock::from(vec![false; m.faces().len()]);
+                    let mut strict = to.clone();
+                    g0.enforce(&input, &mut strict, true);
+                    assert_ne!(strict[0], to[0]);
+                } else {
+                    held += 1;
+                }
+            }
+        }
+        assert!(rearranged > 0 && held > 0, "{rearranged} {held}");
     }
 
     #[test]
