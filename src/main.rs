@@ -40,7 +40,7 @@ enum Command {
     Validate(cli::run::ValidateArgs),
     /// List every pipeline stage kind with its parameters, defaults and documentation.
     Stages(cli::run::StagesArgs),
-    /// A synthetic volume of an analytic shape (NIfTI) and its true surface mesh.
+    /// A synthetic volume (NIfTI) with known truth: an analytic shape, or the simulated acquisition of a closed mesh.
     Phantom(cli::phantom::Args),
     /// Segment a volume (NIfTI, MetaImage, NRRD) and extract its closed, outward surface with marching cubes.
     Extract(cli::extract::Args),

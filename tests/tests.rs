@@ -11,6 +11,7 @@ mod batch;
 mod cli_foundation;
 mod compare;
 mod mesh_io;
+mod mesh_phantom;
 mod metrics;
 mod pipeline;
 mod volume;

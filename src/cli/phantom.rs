@@ -1,19 +1,35 @@
-//! `medsurf phantom --shape S --dims NX,NY,NZ --spacing SX,SY,SZ -o VOL.nii.gz [--truth T.ply]`:
-//! a synthetic volume of an analytic shape (iso-value 50 on the surface) and its true surface.
+//! `medsurf phantom`: a synthetic volume with known truth, NIfTI float32, iso-value 50 on the
+//! surface. Either an analytic shape (`--shape S --dims NX,NY,NZ`) with its analytic surface, or
+//! the simulated acquisition of a closed mesh (`--from-mesh MESH`: partial-volume sampling on a
+//! grid around it, blur, speckle) with the mesh itself as truth.
 
-use anyhow::{Context, Result};
-use medsurf::mesh::io::{MeshFormat, WriteOptions as MeshWriteOptions, write_mesh};
+use anyhow::{Context, Result, anyhow};
+use medsurf::mesh::io::{
+    MeshFormat, WriteOptions as MeshWriteOptions, read_mesh, read_ply_comments, write_mesh,
+};
+use medsurf::volume::mesh_phantom::{
+    DEFAULT_MARGIN_MM, DEFAULT_SUBSAMPLES, MeshPhantomError, MeshPhantomParams, phantom_from_mesh,
+};
 use medsurf::volume::nifti_write::{WriteOptions, write_nifti};
 use medsurf::volume::phantom::{PhantomParams, PhantomShape, phantom};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
+// `conflicts_with = "shape"` rather than `requires = "from_mesh"` for the mesh-only options:
+// clap accepts any member of a group for `requires` (clap-rs/clap#4707).
 #[derive(clap::Args, Debug)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["shape", "from_mesh"])))]
 pub struct Args {
-    /// Shape: sphere, ellipsoid, torus, two-spheres or wire (a thin torus).
+    /// Analytic shape: sphere, ellipsoid, torus, two-spheres or wire (a thin torus).
     #[arg(long, value_parser = parse_shape)]
-    pub shape: PhantomShape,
-    /// Grid size NX,NY,NZ (each 16..1024).
-    #[arg(long, value_parser = parse_dims, default_value = "64,64,64")]
+    pub shape: Option<PhantomShape>,
+    /// Instead of a shape: simulate the acquisition of this closed mesh (.ply, .obj, .off, .stl;
+    /// world mm, RAS; a PLY tagged `SPACE=LPS` is turned to RAS). The grid covers its bounding
+    /// box plus --margin at --spacing; each voxel is 100 x the inside fraction of its box
+    /// (--subsamples^3 samples), then --blur, then --speckle.
+    #[arg(long, value_name = "MESH")]
+    pub from_mesh: Option<PathBuf>,
+    /// Grid size NX,NY,NZ (each 16..1024); --shape only (a mesh's grid follows the mesh).
+    #[arg(long, value_parser = parse_dims, default_value = "64,64,64", conflicts_with = "from_mesh")]
     pub dims: [usize; 3],
     /// Voxel size SX,SY,SZ in mm.
     #[arg(long, value_parser = parse_spacing, default_value = "1,1,1")]
@@ -21,16 +37,28 @@ pub struct Args {
     /// Standard deviation of the multiplicative speckle (Gamma, mean 1); 0 = none.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub speckle: f64,
-    /// Gaussian blur sigma in voxels; 0 = none.
+    /// Gaussian blur sigma in voxels (per axis); 0 = none.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub blur: f64,
-    /// Seed of the speckle (same seed, same bytes).
+    /// Seed of the speckle (same seed, same bytes, any thread count).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// With --from-mesh: background around the mesh's bounding box, mm [default: 4].
+    #[arg(
+        long,
+        value_name = "MM",
+        allow_negative_numbers = true,
+        conflicts_with = "shape"
+    )]
+    pub margin: Option<f64>,
+    /// With --from-mesh: sub-samples per voxel and axis (1..=16; K^3 per voxel) [default: 4].
+    #[arg(long, value_name = "K", conflicts_with = "shape")]
+    pub subsamples: Option<usize>,
     /// Output volume (.nii or .nii.gz), float32, iso-value 50 on the surface.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Also write the analytic surface mesh here (.ply, .obj, .off, .stl), world mm (RAS).
+    /// Also write the true surface here (.ply, .obj, .off, .stl), world mm (RAS): the analytic
+    /// surface, or the input mesh.
     #[arg(long)]
     pub truth: Option<PathBuf>,
 }
@@ -65,14 +93,6 @@ fn parse_spacing(s: &str) -> Result<[f64; 3], String> {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let params = PhantomParams {
-        shape: args.shape,
-        dims: args.dims,
-        spacing: args.spacing,
-        speckle: args.speckle,
-        blur: args.blur,
-        seed: args.seed,
-    };
     let lower = args.output.to_string_lossy().to_lowercase();
     if !(lower.ends_with(".nii") || lower.ends_with(".nii.gz")) {
         anyhow::bail!(
@@ -83,6 +103,22 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(t) = &args.truth {
         MeshFormat::from_path(t)?;
     }
+    match (&args.from_mesh, args.shape) {
+        (Some(mesh), _) => run_mesh(&args, mesh),
+        (None, Some(shape)) => run_shape(&args, shape),
+        (None, None) => anyhow::bail!("give --shape or --from-mesh"),
+    }
+}
+
+fn run_shape(args: &Args, shape: PhantomShape) -> Result<()> {
+    let params = PhantomParams {
+        shape,
+        dims: args.dims,
+        spacing: args.spacing,
+        speckle: args.speckle,
+        blur: args.blur,
+        seed: args.seed,
+    };
     let ph = phantom(&params)?;
     write_nifti(&args.output, &ph.volume, &WriteOptions::default())
         .context("cannot write the phantom volume")?;
@@ -106,6 +142,72 @@ pub fn run(args: Args) -> Result<()> {
         params.spacing[1],
         params.spacing[2],
         ph.analytic_volume,
+        args.output.display()
+    );
+    Ok(())
+}
+
+fn run_mesh(args: &Args, path: &Path) -> Result<()> {
+    let mut mesh = read_mesh(path)?;
+    if MeshFormat::from_path(path)? == MeshFormat::Ply
+        && read_ply_comments(path)?
+            .iter()
+            .any(|c| c.trim().eq_ignore_ascii_case("SPACE=LPS"))
+    {
+        tracing::info!("{}: SPACE=LPS, turned to RAS", path.display());
+        for p in mesh.positions_mut() {
+            p.x = -p.x;
+            p.y = -p.y;
+        }
+    }
+    let params = MeshPhantomParams {
+        spacing: args.spacing,
+        margin: args.margin.unwrap_or(DEFAULT_MARGIN_MM),
+        subsamples: args.subsamples.unwrap_or(DEFAULT_SUBSAMPLES),
+        blur: args.blur,
+        speckle: args.speckle,
+        seed: args.seed,
+    };
+    let ph = phantom_from_mesh(&mesh, &params).map_err(|e| match e {
+        MeshPhantomError::Param(_) => anyhow!(e),
+        _ => anyhow!("{}: {e}", path.display()),
+    })?;
+    write_nifti(&args.output, &ph.volume, &WriteOptions::default())
+        .context("cannot write the phantom volume")?;
+    let g = &ph.grid;
+    if let Some(t) = &args.truth {
+        let opts = MeshWriteOptions::with_comments([
+            "SPACE=RAS".to_string(),
+            format!(
+                "medsurf phantom --from-mesh {} spacing {:?}: the input mesh, world mm, \
+                 encloses {} mm^3",
+                path.file_name().unwrap_or_default().to_string_lossy(),
+                g.spacing,
+                ph.mesh_volume
+            ),
+        ]);
+        write_mesh(t, &mesh, &opts).context("cannot write the truth mesh")?;
+    }
+    let rel = if ph.mesh_volume > 0.0 {
+        100.0 * (ph.sampled_volume - ph.mesh_volume) / ph.mesh_volume
+    } else {
+        0.0
+    };
+    println!(
+        "{} {}x{}x{} spacing {},{},{} mm, voxel 0 at ({:.3}, {:.3}, {:.3}): mesh volume {:.3} mm^3, \
+         partial-volume sum {:.3} mm^3 ({rel:+.3} %), iso-value 50 -> {}",
+        path.display(),
+        g.dims[0],
+        g.dims[1],
+        g.dims[2],
+        g.spacing[0],
+        g.spacing[1],
+        g.spacing[2],
+        g.origin[0],
+        g.origin[1],
+        g.origin[2],
+        ph.mesh_volume,
+        ph.sampled_volume,
         args.output.display()
     );
     Ok(())

@@ -9,6 +9,7 @@
 //! voxel centre `(i, j, k)` to world coordinates.
 
 pub mod dicom;
+pub mod mesh_phantom;
 pub mod metaimage;
 pub mod nifti;
 pub mod nifti_write;
@@ -19,6 +20,7 @@ pub mod read;
 pub mod threshold;
 
 pub use dicom::{DicomError, DicomSeriesInfo, load_dicom};
+pub use mesh_phantom::{MeshPhantom, MeshPhantomError, MeshPhantomParams, phantom_from_mesh};
 pub use metaimage::{MetaImageError, load_metaimage};
 pub use nifti::{
     AffineSource, HeaderSummary, LoadParams, LoadedVolume, NiftiError, XformChoice, load_nifti,

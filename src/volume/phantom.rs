@@ -299,27 +299,20 @@ pub fn phantom(p: &PhantomParams) -> Result<Phantom, PhantomError> {
     let w = 2.0 * p.spacing.iter().fold(0.0f64, |a, &b| a.max(b));
     let origin = Vector3::new(affine[(0, 3)], affine[(1, 3)], affine[(2, 3)]);
     let s = p.spacing;
-    let gamma = (p.speckle > 0.0).then(|| {
-        let k = 1.0 / (p.speckle * p.speckle);
-        Gamma::new(k, p.speckle * p.speckle).expect("shape and scale are positive")
-    });
+    let speckle = Speckle::new(p.speckle, p.seed);
     let mut data = vec![0f32; nx * ny * nz];
     data.par_chunks_mut(nx * ny)
         .enumerate()
         .for_each(|(k, slice)| {
-            let mut rng = gamma.map(|_| {
-                let mut r = ChaCha8Rng::seed_from_u64(p.seed);
-                r.set_stream(k as u64);
-                r
-            });
+            let mut rng = speckle.map(|s| s.slice_rng(k));
             for j in 0..ny {
                 for i in 0..nx {
                     let q =
                         origin + Vector3::new(i as f64 * s[0], j as f64 * s[1], k as f64 * s[2]);
                     let d = geo.distance(q);
                     let mut v = 100.0 * (0.5 - d / w).clamp(0.0, 1.0);
-                    if let (Some(g), Some(r)) = (&gamma, rng.as_mut()) {
-                        v *= g.sample(r);
+                    if let (Some(s), Some(r)) = (&speckle, rng.as_mut()) {
+                        v *= s.sample(r);
                     }
                     slice[i + nx * j] = v as f32;
                 }
@@ -334,6 +327,60 @@ pub fn phantom(p: &PhantomParams) -> Result<Phantom, PhantomError> {
         truth: geo.truth(),
         analytic_volume: geo.volume(),
     })
+}
+
+/// Multiplicative speckle: independent Gamma variates of mean 1 and standard deviation `sd`
+/// (shape `1 / sd^2`, scale `sd^2`), drawn from ChaCha8 seeded with `seed`, one stream per z
+/// slice (stream `k` for slice `k`, voxels in storage order within it). So the noise of a voxel
+/// depends only on the seed and its position, never on the number of threads. Shared by the
+/// analytic phantoms ([`phantom`]) and the mesh phantoms
+/// ([`crate::volume::mesh_phantom::phantom_from_mesh`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Speckle {
+    gamma: Gamma<f64>,
+    seed: u64,
+}
+
+impl Speckle {
+    /// The speckle of standard deviation `sd` (finite, > 0) and `seed`; `None` when `sd` is 0
+    /// (no speckle) or not a finite positive number.
+    pub fn new(sd: f64, seed: u64) -> Option<Speckle> {
+        if !(sd.is_finite() && sd > 0.0) {
+            return None;
+        }
+        let gamma = Gamma::new(1.0 / (sd * sd), sd * sd).ok()?;
+        Some(Speckle { gamma, seed })
+    }
+
+    /// The random stream of z slice `k`.
+    pub fn slice_rng(&self, k: usize) -> ChaCha8Rng {
+        let mut r = ChaCha8Rng::seed_from_u64(self.seed);
+        r.set_stream(k as u64);
+        r
+    }
+
+    /// The next variate of a slice's stream.
+    #[inline]
+    pub fn sample(&self, rng: &mut ChaCha8Rng) -> f64 {
+        self.gamma.sample(rng)
+    }
+
+    /// Multiplies every voxel of `data` (grid `dims`, x fastest) by its variate, in place:
+    /// `(value as f64 * variate) as f32`. Slices run in parallel, each on its own stream.
+    pub fn apply(&self, data: &mut [f32], dims: [usize; 3]) {
+        let slice_len = dims[0] * dims[1];
+        if slice_len == 0 {
+            return;
+        }
+        data.par_chunks_mut(slice_len)
+            .enumerate()
+            .for_each(|(k, slice)| {
+                let mut rng = self.slice_rng(k);
+                for v in slice {
+                    *v = (*v as f64 * self.sample(&mut rng)) as f32;
+                }
+            });
+    }
 }
 
 /// Normalised Gaussian kernel of standard deviation `sigma` (samples), radius `ceil(3 sigma)`.
