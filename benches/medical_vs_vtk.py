@@ -30,7 +30,10 @@ Each table is followed by the ratio medsurf / best peer (windowed sinc or Taubin
 for medsurf) per row and its mean.
 
 Usage: python3 benches/medical_vs_vtk.py [--mode volume|noisy|both] [--cases all|a,b]
-       [--out-dir DIR] [--medsurf PATH] [--json FILE] [--list]
+       [--simulator python|cli] [--out-dir DIR] [--medsurf PATH] [--json FILE] [--list]
+
+--simulator cli makes the mesh volumes with `medsurf phantom --from-mesh` (the same model in
+Rust, its own grid placement and random stream) instead of eval/common.py's simulator.
 """
 
 import argparse
@@ -75,8 +78,8 @@ def volume_case_factories():
     f = {}
     for s in ALL_SHAPES:
         for sp_name, sp in SPACINGS.items():
-            f[f"{s}@{sp_name}"] = lambda work, s=s, sp=sp: C.case_from_mesh(work, s, spacing=sp)
-    f["mni_wm_thick"] = C.case_mni_wm_thick
+            f[f"{s}@{sp_name}"] = lambda work, s=s, sp=sp, **sim: C.case_from_mesh(work, s, spacing=sp, **sim)
+    f["mni_wm_thick"] = lambda work, **sim: C.case_mni_wm_thick(work)
     return f
 
 
@@ -107,13 +110,13 @@ def restrict(mesh: Mesh, roi):
     return Mesh(mesh.V, mesh.F[keep]), mesh.V[vk]
 
 
-def volume_mode(ms, names, out):
+def volume_mode(ms, names, out, simulator="python"):
     rows, infos = [], []
     for n in names:
         log(f"== volume {n}")
         t0 = time.perf_counter()
         try:
-            case = VOLUME_CASES[n](out / "volumes")
+            case = VOLUME_CASES[n](out / "volumes", simulator=simulator, medsurf=ms)
             cs = make_surfaces(ms, case.volume, case.pipeline, case.sets, out / n.replace("@", "_"), first_pass=False)
         except Exception as e:
             log(f"case {n} failed: {e}")
@@ -223,6 +226,9 @@ def main():
                          "(the default list of each mode); see --list")
     ap.add_argument("--out-dir", default=str(DEFAULT_SCRATCH / "medical"))
     ap.add_argument("--medsurf", default=str(DEFAULT_MEDSURF))
+    ap.add_argument("--simulator", choices=["python", "cli"], default="python",
+                    help="acquisition simulator of the mesh volume cases: eval/common.py's simulate_acquisition "
+                         "(default) or `medsurf phantom --from-mesh`")
     ap.add_argument("--json", help="also write all rows as JSON")
     ap.add_argument("--list", action="store_true", help="list every known case (default ones marked *) and exit")
     a = ap.parse_args()
@@ -244,12 +250,13 @@ def main():
     (out / "volumes").mkdir(parents=True, exist_ok=True)
     ms = Medsurf(a.medsurf)
     fp0 = ms.fingerprint()
-    print(f"medsurf binary: {ms.path} ({fp0['version']}, built {fp0['mtime']}, sha256 {fp0['sha256_16']})\n")
+    print(f"medsurf binary: {ms.path} ({fp0['version']}, built {fp0['mtime']}, sha256 {fp0['sha256_16']})")
+    print(f"acquisition simulator: {a.simulator}\n")
     result = {"medsurf": str(ms.path)}
     t_all = time.perf_counter()
     if vol_names:
         t = time.perf_counter()
-        rows, infos = volume_mode(ms, vol_names, out)
+        rows, infos = volume_mode(ms, vol_names, out, a.simulator)
         print("## volume mode: against the truth surface\n")
         print(markdown_table(rows, [
             ("case", "case", 0), ("method", "method", 0), ("faces", "faces", 0), ("MSAE deg", "msae_deg", 2),

@@ -23,6 +23,7 @@ from .common import (
     inside_fraction_mesh,
     merge_meshes,
     mesh_library,
+    save_mesh,
     simulate_acquisition,
     speckle,
     tube_mesh,
@@ -141,13 +142,26 @@ def case_us_wires(work: Path, seed=2) -> VolumeCase:
 MESH_SHAPES = ["nut", "block", "sharpsphere", "twelve", "fandisk", "metaballs", "torusknot"]
 
 
-def case_from_mesh(work: Path, shape: str, spacing=(0.5, 0.5, 2.0), seed=3, size_mm=50.0, blur_vox=0.75, speckle_std=0.25) -> VolumeCase:
+def case_from_mesh(work: Path, shape: str, spacing=(0.5, 0.5, 2.0), seed=3, size_mm=50.0, blur_vox=0.75, speckle_std=0.25,
+                   simulator="python", medsurf=None) -> VolumeCase:
+    """simulator: "python" (simulate_acquisition) or "cli" (`medsurf phantom --from-mesh`, needs
+    `medsurf`, a common.Medsurf)."""
     truth = mesh_library(size_mm)[shape]()
-    acq = simulate_acquisition(truth, spacing, seed=seed, blur_vox=blur_vox, speckle_std=speckle_std)
     sp = "x".join(f"{s:g}" for s in spacing)
     name = f"us_{shape}" if tuple(spacing) == (0.5, 0.5, 2.0) else f"us_{shape}@{sp}"
-    out = write_nifti(work / f"{name.replace('@', '_')}.nii.gz", acq.data, acq.affine)
-    return VolumeCase(name, f"{shape} ({size_mm:g} mm) simulated US, {sp} mm, blur {blur_vox} vox, speckle {speckle_std}",
+    stem = name.replace("@", "_")
+    if simulator == "cli":
+        if medsurf is None:
+            raise ValueError("simulator 'cli' needs the medsurf binary")
+        mesh_p = save_mesh(work / f"{stem}_truth.ply", truth)
+        out = medsurf.phantom_from_mesh(mesh_p, work / f"{stem}_cli.nii.gz", spacing, seed, blur_vox=blur_vox,
+                                        speckle_std=speckle_std)
+    elif simulator == "python":
+        acq = simulate_acquisition(truth, spacing, seed=seed, blur_vox=blur_vox, speckle_std=speckle_std)
+        out = write_nifti(work / f"{stem}.nii.gz", acq.data, acq.affine)
+    else:
+        raise ValueError(f"unknown simulator {simulator!r}; expected python or cli")
+    return VolumeCase(name, f"{shape} ({size_mm:g} mm) simulated US ({simulator}), {sp} mm, blur {blur_vox} vox, speckle {speckle_std}",
                       out, PIPELINES / "ultrasound.yaml", {"threshold.lower": 50}, truth=truth)
 
 

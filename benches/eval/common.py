@@ -164,6 +164,15 @@ class Medsurf:
         sh(self._cmd(*args))
         return Path(output)
 
+    def phantom_from_mesh(self, mesh_path, output, spacing, seed, blur_vox=0.75, speckle_std=0.25, margin_mm=4.0, sub=4):
+        """`medsurf phantom --from-mesh`: the Rust acquisition simulator (same model as
+        simulate_acquisition: partial volume from sub^3 samples, blur, gamma speckle; its own
+        grid placement, sub-sample positions and random stream, so not the same bytes)."""
+        sh(self._cmd("phantom", "--from-mesh", mesh_path, "--spacing", ",".join(f"{x:g}" for x in spacing),
+                     "--blur", blur_vox, "--speckle", speckle_std, "--seed", seed, "--margin", margin_mm,
+                     "--subsamples", sub, "-o", output))
+        return Path(output)
+
     def noise(self, inp, output, sigma, seed, direction="normal"):
         sh(self._cmd("noise", inp, "-o", output, "--sigma", sigma, "--direction", direction, "--seed", seed))
         return Path(output)
