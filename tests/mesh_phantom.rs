@@ -410,6 +410,21 @@ fn limits_and_argument_errors() {
         4.0,
     );
     assert!(g.is_ok(), "{sugg}: {g:?}");
+    // NIfTI-1's 32767 voxels per axis, refused before the work
+    let long = dir.join("long.ply");
+    write(&long, &aligned_box(1, [0.0, 0.0, 0.0], [4000.0, 1.0, 1.0]));
+    let out = run(&[
+        "--from-mesh",
+        long.to_str().unwrap(),
+        "--spacing",
+        "0.1,1,1",
+    ]);
+    assert_exit(&out, 1);
+    assert!(
+        stderr(&out).contains("along x, more than NIfTI-1's 32767"),
+        "{}",
+        stderr(&out)
+    );
     for (extra, code, needle) in [
         (&["--from-mesh", inp, "--subsamples", "0"][..], 1, "1..=16"),
         (&["--from-mesh", inp, "--margin", "-1"][..], 1, "margin"),

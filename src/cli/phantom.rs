@@ -8,7 +8,8 @@ use medsurf::mesh::io::{
     MeshFormat, WriteOptions as MeshWriteOptions, read_mesh, read_ply_comments, write_mesh,
 };
 use medsurf::volume::mesh_phantom::{
-    DEFAULT_MARGIN_MM, DEFAULT_SUBSAMPLES, MeshPhantomError, MeshPhantomParams, phantom_from_mesh,
+    DEFAULT_MARGIN_MM, DEFAULT_SUBSAMPLES, MeshGrid, MeshPhantomError, MeshPhantomParams,
+    phantom_from_mesh,
 };
 use medsurf::volume::nifti_write::{WriteOptions, write_nifti};
 use medsurf::volume::phantom::{PhantomParams, PhantomShape, phantom};
@@ -159,6 +160,22 @@ fn run_mesh(args: &Args, path: &Path) -> Result<()> {
             p.x = -p.x;
             p.y = -p.y;
         }
+    }
+    // NIfTI-1 stores each dimension in 16 bits: refuse before the work, not after.
+    if let Ok(g) = MeshGrid::for_mesh(
+        &mesh,
+        args.spacing,
+        args.margin.unwrap_or(DEFAULT_MARGIN_MM),
+    ) && let Some(a) = (0..3).find(|&a| g.dims[a] > i16::MAX as usize)
+    {
+        anyhow::bail!(
+            "{}: the grid would have {} voxels along {}, more than NIfTI-1's {}; use a coarser \
+             spacing along that axis",
+            path.display(),
+            g.dims[a],
+            ["x", "y", "z"][a],
+            i16::MAX
+        );
     }
     let params = MeshPhantomParams {
         spacing: args.spacing,

@@ -440,7 +440,7 @@ pub fn partial_volume(mesh: &TriMesh, grid: &MeshGrid, sub: usize) -> Volume<f32
         .map(|(kz, (out, bucket))| {
             let mut counts = vec![0u32; nx * ny];
             // (row, x) with row = local layer * nfy + fine y index.
-            let mut cross: Vec<(u32, f64)> = Vec::new();
+            let mut cross: Vec<(usize, f64)> = Vec::new();
             let (c_lo, c_hi) = (kz * k, kz * k + k - 1);
             for &t in bucket {
                 let t = &tris[t as usize];
@@ -469,7 +469,7 @@ pub fn partial_volume(mesh: &TriMesh, grid: &MeshGrid, sub: usize) -> Volume<f32
                         } else {
                             (t.x[0] + t.x[1] + t.x[2]) / 3.0
                         };
-                        cross.push((((ci - c_lo) * nfy + bi) as u32, xs));
+                        cross.push(((ci - c_lo) * nfy + bi, xs));
                     }
                 }
             }
@@ -497,7 +497,7 @@ pub fn partial_volume(mesh: &TriMesh, grid: &MeshGrid, sub: usize) -> Volume<f32
                 if row.len() % 2 == 1 {
                     odd += 1;
                 }
-                let bi = row[0].0 as usize % nfy;
+                let bi = row[0].0 % nfy;
                 let line = &mut counts[(bi / k) * nx..(bi / k + 1) * nx];
                 for pair in row.chunks_exact(2) {
                     let (a0, a1) = (first_after(pair[0].1), first_after(pair[1].1));
