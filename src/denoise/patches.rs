@@ -11,7 +11,6 @@ use crate::mesh::topology::NONE;
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
-use std::cell::RefCell;
 
 /// Faces per parallel work item (keeps output order fixed and scheduling cheap).
 pub(crate) const CHUNK: usize = 256;
@@ -96,10 +95,6 @@ impl Scratch {
     }
 }
 
-thread_local! {
-    static SCRATCH: RefCell<Scratch> = RefCell::new(Scratch::default());
-}
-
 /// Builds the neighbourhoods (thesis Algorithm 2 as the author's code runs it).
 ///
 /// # What it computes
@@ -125,54 +120,51 @@ pub fn build_neighborhoods(
     let n_chunks = nf.div_ceil(CHUNK);
     let parts: Vec<(Vec<u32>, Vec<u32>)> = (0..n_chunks)
         .into_par_iter()
-        .map(|c| {
-            SCRATCH.with(|s| {
-                let s = &mut *s.borrow_mut();
-                let mut lens = Vec::with_capacity(CHUNK);
-                let mut list = Vec::with_capacity(CHUNK * max_vars.min(64));
-                for k in c * CHUNK..((c + 1) * CHUNK).min(nf) {
-                    s.next_generation(nf);
-                    let generation = s.generation;
-                    let ck = centroids[k];
-                    s.queue.clear();
-                    s.queue.push(k as u32);
-                    s.stamp[k] = generation;
-                    let mut head = 0;
-                    while head < s.queue.len() {
-                        let fc = s.queue[head] as usize;
-                        head += 1;
-                        for &fj in ring(fc) {
-                            let j = fj as usize;
-                            if s.stamp[j] != generation {
-                                s.stamp[j] = generation;
-                                if (centroids[j] - ck).norm() <= max_distance {
-                                    s.queue.push(fj);
-                                }
+        .map_init(Scratch::default, |s, c| {
+            let mut lens = Vec::with_capacity(CHUNK);
+            let mut list = Vec::with_capacity(CHUNK * max_vars.min(64));
+            for k in c * CHUNK..((c + 1) * CHUNK).min(nf) {
+                s.next_generation(nf);
+                let generation = s.generation;
+                let ck = centroids[k];
+                s.queue.clear();
+                s.queue.push(k as u32);
+                s.stamp[k] = generation;
+                let mut head = 0;
+                while head < s.queue.len() {
+                    let fc = s.queue[head] as usize;
+                    head += 1;
+                    for &fj in ring(fc) {
+                        let j = fj as usize;
+                        if s.stamp[j] != generation {
+                            s.stamp[j] = generation;
+                            if (centroids[j] - ck).norm() <= max_distance {
+                                s.queue.push(fj);
                             }
                         }
                     }
-                    if s.queue.len() < min_faces {
-                        s.queue.clear();
-                        s.queue.push(k as u32);
-                        s.queue.extend_from_slice(ring(k));
-                    }
-                    s.cand.clear();
-                    for &f in &s.queue {
-                        let d = if f as usize == k {
-                            -1.0
-                        } else {
-                            (centroids[f as usize] - ck).norm()
-                        };
-                        s.cand.push((d, f));
-                    }
-                    s.cand
-                        .sort_unstable_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
-                    s.cand.truncate(max_vars.max(1));
-                    lens.push(s.cand.len() as u32);
-                    list.extend(s.cand.iter().map(|x| x.1));
                 }
-                (lens, list)
-            })
+                if s.queue.len() < min_faces {
+                    s.queue.clear();
+                    s.queue.push(k as u32);
+                    s.queue.extend_from_slice(ring(k));
+                }
+                s.cand.clear();
+                for &f in &s.queue {
+                    let d = if f as usize == k {
+                        -1.0
+                    } else {
+                        (centroids[f as usize] - ck).norm()
+                    };
+                    s.cand.push((d, f));
+                }
+                s.cand
+                    .sort_unstable_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+                s.cand.truncate(max_vars.max(1));
+                lens.push(s.cand.len() as u32);
+                list.extend(s.cand.iter().map(|x| x.1));
+            }
+            (lens, list)
         })
         .collect();
     let total: usize = parts.iter().map(|p| p.1.len()).sum();
@@ -248,30 +240,27 @@ pub fn solve_patches(
     }
     let stats: Vec<Result<Vec<FaceQpStat>, qp::QpError>> = slices
         .into_par_iter()
-        .map(|(c, out)| {
-            SCRATCH.with(|s| {
-                let s = &mut *s.borrow_mut();
-                let base = nb.offsets[c * CHUNK] as usize;
-                let mut st = Vec::with_capacity(CHUNK);
-                for k in c * CHUNK..((c + 1) * CHUNK).min(nf) {
-                    let o = nb.offsets[k] as usize - base;
-                    let row = nb.row(k);
-                    let dst = &mut out[o..o + row.len()];
-                    st.push(solve_face(
-                        data,
-                        k,
-                        row,
-                        params,
-                        warm,
-                        seed,
-                        check_convexity,
-                        s,
-                        dst,
-                    )?);
-                }
-                on_chunk(st.len() as u64);
-                Ok(st)
-            })
+        .map_init(Scratch::default, |s, (c, out)| {
+            let base = nb.offsets[c * CHUNK] as usize;
+            let mut st = Vec::with_capacity(CHUNK);
+            for k in c * CHUNK..((c + 1) * CHUNK).min(nf) {
+                let o = nb.offsets[k] as usize - base;
+                let row = nb.row(k);
+                let dst = &mut out[o..o + row.len()];
+                st.push(solve_face(
+                    data,
+                    k,
+                    row,
+                    params,
+                    warm,
+                    seed,
+                    check_convexity,
+                    s,
+                    dst,
+                )?);
+            }
+            on_chunk(st.len() as u64);
+            Ok(st)
         })
         .collect();
     let mut all = Vec::with_capacity(nf);
