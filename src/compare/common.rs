@@ -123,33 +123,13 @@ impl StampSet {
     }
 }
 
-/// Unit normals of the faces (zero vector for degenerate faces), in parallel.
-pub fn face_normals(mesh: &TriMesh) -> Vec<Vector3<f64>> {
-    let mut n = vec![Vector3::zeros(); mesh.n_faces()];
-    n.par_iter_mut()
-        .enumerate()
-        .for_each(|(f, o)| *o = crate::mesh::geometry::face_normal(mesh, f));
-    n
-}
+pub use crate::mesh::geometry::{face_normals, normalize_or};
 
-/// Normalises `v`, or returns `fallback` when `v` is (nearly) zero.
-pub fn normalize_or(v: Vector3<f64>, fallback: Vector3<f64>) -> Vector3<f64> {
-    let l = v.norm();
-    if l > 1e-300 { v / l } else { fallback }
-}
-
-/// Mean distance between the centroids of edge-adjacent faces (Zheng et al. 2011's sigma_c).
+/// Mean distance between the centroids of edge-adjacent faces (Zheng et al. 2011's sigma_c);
+/// 0 when no face has a neighbour.
 pub fn mean_adjacent_centroid_distance(topo: &Topology, centroids: &[Point3<f64>]) -> f64 {
-    let (mut sum, mut n) = (0.0, 0usize);
-    for (f, nb) in topo.face_neighbors.iter().enumerate() {
-        for &g in nb {
-            if g != crate::mesh::topology::NONE && (g as usize) > f {
-                sum += (centroids[f] - centroids[g as usize]).norm();
-                n += 1;
-            }
-        }
-    }
-    if n == 0 { 0.0 } else { sum / n as f64 }
+    crate::mesh::geometry::mean_adjacent_centroid_distance(centroids, &topo.face_neighbors)
+        .unwrap_or(0.0)
 }
 
 /// Vertex updating from a target face-normal field (Sun et al. 2007, eq. 7; thesis eq. 5-4):

@@ -1,27 +1,19 @@
 //! Bilateral normal filtering (thesis eq. 5-2, Algorithm 9; Zheng, Fu, Au & Tai 2011,
 //! "Bilateral normal filtering for mesh denoising", IEEE TVCG 17(10)).
 
-use super::patches::{Neighborhoods, normalize_or};
+use super::patches::Neighborhoods;
+use crate::mesh::geometry::normalize_or;
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 
 /// The spatial kernel width sigma_c of eq. 5-2: the mean distance between the centroids of
-/// edge-adjacent faces (each interior edge counted once).
+/// edge-adjacent faces ([`crate::mesh::geometry::mean_adjacent_centroid_distance`]), 1 when no
+/// face has a neighbour.
 pub fn mean_adjacent_centroid_distance(
     centroids: &[Point3<f64>],
     face_neighbors: &[[u32; 3]],
 ) -> f64 {
-    let mut sum = 0.0;
-    let mut count = 0usize;
-    for (f, nbs) in face_neighbors.iter().enumerate() {
-        for &g in nbs {
-            if g != crate::mesh::topology::NONE && (g as usize) > f {
-                sum += (centroids[f] - centroids[g as usize]).norm();
-                count += 1;
-            }
-        }
-    }
-    if count == 0 { 1.0 } else { sum / count as f64 }
+    crate::mesh::geometry::mean_adjacent_centroid_distance(centroids, face_neighbors).unwrap_or(1.0)
 }
 
 /// Bilateral normal filtering over the neighbourhoods, `iterations` times.

@@ -7,6 +7,7 @@
 
 use super::qp::{self, QpOutcome, QpProblem, QpWorkspace};
 use super::{GDiagonal, InitialPoint, PatchParams};
+use crate::mesh::geometry::normalize_or;
 use crate::mesh::topology::NONE;
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -482,16 +483,5 @@ pub fn patch_filter(
             *out = normalize_or(s, cur[k]);
         });
         std::mem::swap(normals, &mut next);
-    }
-}
-
-/// `v / |v|`, or `fallback` when `v` is zero or not finite.
-#[inline]
-pub(crate) fn normalize_or(v: Vector3<f64>, fallback: Vector3<f64>) -> Vector3<f64> {
-    let l = v.norm();
-    if l > 0.0 && l.is_finite() {
-        v / l
-    } else {
-        fallback
     }
 }

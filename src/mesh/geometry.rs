@@ -65,6 +65,36 @@ pub fn face_normals(mesh: &TriMesh) -> Vec<Vector3<f64>> {
         .collect()
 }
 
+/// `v / |v|`, or `fallback` when `v` is zero or not finite.
+#[inline]
+pub fn normalize_or(v: Vector3<f64>, fallback: Vector3<f64>) -> Vector3<f64> {
+    let l = v.norm();
+    if l > 0.0 && l.is_finite() {
+        v / l
+    } else {
+        fallback
+    }
+}
+
+/// The mean distance between the centroids of edge-adjacent faces (each interior edge counted
+/// once): the spatial kernel width sigma_c of bilateral normal filtering (Zheng et al. 2011;
+/// thesis eq. 5-2). `None` when no face has a neighbour.
+pub fn mean_adjacent_centroid_distance(
+    centroids: &[Point3<f64>],
+    face_neighbors: &[[u32; 3]],
+) -> Option<f64> {
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (f, nbs) in face_neighbors.iter().enumerate() {
+        for &g in nbs {
+            if g != crate::mesh::topology::NONE && (g as usize) > f {
+                sum += (centroids[f] - centroids[g as usize]).norm();
+                count += 1;
+            }
+        }
+    }
+    (count > 0).then(|| sum / count as f64)
+}
+
 /// Centroids of all faces.
 pub fn face_centroids(mesh: &TriMesh) -> Vec<Point3<f64>> {
     (0..mesh.n_faces())
