@@ -542,7 +542,12 @@ fn denoise_library_determinism_and_closed_output() {
     };
     let (a, b) = (run(1), run(2));
     assert_eq!(a.positions(), b.positions());
-    assert!(msae(&clean, &a) < msae(&clean, &noisy));
+    let (before, after) = (msae(&clean, &noisy), msae(&clean, &a));
+    eprintln!("torus: MSAE noisy {before:.4}, denoised {after:.4}");
+    // Pinned about 5 % above the value measured on 2026-12-15, so that a regression of the
+    // default recipe shows.
+    const MEASURED: f64 = 1.871;
+    assert!(after <= 1.05 * MEASURED && after < 0.5 * before, "MSAE {after}");
     assert!(medsurf::Topology::build(&a).validate(&a).is_closed());
 }
 
