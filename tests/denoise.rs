@@ -547,7 +547,10 @@ fn denoise_library_determinism_and_closed_output() {
     // Pinned about 5 % above the value measured on 2026-12-15, so that a regression of the
     // default recipe shows.
     const MEASURED: f64 = 1.871;
-    assert!(after <= 1.05 * MEASURED && after < 0.5 * before, "MSAE {after}");
+    assert!(
+        after <= 1.05 * MEASURED && after < 0.5 * before,
+        "MSAE {after}"
+    );
     assert!(medsurf::Topology::build(&a).validate(&a).is_closed());
 }
 
