@@ -316,47 +316,7 @@ fn solve_face(
     }
     // gamma * G^T G with G from eq. 4-13 (+ the author's own-edge diagonal term).
     if gamma != 0.0 {
-        s.gcol.clear();
-        s.gcol.resize(n * 4, 0);
-        s.gval.clear();
-        s.gval.resize(n * 4, 0.0);
-        s.gcnt.clear();
-        s.gcnt.resize(n, 0);
-        for i in 0..n {
-            let f = row[i] as usize;
-            let el = &data.edge_lengths[f];
-            let mut diag = match params.g_diagonal {
-                GDiagonal::Thesis => 0.0,
-                GDiagonal::OwnEdgeFirst => el[0],
-                GDiagonal::OwnEdgeMean => (el[0] + el[1] + el[2]) / 3.0,
-            };
-            let mut c = 1usize;
-            for e in 0..3 {
-                let g = data.face_neighbors[f][e];
-                if g != NONE && s.stamp[g as usize] == generation {
-                    let j = s.local[g as usize];
-                    s.gcol[i * 4 + c] = j;
-                    s.gval[i * 4 + c] = -el[e];
-                    diag += el[e];
-                    c += 1;
-                }
-            }
-            s.gcol[i * 4] = i as u32;
-            s.gval[i * 4] = diag;
-            s.gcnt[i] = c as u8;
-        }
-        // (G^T G)_pq = sum_r G_rp G_rq.
-        for r in 0..n {
-            let c = s.gcnt[r] as usize;
-            for x in 0..c {
-                let p = s.gcol[r * 4 + x] as usize;
-                let gp = gamma * s.gval[r * 4 + x];
-                for y in 0..c {
-                    let q = s.gcol[r * 4 + y] as usize;
-                    s.h[p * n + q] += gp * s.gval[r * 4 + y];
-                }
-            }
-        }
+        add_gradient_term(data, row, params.g_diagonal, gamma, generation, s);
     }
     let mut total_area = 0.0;
     for i in 0..n {
@@ -375,20 +335,7 @@ fn solve_face(
     if let Some(w) = warm
         && k < w.neighborhoods.len()
     {
-        {
-            s.next_warm_generation(nf);
-            let wg = s.wgen;
-            let r0 = w.neighborhoods.offsets[k] as usize;
-            for (i, &f) in w.neighborhoods.row(k).iter().enumerate() {
-                s.wstamp[f as usize] = wg;
-                s.wval[f as usize] = w.memberships[r0 + i];
-            }
-            for (i, &f) in row.iter().enumerate() {
-                if s.wstamp[f as usize] == wg {
-                    s.u[i] = s.wval[f as usize];
-                }
-            }
-        }
+        warm_start_point(w, k, row, nf, s);
     }
     let problem = QpProblem {
         n,
@@ -397,29 +344,13 @@ fn solve_face(
         a: &s.a,
         a0,
     };
-    let mut res: QpOutcome = qp::solve_qp(&problem, &mut s.u, &params.solver, &mut s.qp)?;
-    let mut iterations = res.iterations;
-    let mut newton = res.newton_steps;
-    if params.restarts > 0 {
-        s.best.clear();
-        s.best.extend_from_slice(&s.u);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
-            seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-        );
-        for _ in 0..params.restarts {
-            for x in s.u.iter_mut() {
-                *x = rng.random::<f64>();
-            }
-            let r = qp::solve_qp(&problem, &mut s.u, &params.solver, &mut s.qp)?;
-            iterations += r.iterations;
-            newton += r.newton_steps;
-            if r.objective < res.objective {
-                res = r;
-                s.best.copy_from_slice(&s.u);
-            }
-        }
-        s.u.copy_from_slice(&s.best);
-    }
+    let (res, iterations, newton) = solve_with_restarts(
+        &problem,
+        params,
+        seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        (&mut s.u, &mut s.best),
+        &mut s.qp,
+    )?;
     out.copy_from_slice(&s.u);
     let nonconvex = check_convexity && !qp::is_convex_on_plane(&problem, &mut s.convex);
     Ok(FaceQpStat {
@@ -431,6 +362,111 @@ fn solve_face(
         converged: res.converged,
         nonconvex,
     })
+}
+
+/// Solves the QP from `u`, then from `params.restarts` seeded random points, and leaves the
+/// lowest objective's solution in `u` (`best` is scratch). Returns its outcome and the
+/// iterations and Newton steps of all the solves.
+fn solve_with_restarts(
+    problem: &QpProblem,
+    params: &PatchParams,
+    seed: u64,
+    (u, best): (&mut [f64], &mut Vec<f64>),
+    ws: &mut QpWorkspace,
+) -> Result<(QpOutcome, u32, u32), qp::QpError> {
+    let mut res: QpOutcome = qp::solve_qp(problem, u, &params.solver, ws)?;
+    let (mut iterations, mut newton) = (res.iterations, res.newton_steps);
+    if params.restarts > 0 {
+        best.clear();
+        best.extend_from_slice(u);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        for _ in 0..params.restarts {
+            for x in u.iter_mut() {
+                *x = rng.random::<f64>();
+            }
+            let r = qp::solve_qp(problem, u, &params.solver, ws)?;
+            iterations += r.iterations;
+            newton += r.newton_steps;
+            if r.objective < res.objective {
+                res = r;
+                best.copy_from_slice(u);
+            }
+        }
+        u.copy_from_slice(best);
+    }
+    Ok((res, iterations, newton))
+}
+
+/// Adds `gamma G^T G` to `s.h` (eq. 4-13, 4-14): G has one row per face of `row`, with the
+/// face's own diagonal term (`g_diagonal`) plus the edges it shares with faces of the same
+/// neighbourhood (marked with `generation` in `s.stamp`, local indices in `s.local`).
+fn add_gradient_term(
+    data: &FaceData,
+    row: &[u32],
+    g_diagonal: GDiagonal,
+    gamma: f64,
+    generation: u32,
+    s: &mut Scratch,
+) {
+    let n = row.len();
+    s.gcol.clear();
+    s.gcol.resize(n * 4, 0);
+    s.gval.clear();
+    s.gval.resize(n * 4, 0.0);
+    s.gcnt.clear();
+    s.gcnt.resize(n, 0);
+    for i in 0..n {
+        let f = row[i] as usize;
+        let el = &data.edge_lengths[f];
+        let mut diag = match g_diagonal {
+            GDiagonal::Thesis => 0.0,
+            GDiagonal::OwnEdgeFirst => el[0],
+            GDiagonal::OwnEdgeMean => (el[0] + el[1] + el[2]) / 3.0,
+        };
+        let mut c = 1usize;
+        for e in 0..3 {
+            let g = data.face_neighbors[f][e];
+            if g != NONE && s.stamp[g as usize] == generation {
+                let j = s.local[g as usize];
+                s.gcol[i * 4 + c] = j;
+                s.gval[i * 4 + c] = -el[e];
+                diag += el[e];
+                c += 1;
+            }
+        }
+        s.gcol[i * 4] = i as u32;
+        s.gval[i * 4] = diag;
+        s.gcnt[i] = c as u8;
+    }
+    // (G^T G)_pq = sum_r G_rp G_rq.
+    for r in 0..n {
+        let c = s.gcnt[r] as usize;
+        for x in 0..c {
+            let p = s.gcol[r * 4 + x] as usize;
+            let gp = gamma * s.gval[r * 4 + x];
+            for y in 0..c {
+                let q = s.gcol[r * 4 + y] as usize;
+                s.h[p * n + q] += gp * s.gval[r * 4 + y];
+            }
+        }
+    }
+}
+
+/// Overwrites `s.u` with the previous external iteration's memberships of the faces that were
+/// in face `k`'s previous neighbourhood.
+fn warm_start_point(w: &WarmStart, k: usize, row: &[u32], nf: usize, s: &mut Scratch) {
+    s.next_warm_generation(nf);
+    let wg = s.wgen;
+    let r0 = w.neighborhoods.offsets[k] as usize;
+    for (i, &f) in w.neighborhoods.row(k).iter().enumerate() {
+        s.wstamp[f as usize] = wg;
+        s.wval[f as usize] = w.memberships[r0 + i];
+    }
+    for (i, &f) in row.iter().enumerate() {
+        if s.wstamp[f as usize] == wg {
+            s.u[i] = s.wval[f as usize];
+        }
+    }
 }
 
 /// Fills `u` with the starting point `kind` for areas `a` and target `a0`.
