@@ -471,3 +471,110 @@ fn truncations_and_byte_flips_never_panic() {
     // Most truncations must be detected (the rest cut inside trailing whitespace).
     assert!(errors > 600, "only {errors} of 900 truncations were errors");
 }
+
+/// Parses `bytes` as PLY in a thread and gives up after 10 s (a hang fails the test instead
+/// of stopping the suite).
+fn parse_ply_bounded(bytes: Vec<u8>) -> (Result<TriMesh, String>, std::time::Duration) {
+    let (tx, rx) = std::sync::mpsc::channel();
+    let t0 = std::time::Instant::now();
+    std::thread::spawn(move || {
+        let r =
+            parse_mesh(&bytes, MeshFormat::Ply, Path::new("counts.ply")).map_err(|e| e.to_string());
+        let _ = tx.send(r);
+    });
+    let r = rx
+        .recv_timeout(std::time::Duration::from_secs(10))
+        .expect("the PLY reader hangs");
+    (r, t0.elapsed())
+}
+
+/// A binary little-endian PLY of one triangle with `extra` header lines after the face
+/// element, and `tail` bytes after the triangle.
+fn one_triangle_ply(extra: &str, tail: &[u8]) -> Vec<u8> {
+    let mut b = format!(
+        "ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\n{extra}end_header\n"
+    )
+    .into_bytes();
+    for v in [[0f32, 0., 0.], [1., 0., 0.], [0., 1., 0.]] {
+        for c in v {
+            b.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    b.push(3);
+    for i in [0i32, 1, 2] {
+        b.extend_from_slice(&i.to_le_bytes());
+    }
+    b.extend_from_slice(tail);
+    b
+}
+
+#[test]
+fn ply_element_without_properties_and_a_huge_count_is_skipped_at_once() {
+    // Issue 14: `element junk 100000000000000` with no property looped 1e14 times.
+    let (r, t) = parse_ply_bounded(one_triangle_ply("element junk 100000000000000\n", b""));
+    let m = r.unwrap();
+    assert_eq!((m.n_vertices(), m.n_faces()), (3, 1));
+    assert!(t.as_secs_f64() < 2.0, "took {t:?}");
+    // Before the vertices too, and in big-endian.
+    let text = "ply\nformat binary_big_endian 1.0\nelement nothing 18446744073709551615\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+    let mut b = text.as_bytes().to_vec();
+    for _ in 0..9 {
+        b.extend_from_slice(&1f32.to_be_bytes());
+    }
+    let (r, t) = parse_ply_bounded(b);
+    assert_eq!(r.unwrap().n_vertices(), 3);
+    assert!(t.as_secs_f64() < 2.0, "took {t:?}");
+}
+
+#[test]
+fn ply_counts_beyond_the_file_size_are_refused_before_reading() {
+    // Binary: a vertex count the 36 bytes of data cannot hold.
+    let b = one_triangle_ply("", b"");
+    let text =
+        String::from_utf8_lossy(&b).replace("element vertex 3", "element vertex 100000000000000");
+    let head_len = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let mut bytes = text.as_bytes()[..text.find("end_header\n").unwrap() + 11].to_vec();
+    bytes.extend_from_slice(&b[head_len..]);
+    let (r, t) = parse_ply_bounded(bytes);
+    let e = r.unwrap_err();
+    assert!(t.as_secs_f64() < 2.0, "took {t:?}");
+    assert!(e.contains("counts.ply"), "{e}");
+    assert!(
+        e.contains("100000000000000 'vertex' x 12") && e.contains("only 49 follow the header"),
+        "{e}"
+    );
+    // A face count that leaves fewer than 1 + 3 x 4 bytes per face.
+    let bytes = String::from_utf8_lossy(&one_triangle_ply("", b""))
+        .replace("element face 1", "element face 2")
+        .into_bytes();
+    // (the replacement keeps the byte length, so the binary part is intact)
+    let (r, _) = parse_ply_bounded(bytes);
+    let e = r.unwrap_err();
+    assert!(
+        e.contains("2 'face' x 13") && e.contains("at least 3 vertex indices"),
+        "{e}"
+    );
+    // An extra element with properties and too large a count, after the faces.
+    let (r, _) = parse_ply_bounded(one_triangle_ply(
+        "element material 4000000000\nproperty uchar red\n",
+        &[7, 8],
+    ));
+    let e = r.unwrap_err();
+    assert!(e.contains("4000000000 'material' x 1"), "{e}");
+    // ASCII: a face count far beyond the lines in the file.
+    let ascii = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 99999999999\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+    let (r, t) = parse_ply_bounded(ascii.as_bytes().to_vec());
+    let e = r.unwrap_err();
+    assert!(e.contains("99999999999 'face' x 8"), "{e}");
+    assert!(t.as_secs_f64() < 2.0, "took {t:?}");
+    // Exactly enough bytes still reads (the check is not off by one), with and without the
+    // last line break of an ASCII file.
+    let (r, _) = parse_ply_bounded(one_triangle_ply(
+        "element material 2\nproperty uchar red\n",
+        &[7, 8],
+    ));
+    assert_eq!(r.unwrap().n_faces(), 1);
+    let exact = ascii.replace("99999999999", "1");
+    let (r, _) = parse_ply_bounded(exact.trim_end().as_bytes().to_vec());
+    assert_eq!(r.unwrap().n_faces(), 1);
+}

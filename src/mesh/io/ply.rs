@@ -4,7 +4,9 @@ use super::{MeshIoError, Parsed, PositionPrecision, WriteOptions, push_polygon};
 use crate::mesh::TriMesh;
 use nalgebra::Point3;
 use ply_rs_bw::parser::{Parser, Reader};
-use ply_rs_bw::ply::{Header, PropertyAccess, PropertyAccessResult, PropertyType, ScalarType};
+use ply_rs_bw::ply::{
+    ElementDef, Encoding, Header, PropertyAccess, PropertyAccessResult, PropertyType, ScalarType,
+};
 use rayon::prelude::*;
 use std::io::Write;
 use std::path::Path;
@@ -130,7 +132,13 @@ fn header_of<'a>(bytes: &'a [u8], path: &Path) -> Result<(Reader<&'a [u8]>, Head
     let mut reader = Reader::new(bytes);
     let header = Parser::<Ignore>::new()
         .read_header(&mut reader)
-        .map_err(|e| MeshIoError::parse(path, e.line(), format!("bad PLY header: {e}")))?;
+        .map_err(|e| {
+            MeshIoError::parse(
+                path,
+                e.line(),
+                format!("bad PLY header: {}", ply_message(&e)),
+            )
+        })?;
     Ok((reader, header))
 }
 
@@ -162,6 +170,7 @@ pub(super) fn parse(bytes: &[u8], path: &Path) -> Result<Parsed, MeshIoError> {
             None => return Err(perr(format!("PLY vertex element has no property '{axis}'"))),
         }
     }
+    let mut face_list: Option<&str> = None;
     if let Some(fdef) = header.elements.get("face") {
         let prop = fdef
             .properties
@@ -179,7 +188,9 @@ pub(super) fn parse(bytes: &[u8], path: &Path) -> Result<Parsed, MeshIoError> {
                 )));
             }
         }
+        face_list = Some(prop.name.as_str());
     }
+    check_counts(&header, reader.get_ref().len(), face_list).map_err(perr)?;
     let mut verts: Vec<Vertex> = Vec::new();
     let mut faces_raw: Vec<Face> = Vec::new();
     for (name, def) in &header.elements {
@@ -190,7 +201,7 @@ pub(super) fn parse(bytes: &[u8], path: &Path) -> Result<Parsed, MeshIoError> {
                 format!(
                     "reading PLY element '{name}' ({} declared): {}",
                     def.count,
-                    first_line(&e.to_string())
+                    ply_message(&e)
                 ),
             )
         };
@@ -205,6 +216,9 @@ pub(super) fn parse(bytes: &[u8], path: &Path) -> Result<Parsed, MeshIoError> {
                     .read_payload_for_element(&mut reader, def, &header)
                     .map_err(what)?
             }
+            // A binary element without properties occupies no bytes: nothing to skip (and
+            // reading its count of nothing would take as long as the count is large).
+            _ if def.properties.is_empty() && header.encoding != Encoding::Ascii => {}
             _ => {
                 Parser::<Ignore>::new()
                     .read_payload_for_element(&mut reader, def, &header)
@@ -247,6 +261,86 @@ pub(super) fn parse(bytes: &[u8], path: &Path) -> Result<Parsed, MeshIoError> {
         polygons += push_polygon(idx, &mut faces) as usize;
     }
     Ok((positions, faces, polygons))
+}
+
+/// The fewest bytes one element of `def` can take: in binary the scalars' sizes and each list's
+/// count (a face's index list with at least 3 entries, since a face needs 3 vertices); in ASCII
+/// two characters per number (digit and separator), at least one line break.
+fn min_element_bytes(def: &ElementDef, ascii: bool, face_list: Option<&str>) -> u64 {
+    let mut bytes = 0u64;
+    let mut numbers = 0u64;
+    for (name, p) in &def.properties {
+        match &p.data_type {
+            PropertyType::Scalar(t) => {
+                bytes += scalar_size(t);
+                numbers += 1;
+            }
+            PropertyType::List(count, item) => {
+                let entries = if def.name == "face" && face_list == Some(name.as_str()) {
+                    3
+                } else {
+                    0
+                };
+                bytes += scalar_size(count) + entries * scalar_size(item);
+                numbers += 1 + entries;
+            }
+        }
+    }
+    if ascii { (2 * numbers).max(1) } else { bytes }
+}
+
+fn scalar_size(t: &ScalarType) -> u64 {
+    match t {
+        ScalarType::Char | ScalarType::UChar => 1,
+        ScalarType::Short | ScalarType::UShort => 2,
+        ScalarType::Int | ScalarType::UInt | ScalarType::Float => 4,
+        ScalarType::Double => 8,
+    }
+}
+
+/// Refuses element counts that the bytes after the header cannot hold, before anything is
+/// read or allocated for them.
+fn check_counts(header: &Header, left: usize, face_list: Option<&str>) -> Result<(), String> {
+    let ascii = header.encoding == Encoding::Ascii;
+    let mut need = 0u64;
+    let mut parts = Vec::new();
+    for (name, def) in &header.elements {
+        let each = min_element_bytes(def, ascii, face_list);
+        let n = (def.count as u64).saturating_mul(each);
+        need = need.saturating_add(n);
+        if n > 0 {
+            parts.push(format!("{} '{name}' x {each}", def.count));
+        }
+    }
+    // The last ASCII line may lack its line break.
+    let left = left as u64 + u64::from(ascii);
+    if need > left {
+        return Err(format!(
+            "the header declares more than the file holds: {} need at least {need} bytes{}, but only {} follow the header; the file is truncated or its element counts are wrong",
+            parts.join(" + "),
+            if face_list.is_some() {
+                " (a face has at least 3 vertex indices)"
+            } else {
+                ""
+            },
+            left - u64::from(ascii)
+        ));
+    }
+    Ok(())
+}
+
+/// A `ply-rs` error as one short line, without its own `Line N: ` prefix (the line number is
+/// already in [`MeshIoError::Parse`]).
+fn ply_message(e: &ply_rs_bw::parser::ParseError) -> String {
+    let text = e.to_string();
+    let text = match e.line() {
+        Some(n) => text
+            .strip_prefix(&format!("Line {n}: "))
+            .map(str::to_string)
+            .unwrap_or(text),
+        None => text,
+    };
+    first_line(&text)
 }
 
 fn first_line(s: &str) -> String {
