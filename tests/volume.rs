@@ -902,3 +902,245 @@ mod phantoms {
         assert!(crate::util::stderr(&out).contains("16..=1024"));
     }
 }
+
+// ---------------------------------------------------------------- untrusted input (issue 14)
+
+#[test]
+fn truncated_nii_gz_is_reported_as_truncated() {
+    use medsurf::volume::nifti::GzipEnd;
+    let dir = Dir::new("volume-gz-cut");
+    let anat = std::fs::read(vol_path("anatomical.nii")).unwrap();
+    let gz = gzip(&anat);
+    // The compressed file cut in half: the stream breaks off.
+    let p = dir.join("cut.nii.gz");
+    std::fs::write(&p, &gz[..gz.len() / 2]).unwrap();
+    let err = load_nifti(&p, &LoadParams::default()).unwrap_err();
+    let NiftiError::Truncated {
+        expected,
+        found,
+        gzip: Some(GzipEnd::Cut),
+        ..
+    } = err
+    else {
+        panic!("{err}");
+    };
+    assert_eq!(expected, 68_002);
+    assert!(found > 348 && found < expected, "{found}");
+    let m = err.to_string();
+    assert!(
+        m.contains("cut.nii.gz is truncated")
+            && m.contains(&format!("breaks off after {found} decompressed bytes"))
+            && m.contains("cut short"),
+        "{m}"
+    );
+    // Format detection still sees a NIfTI header in the cut stream (any name).
+    let q = dir.join("cut.dat");
+    std::fs::write(&q, &gz[..gz.len() / 2]).unwrap();
+    let e = medsurf::volume::read_volume(&q, &LoadParams::default()).unwrap_err();
+    assert!(e.to_string().contains("is truncated"), "{e}");
+    // A complete gzip stream of a short image: the exact count of what it holds.
+    std::fs::write(&p, gzip(&anat[..50_000])).unwrap();
+    let err = load_nifti(&p, &LoadParams::default()).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            NiftiError::Truncated {
+                expected: 68_002,
+                found: 50_000,
+                gzip: Some(GzipEnd::Complete),
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(
+        err.to_string()
+            .contains("holds only 50000 decompressed bytes"),
+        "{err}"
+    );
+    // Inside the header.
+    std::fs::write(&p, gzip(&anat[..200])).unwrap();
+    let err = load_nifti(&p, &LoadParams::default()).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            NiftiError::Truncated {
+                expected: 348,
+                found: 200,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    // Only the gzip trailer (checksum and length) missing: the data is complete, the file is
+    // still broken.
+    std::fs::write(&p, &gz[..gz.len() - 8]).unwrap();
+    let err = load_nifti(&p, &LoadParams::default()).unwrap_err();
+    assert!(
+        err.to_string().contains("cut short after the voxel data"),
+        "{err}"
+    );
+    // A bit flip in the deflate data: corrupt, with where.
+    let mut bad = gz.clone();
+    bad[gz.len() / 3] ^= 0x55;
+    std::fs::write(&p, &bad).unwrap();
+    let err = load_nifti(&p, &LoadParams::default()).unwrap_err();
+    assert!(
+        err.to_string().contains("corrupt after") || err.to_string().contains("truncated"),
+        "{err}"
+    );
+    // An uncompressed file keeps its plain message.
+    let p = dir.join("cut.nii");
+    std::fs::write(&p, &anat[..60_000]).unwrap();
+    let err = load_nifti(&p, &LoadParams::default()).unwrap_err();
+    assert!(err.to_string().contains("the file has only 60000"), "{err}");
+}
+
+/// `medsurf info` on a .nii.gz whose extension area (header to vox_offset) is 1 GiB of zeros
+/// that compress to about 5 MB, with the process's address space capped at 768 MiB: the
+/// reader streams past the area instead of holding it in memory.
+#[test]
+fn gzip_bomb_in_the_extension_area_is_not_read_into_memory() {
+    use std::os::unix::process::CommandExt;
+    let dir = Dir::new("volume-gz-bomb");
+    let standard = gunzip(&vol_path("standard.nii.gz"));
+    let mut head = standard[..348].to_vec();
+    put_f32(&mut head, 108, (1u64 << 30) as f32);
+    let chunk = 16usize << 20;
+    let mut first = head.clone();
+    first.resize(chunk, 0);
+    let zeros = gzip(&vec![0u8; chunk]);
+    let mut file = gzip(&first);
+    for _ in 1..64 {
+        file.extend_from_slice(&zeros);
+    }
+    file.extend_from_slice(&gzip(&standard[352..]));
+    assert!(file.len() < 6 << 20, "{}", file.len());
+    let p = dir.join("bomb.nii.gz");
+    std::fs::write(&p, &file).unwrap();
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_medsurf"));
+    cmd.args(["info", p.to_str().unwrap()])
+        .env("RAYON_NUM_THREADS", "1")
+        .env_remove("RUST_LOG");
+    // SAFETY: only setrlimit, which is async-signal-safe, runs between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            let cap = 768u64 << 20;
+            let lim = libc::rlimit {
+                rlim_cur: cap,
+                rlim_max: cap,
+            };
+            if libc::setrlimit(libc::RLIMIT_AS, &lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = cmd.output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        text,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("4 x 5 x 7"), "{text}");
+}
+
+#[test]
+fn sform_and_qform_that_disagree_warn_and_both_are_recorded() {
+    let dir = Dir::new("volume-xforms");
+    // standard.nii.gz has only an sform (code 2, zooms 1 x 3 x 2, dims 4 x 5 x 7); give it a
+    // qform (code 1) turned 45 degrees about z, offset (5, -3, 1).
+    let mut b = gunzip(&vol_path("standard.nii.gz"));
+    put_f32(&mut b, 76, 1.0); // qfac
+    put_i16(&mut b, 252, 1);
+    let s = (std::f64::consts::PI / 8.0).sin() as f32;
+    for (k, v) in [0.0, 0.0, s, 5.0, -3.0, 1.0].into_iter().enumerate() {
+        put_f32(&mut b, 256 + 4 * k, v);
+    }
+    let p = dir.join("two.nii.gz");
+    std::fs::write(&p, gzip(&b)).unwrap();
+    let l = load_nifti(&p, &LoadParams::default()).unwrap();
+    assert_eq!(l.affine_source, AffineSource::Sform);
+    let sform = l.header.sform.expect("sform recorded");
+    let qform = l.header.qform.expect("qform recorded");
+    // The qform, computed here: R_z(45 deg) diag(1, 3, 2) + offset.
+    let (c, sn) = (
+        std::f64::consts::FRAC_PI_4.cos(),
+        std::f64::consts::FRAC_PI_4.sin(),
+    );
+    let want = [
+        [c, -3.0 * sn, 0.0, 5.0],
+        [sn, 3.0 * c, 0.0, -3.0],
+        [0.0, 0.0, 2.0, 1.0],
+    ];
+    for i in 0..3 {
+        for j in 0..4 {
+            assert!((qform[i][j] - want[i][j]).abs() < 1e-6, "{qform:?}");
+        }
+    }
+    assert_eq!(sform, medsurf_rows(l.volume.voxel_to_world()));
+    // The largest corner distance, computed here from the two matrices.
+    let mut worst: f64 = 0.0;
+    for i in [0.0, 3.0] {
+        for j in [0.0, 4.0] {
+            for k in [0.0, 6.0] {
+                let d: f64 = (0..3)
+                    .map(|r| {
+                        let a = sform[r][0] * i + sform[r][1] * j + sform[r][2] * k + sform[r][3];
+                        let q = qform[r][0] * i + qform[r][1] * j + qform[r][2] * k + qform[r][3];
+                        (a - q).powi(2)
+                    })
+                    .sum::<f64>()
+                    .sqrt();
+                worst = worst.max(d);
+            }
+        }
+    }
+    let got = l.header.sform_qform_difference_mm.unwrap();
+    assert!(
+        (got - worst).abs() < 1e-9 && worst > 1.0,
+        "{got} vs {worst}"
+    );
+    let w: Vec<&String> = l
+        .warnings
+        .iter()
+        .filter(|w| w.contains("disagree"))
+        .collect();
+    assert_eq!(w.len(), 1, "{:?}", l.warnings);
+    assert!(
+        w[0].contains("uses the sform") && w[0].contains("3D Slicer") && w[0].contains("xform:"),
+        "{}",
+        w[0]
+    );
+    // Forcing the qform: the warning says which one is used.
+    let q = load_nifti(
+        &p,
+        &LoadParams {
+            xform: XformChoice::Qform,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert!(
+        q.warnings.iter().any(|w| w.contains("uses the qform")),
+        "{:?}",
+        q.warnings
+    );
+    assert_eq!(medsurf_rows(q.volume.voxel_to_world()), qform);
+    // Files whose two affines agree: recorded, no warning.
+    for name in ["anatomical.nii", "aniso_vox.nii.gz"] {
+        let l = load(name);
+        assert!(l.header.sform.is_some() && l.header.qform.is_some());
+        assert!(l.header.sform_qform_difference_mm.unwrap() < 1e-3);
+        assert!(!l.warnings.iter().any(|w| w.contains("disagree")), "{name}");
+    }
+    // Only one of them set: nothing to compare.
+    let l = load("standard.nii.gz");
+    assert!(l.header.qform.is_none() && l.header.sform_qform_difference_mm.is_none());
+}
+
+fn medsurf_rows(m: &Matrix4<f64>) -> [[f64; 4]; 4] {
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}

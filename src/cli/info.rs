@@ -67,6 +67,11 @@ struct VolumeInfo {
     /// Voxel -> world (RAS mm) affine, row-major.
     affine: [[f64; 4]; 4],
     affine_source: String,
+    /// NIfTI: the header's sform and qform (RAS mm) when their codes are set, used or not, and
+    /// the largest distance between where they place a voxel.
+    sform: Option<[[f64; 4]; 4]>,
+    qform: Option<[[f64; 4]; 4]>,
+    sform_qform_difference_mm: Option<f64>,
     datatype: String,
     intensity_min: Option<f32>,
     intensity_max: Option<f32>,
@@ -128,6 +133,9 @@ fn volume_info(args: &Args) -> Result<()> {
         spacing,
         affine,
         affine_source: l.affine_fields.clone(),
+        sform: l.header.sform,
+        qform: l.header.qform,
+        sform_qform_difference_mm: l.header.sform_qform_difference_mm,
         datatype: l.header.datatype_name.clone(),
         intensity_min: range.map(|r| r.0),
         intensity_max: range.map(|r| r.1),
@@ -181,6 +189,9 @@ fn volume_info(args: &Args) -> Result<()> {
             "{label:<18}{:>12.6} {:>12.6} {:>12.6} {:>12.6}",
             row[0], row[1], row[2], row[3]
         );
+    }
+    if let Some(d) = info.sform_qform_difference_mm {
+        println!("sform vs qform    up to {d:.6} mm apart");
     }
     println!("world min (RAS)   {:.6} {:.6} {:.6}", lo[0], lo[1], lo[2]);
     println!("world max (RAS)   {:.6} {:.6} {:.6}", hi[0], hi[1], hi[2]);

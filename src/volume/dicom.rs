@@ -1042,6 +1042,9 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
         vox_offset: 0,
         extensions: 0,
         frames: 1,
+        sform: None,
+        qform: None,
+        sform_qform_difference_mm: None,
     };
     let nonfinite = volume.data().iter().filter(|v| !v.is_finite()).count();
     Ok(LoadedVolume {

@@ -524,6 +524,9 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
         },
         extensions: 0,
         frames: frames as usize,
+        sform: None,
+        qform: None,
+        sform_qform_difference_mm: None,
     };
     Ok(LoadedVolume {
         volume,

@@ -143,6 +143,13 @@ pub struct HeaderSummary {
     pub extensions: usize,
     /// Number of 3D frames (1 for a 3D image).
     pub frames: usize,
+    /// NIfTI: the sform in RAS mm (row-major 4 x 4) when `sform_code > 0`, whether used or not.
+    pub sform: Option<[[f64; 4]; 4]>,
+    /// NIfTI: the qform in RAS mm when `qform_code > 0`, whether used or not.
+    pub qform: Option<[[f64; 4]; 4]>,
+    /// NIfTI with both codes set: the largest distance (mm) between where the sform and the
+    /// qform place a voxel centre; above [`XFORM_AGREEMENT_MM`] the load warns.
+    pub sform_qform_difference_mm: Option<f64>,
 }
 
 /// A volume read from a file (NIfTI, MetaImage, NRRD) or a DICOM series (see
@@ -205,13 +212,23 @@ pub enum NiftiError {
         name: String,
     },
     /// The file ends before the data the header announces.
+    ///
+    /// For a compressed file the counts are of decompressed bytes, and `gzip` says whether the
+    /// compressed file itself is cut or holds a complete but short gzip stream.
     #[error(
-        "{path} is truncated: the header announces {expected} bytes up to the end of the voxel data but the file has only {found}"
+        "{path} is truncated: the header announces {expected} bytes up to the end of the voxel data but {}",
+        match .gzip {
+            None => format!("the file has only {found}"),
+            Some(GzipEnd::Cut) => format!("the gzip stream breaks off after {found} decompressed bytes (the compressed file is cut short; download or copy it again)"),
+            Some(GzipEnd::Complete) => format!("its complete gzip stream holds only {found} decompressed bytes (the image was compressed short or the header is wrong)"),
+        }
     )]
     Truncated {
         path: PathBuf,
         expected: u64,
         found: u64,
+        /// `None` for an uncompressed file.
+        gzip: Option<GzipEnd>,
     },
     /// `frame` is not a frame of the image.
     #[error("{path}: frame {frame} requested but the image has {frames} frame(s) (0..{frames})")]
@@ -435,6 +452,41 @@ fn parse_nifti2(buf: &[u8], big: bool) -> (RawHeader, f64) {
     (raw, stored_qfac)
 }
 
+/// sform and qform agree when they place every voxel centre of the grid within this distance
+/// (mm) of each other.
+pub const XFORM_AGREEMENT_MM: f64 = 1e-3;
+
+/// The largest distance (mm) between where the affines `a` and `b` place a voxel centre of a
+/// grid of `dims`, and the voxel where it occurs. The difference of two affines is affine, so
+/// its largest norm over the grid is at one of the eight corner voxels.
+fn xform_disagreement(a: &Matrix4<f64>, b: &Matrix4<f64>, dims: [u64; 3]) -> (f64, [u64; 3]) {
+    let mut worst = (0.0f64, [0u64; 3]);
+    for corner in 0..8 {
+        let ijk: [u64; 3] = std::array::from_fn(|k| {
+            if corner & (1 << k) != 0 {
+                dims[k] - 1
+            } else {
+                0
+            }
+        });
+        let p = nalgebra::Point3::new(ijk[0] as f64, ijk[1] as f64, ijk[2] as f64);
+        let d = (a.transform_point(&p) - b.transform_point(&p)).norm();
+        // NaN (a non-finite affine) counts as the largest disagreement.
+        if d > worst.0 || d.is_nan() {
+            worst = (d, ijk);
+        }
+        if d.is_nan() {
+            break;
+        }
+    }
+    worst
+}
+
+/// The 4 x 4 rows of an affine, for reports.
+pub(crate) fn rows4(m: &Matrix4<f64>) -> [[f64; 4]; 4] {
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}
+
 /// Rotation matrix of the unit quaternion with imaginary part `(b, c, d)` and non-negative real
 /// part, as `nifti_quatern_to_mat44` computes it (for `b^2 + c^2 + d^2` at 1 to within 1e-7 the
 /// real part is 0 and `(b, c, d)` is renormalised).
@@ -551,6 +603,45 @@ pub(crate) fn header_values(path: &Path) -> Option<u64> {
     })
 }
 
+/// How a gzip stream that ends before the voxel data ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GzipEnd {
+    /// The compressed file is cut: the deflate data stops in the middle (no gzip trailer).
+    Cut,
+    /// The gzip stream is complete (its checksum matches) but holds fewer bytes than the
+    /// header announces: the image was compressed short, or the header is wrong.
+    Complete,
+}
+
+/// The (decompressed) content of the file, with the offset of the next byte. A gzip decoder's
+/// "unexpected end of file" (the compressed file is cut) ends the stream and sets `cut`, so
+/// that the reader reports truncation with the number of bytes there were.
+struct Stream {
+    inner: Box<dyn Read>,
+    gzip: bool,
+    pos: u64,
+    cut: bool,
+}
+
+impl Read for Stream {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        if self.cut {
+            return Ok(0);
+        }
+        match self.inner.read(buf) {
+            Ok(n) => {
+                self.pos += n as u64;
+                Ok(n)
+            }
+            Err(e) if self.gzip && e.kind() == io::ErrorKind::UnexpectedEof => {
+                self.cut = true;
+                Ok(0)
+            }
+            Err(e) => Err(e),
+        }
+    }
+}
+
 /// Reads one 3D frame of a NIfTI-1 or NIfTI-2 file into world coordinates.
 ///
 /// # Parameters
@@ -562,27 +653,46 @@ pub(crate) fn header_values(path: &Path) -> Option<u64> {
 /// unsupported datatypes, an out-of-range frame, an unset forced xform or a singular affine.
 pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, NiftiError> {
     let p = || path.to_path_buf();
-    let io_err = |source| NiftiError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
     let bad = |reason: String| NiftiError::BadHeader {
         path: path.to_path_buf(),
         reason,
     };
-    let (mut r, gzip, file_len) = open(path)?;
-    let mut buf = vec![0u8; 540];
-    let got = match read_full(&mut r, &mut buf) {
-        Ok(n) => n,
-        Err(e) if gzip => {
-            return Err(NiftiError::NotNifti {
-                path: p(),
-                reason: format!("gzip data cannot be decompressed ({e})"),
-            });
-        }
-        Err(e) => return Err(io_err(e)),
+    let (inner, gzip, file_len) = open(path)?;
+    let mut r = Stream {
+        inner,
+        gzip,
+        pos: 0,
+        cut: false,
     };
-    buf.truncate(got);
+    // A failed read of the decompressed stream: corrupt gzip data (at a known offset), or an
+    // I/O error of the file.
+    let fail = |e: io::Error, at: u64| {
+        if gzip {
+            NiftiError::NotNifti {
+                path: path.to_path_buf(),
+                reason: format!("gzip data is corrupt after {at} decompressed bytes ({e})"),
+            }
+        } else {
+            NiftiError::Io {
+                path: path.to_path_buf(),
+                source: e,
+            }
+        }
+    };
+    let truncated = |expected: u64, found: u64, cut: bool| NiftiError::Truncated {
+        path: path.to_path_buf(),
+        expected,
+        found,
+        gzip: if gzip {
+            Some(if cut { GzipEnd::Cut } else { GzipEnd::Complete })
+        } else {
+            None
+        },
+    };
+    // The header: sizeof_hdr first (it gives the version), then the rest of it, and no more,
+    // so that the stream stands at the start of the extension area.
+    let mut buf = vec![0u8; 540];
+    let got = read_full(&mut r, &mut buf[..4]).map_err(|e| fail(e, r.pos))?;
     if got < 4 {
         return Err(NiftiError::NotNifti {
             path: p(),
@@ -605,13 +715,11 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
         }
     };
     let hdr_len = if version == 1 { 348 } else { 540 };
+    let got = 4 + read_full(&mut r, &mut buf[4..hdr_len]).map_err(|e| fail(e, r.pos))?;
     if got < hdr_len {
-        return Err(NiftiError::Truncated {
-            path: p(),
-            expected: hdr_len as u64,
-            found: got as u64,
-        });
+        return Err(truncated(hdr_len as u64, got as u64, r.cut));
     }
+    buf.truncate(hdr_len);
     let (h, stored_qfac) = if version == 1 {
         parse_nifti1(path, &buf, big)?
     } else {
@@ -691,80 +799,51 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
     if let Some(len) = file_len
         && len < expected_len
     {
-        return Err(NiftiError::Truncated {
-            path: p(),
-            expected: expected_len,
-            found: len,
-        });
+        return Err(truncated(expected_len, len, false));
     }
 
     // --- stream: extensions, skipped frames, the frame, the rest (to detect truncation).
+    // Nothing is kept but the frame: the extension area (`hdr_len..vox_offset`, which a
+    // compressed file can make as large as it likes) is counted as it streams past.
     let mut warnings = Vec::new();
-    let mut consumed = got as u64;
-    let trunc_or_io = |e: io::Error, consumed: u64| {
-        if gzip {
-            NiftiError::NotNifti {
-                path: path.to_path_buf(),
-                reason: format!("gzip data is corrupt after {consumed} decompressed bytes ({e})"),
-            }
-        } else {
-            NiftiError::Io {
-                path: path.to_path_buf(),
-                source: e,
-            }
-        }
-    };
-    // extension area: bytes hdr_len..vox_offset (part may already be in `buf`)
-    let mut ext = buf[hdr_len.min(got)..].to_vec();
     let want_ext = vox_offset - hdr_len as u64;
-    if (ext.len() as u64) < want_ext {
-        let more = want_ext - ext.len() as u64;
-        let n = (&mut r)
-            .take(more)
-            .read_to_end(&mut ext)
-            .map_err(|e| trunc_or_io(e, consumed))?;
-        consumed += n as u64;
-    }
-    let mut data_head: Vec<u8> = Vec::new();
-    if ext.len() as u64 > want_ext {
-        data_head = ext.split_off(want_ext as usize);
-    }
-    let extensions = count_extensions(&ext, big);
+    let ext = count_extensions(&mut (&mut r).take(want_ext), want_ext, big);
+    let extensions = ext.map_err(|e| fail(e, r.pos))?;
     let skip = params.frame as u64 * frame_bytes;
     let mut frame_data: Vec<u8> = Vec::new();
-    {
-        // `data_head` holds the first bytes of the data that were read with the header.
-        let mut src = Cursor::new(data_head).chain(&mut r);
-        let skipped = io::copy(&mut (&mut src).take(skip), &mut io::sink())
-            .map_err(|e| trunc_or_io(e, consumed))?;
-        consumed = vox_offset + skipped;
+    if r.pos == vox_offset {
+        let skipped = io::copy(&mut (&mut r).take(skip), &mut io::sink());
+        let skipped = skipped.map_err(|e| fail(e, r.pos))?;
         if skipped == skip {
             if file_len.is_some() {
                 frame_data.reserve_exact(frame_bytes as usize);
             } else {
+                // A compressed stream may end early: grow with what it delivers.
                 frame_data.reserve(frame_bytes.min(1 << 24) as usize);
             }
-            let n = (&mut src)
-                .take(frame_bytes)
-                .read_to_end(&mut frame_data)
-                .map_err(|e| trunc_or_io(e, consumed))?;
-            consumed += n as u64;
+            let n = (&mut r).take(frame_bytes).read_to_end(&mut frame_data);
+            n.map_err(|e| fail(e, r.pos))?;
             let rest = data_bytes - skip - frame_bytes;
-            let n = io::copy(&mut (&mut src).take(rest), &mut io::sink())
-                .map_err(|e| trunc_or_io(e, consumed))?;
-            consumed += n;
+            let n = io::copy(&mut (&mut r).take(rest), &mut io::sink());
+            n.map_err(|e| fail(e, r.pos))?;
         }
     }
-    if consumed < expected_len {
-        return Err(NiftiError::Truncated {
-            path: p(),
-            expected: expected_len,
-            found: consumed,
-        });
+    if r.pos < expected_len {
+        return Err(truncated(expected_len, r.pos, r.cut));
     }
     if gzip {
         // Read to the end so that a corrupt gzip trailer (CRC) is reported.
-        io::copy(&mut r, &mut io::sink()).map_err(|e| trunc_or_io(e, consumed))?;
+        let n = io::copy(&mut r, &mut io::sink());
+        n.map_err(|e| fail(e, r.pos))?;
+        if r.cut {
+            return Err(NiftiError::NotNifti {
+                path: p(),
+                reason: format!(
+                    "the gzip stream is cut short after the voxel data ({} decompressed bytes; its end and checksum are missing)",
+                    r.pos
+                ),
+            });
+        }
     }
 
     // --- scaling (nibabel get_slope_inter)
@@ -831,17 +910,37 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
     } else {
         spacing
     };
-    let mut affine = match chosen {
-        AffineSource::Sform => {
-            let mut m = Matrix4::identity();
+    let to_mm = |mut m: Matrix4<f64>| {
+        if unit_scale != 1.0 {
             for i in 0..3 {
                 for j in 0..4 {
-                    m[(i, j)] = h.srow[i][j];
+                    m[(i, j)] *= unit_scale;
                 }
             }
-            m
         }
-        AffineSource::Qform => qform_affine(h.quatern, h.qoffset, spacing, qfac),
+        m
+    };
+    // Both header affines when their codes are set, for the report and the comparison.
+    let sform = (h.sform_code > 0).then(|| {
+        let mut m = Matrix4::identity();
+        for i in 0..3 {
+            for j in 0..4 {
+                m[(i, j)] = h.srow[i][j];
+            }
+        }
+        to_mm(m)
+    });
+    let qform = (h.qform_code > 0).then(|| {
+        to_mm(qform_affine(
+            h.quatern,
+            h.qoffset,
+            spacing.map(f64::abs),
+            qfac,
+        ))
+    });
+    let affine = match chosen {
+        AffineSource::Sform => sform.expect("sform_code > 0"),
+        AffineSource::Qform => qform.expect("qform_code > 0"),
         AffineSource::MetaImage | AffineSource::Nrrd | AffineSource::Dicom => {
             unreachable!("NIfTI sources only")
         }
@@ -850,17 +949,31 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
                 "sform_code and qform_code are both 0: no orientation in the header; using diag(pixdim) with origin 0 (NIfTI method 1)"
                     .into(),
             );
-            Matrix4::new_nonuniform_scaling(&nalgebra::Vector3::new(
+            to_mm(Matrix4::new_nonuniform_scaling(&nalgebra::Vector3::new(
                 spacing[0], spacing[1], spacing[2],
-            ))
+            )))
         }
     };
-    if unit_scale != 1.0 {
-        for i in 0..3 {
-            for j in 0..4 {
-                affine[(i, j)] *= unit_scale;
-            }
-        }
+    let disagreement = match (&sform, &qform) {
+        (Some(s), Some(q)) => Some(xform_disagreement(s, q, [nx, ny, nz])),
+        _ => None,
+    };
+    if let Some((d, corner)) = disagreement
+        && (d > XFORM_AGREEMENT_MM || d.is_nan())
+    {
+        let (used, other) = if chosen == AffineSource::Qform {
+            ("qform", "sform")
+        } else {
+            ("sform", "qform")
+        };
+        warnings.push(format!(
+            "sform (code {}) and qform (code {}) disagree: they place voxel {corner:?} {d:.4} mm apart \
+             (more than {XFORM_AGREEMENT_MM} mm); medsurf uses the {used}, but a program that \
+             reads the {other} (ITK-based viewers such as 3D Slicer read the qform) shows the \
+             image elsewhere than this surface; choose with `xform: sform` or `xform: qform` \
+             (both affines are in the report)",
+            h.sform_code, h.qform_code
+        ));
     }
     let source_name = match chosen {
         AffineSource::Sform => "sform",
@@ -899,6 +1012,9 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
         vox_offset,
         extensions,
         frames: frames as usize,
+        sform: sform.as_ref().map(rows4),
+        qform: qform.as_ref().map(rows4),
+        sform_qform_difference_mm: disagreement.map(|(d, _)| d),
     };
     Ok(LoadedVolume {
         volume,
@@ -916,25 +1032,34 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
     })
 }
 
-/// Counts the header extensions in the bytes between the header and `vox_offset`:
-/// a 4-byte flag (`extension[0] != 0` means extensions follow), then blocks of
-/// `esize` (int32, a multiple of 16 including its 8-byte head) and `ecode`.
-fn count_extensions(ext: &[u8], big: bool) -> usize {
-    if ext.len() < 4 || ext[0] == 0 {
-        return 0;
-    }
-    let f = Fields { b: ext, big };
-    let mut at = 4usize;
+/// Counts the header extensions in the `len` bytes between the header and `vox_offset`, read
+/// from `r` to their end (nothing is kept): a 4-byte flag (`extension[0] != 0` means
+/// extensions follow), then blocks of `esize` (int32, a multiple of 16 including its 8-byte
+/// head) and `ecode`. A block that does not fit ends the count. Fewer than `len` bytes is not
+/// an error here (the caller compares the stream position with `vox_offset`).
+fn count_extensions<R: Read>(r: &mut R, len: u64, big: bool) -> io::Result<usize> {
     let mut n = 0;
-    while at + 8 <= ext.len() {
-        let esize = f.i32(at);
-        if esize < 8 || at + esize as usize > ext.len() {
-            break;
+    let mut flag = [0u8; 4];
+    if len >= 4 && read_full(r, &mut flag)? == 4 && flag[0] != 0 {
+        let mut left = len - 4;
+        let mut head = [0u8; 8];
+        while left >= 8 && read_full(r, &mut head)? == 8 {
+            left -= 8;
+            let f = Fields { b: &head, big };
+            let esize = f.i32(0) as i64;
+            if esize < 8 || (esize - 8) as u64 > left {
+                break;
+            }
+            let body = (esize - 8) as u64;
+            if io::copy(&mut r.take(body), &mut io::sink())? < body {
+                return Ok(n);
+            }
+            left -= body;
+            n += 1;
         }
-        n += 1;
-        at += esize as usize;
     }
-    n
+    io::copy(r, &mut io::sink())?;
+    Ok(n)
 }
 
 /// Decodes raw voxels to `f32` intensities `v * slope + inter` (in f64, then rounded once).

@@ -796,6 +796,9 @@ pub fn load_nrrd(path: &Path, params: &LoadParams) -> Result<LoadedVolume, NrrdE
         },
         extensions: 0,
         frames: frame_axis.map_or(1, |a| sizes[a] as usize),
+        sform: None,
+        qform: None,
+        sform_qform_difference_mm: None,
     };
     Ok(LoadedVolume {
         volume,

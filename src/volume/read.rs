@@ -116,8 +116,10 @@ pub fn detect_format(path: &Path) -> Result<Option<VolumeFormat>, VolumeReadErro
     };
     if head.starts_with(&[0x1f, 0x8b]) {
         let dec = flate2::read::MultiGzDecoder::new(File::open(path).map_err(io_err)?);
-        // A corrupt gzip stream is left for the NIfTI reader to report.
-        let inner = head_of(dec, 544).unwrap_or_default();
+        // A corrupt or cut gzip stream is left for the NIfTI reader to report; the bytes
+        // before the damage (kept by `read_to_end`) still tell the format.
+        let mut inner = Vec::new();
+        let _ = dec.take(544).read_to_end(&mut inner);
         if looks_like_nifti(&inner) {
             return Ok(Some(nifti_version(&inner)));
         }
