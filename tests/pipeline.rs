@@ -457,3 +457,221 @@ fn lps_output_is_tagged_and_mirrored() {
             < 1e-9 * mesh::signed_volume(&ras)
     );
 }
+
+// ---------------------------------------------------------------- issue 14
+
+const STRICT: &str = "\
+name: strict
+input: vol.nii.gz
+output: out.ply
+stages:
+  - load: {}
+  - threshold: { lower: 50 }
+  - marching_cubes: {}
+  - write_ply: {}
+  - volume_check: { reference: voxels, tolerance: 0.00001 }
+";
+
+#[test]
+fn failed_run_leaves_an_earlier_output_untouched_and_says_so() {
+    let dir = Dir::new("pipe-keep");
+    write_sphere(&dir.join("vol.nii.gz"), [20, 20, 20], [1.0; 3]);
+    std::fs::write(dir.join("p.yaml"), STRICT).unwrap();
+    let earlier = b"an earlier run's surface".to_vec();
+    std::fs::write(dir.join("out.ply"), &earlier).unwrap();
+    let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap()]);
+    assert_exit(&out, 3);
+    assert_eq!(std::fs::read(dir.join("out.ply")).unwrap(), earlier);
+    let rep = report(&dir.join("out.report.json"));
+    assert_eq!(rep["status"], "failed");
+    assert!(rep["output"].is_null());
+    let kept = dir.join("out.ply").display().to_string();
+    assert_eq!(rep["untouched_outputs"], serde_json::json!([kept]));
+    let w = rep["warnings"].as_array().unwrap();
+    assert!(
+        w.iter()
+            .any(|w| w.as_str().unwrap().contains("was left as it was")),
+        "{w:?}"
+    );
+    assert!(stderr(&out).contains("left as it was"), "{}", stderr(&out));
+    assert!(dir.listing().iter().all(|f| !f.contains("staged")));
+    // Without an earlier file the list is empty and nothing appears.
+    std::fs::remove_file(dir.join("out.ply")).unwrap();
+    assert_exit(&medsurf(["run", dir.join("p.yaml").to_str().unwrap()]), 3);
+    assert!(!dir.join("out.ply").exists());
+    let rep = report(&dir.join("out.report.json"));
+    assert_eq!(rep["untouched_outputs"], serde_json::json!([]));
+}
+
+#[test]
+fn failed_commit_puts_the_earlier_outputs_back() {
+    // Every stage succeeds, the PLY is renamed into place first, then the picture's rename
+    // fails (a folder stands at its path): the earlier PLY must come back.
+    let dir = Dir::new("pipe-commit");
+    write_sphere(&dir.join("vol.nii.gz"), [16, 16, 16], [1.0; 3]);
+    let yaml = "\
+name: commit
+input: vol.nii.gz
+output: out.ply
+stages:
+  - load: {}
+  - threshold: { lower: 50 }
+  - marching_cubes: {}
+  - write_ply: {}
+  - render: { output: taken.png, width: 64, height: 64 }
+";
+    std::fs::write(dir.join("p.yaml"), yaml).unwrap();
+    std::fs::create_dir(dir.join("taken.png")).unwrap();
+    let earlier = b"earlier".to_vec();
+    std::fs::write(dir.join("out.ply"), &earlier).unwrap();
+    let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap()]);
+    assert_exit(&out, 1);
+    assert!(stderr(&out).contains("taken.png"), "{}", stderr(&out));
+    assert_eq!(std::fs::read(dir.join("out.ply")).unwrap(), earlier);
+    assert!(
+        dir.listing()
+            .iter()
+            .all(|f| !f.contains("staged") && !f.contains("previous")),
+        "{:?}",
+        dir.listing()
+    );
+    let rep = report(&dir.join("out.report.json"));
+    let kept = rep["untouched_outputs"].as_array().unwrap();
+    assert!(
+        kept.iter()
+            .any(|k| k.as_str().unwrap().ends_with("out.ply")),
+        "{kept:?}"
+    );
+    // With the folder gone the same run commits both, replacing the earlier PLY.
+    std::fs::remove_dir(dir.join("taken.png")).unwrap();
+    assert_exit(&medsurf(["run", dir.join("p.yaml").to_str().unwrap()]), 0);
+    assert!(read_mesh(dir.join("out.ply")).unwrap().n_faces() > 0);
+    assert!(dir.join("taken.png").is_file());
+    assert!(dir.listing().iter().all(|f| !f.contains("previous")));
+}
+
+#[test]
+fn volume_check_tolerance_is_a_fraction_below_one_half() {
+    // `tolerance: 1` (meant as 1 %) is refused at its own line.
+    let e = invalid(
+        "tol-1",
+        &BASIC.replace("tolerance: 0.02", "tolerance: 1"),
+        &[],
+    );
+    assert!(
+        e.contains("line 10 column") && e.contains("0.01") && e.contains("100 %"),
+        "{e}"
+    );
+    let e = invalid(
+        "tol-half",
+        &BASIC.replace("tolerance: 0.02", "tolerance: 0.5"),
+        &[],
+    );
+    assert!(e.contains("tolerance"), "{e}");
+    // Through --set as well.
+    let e = invalid("tol-set", BASIC, &["--set", "volume_check.tolerance=2"]);
+    assert!(e.contains("tolerance") && e.contains("200 %"), "{e}");
+    // Just below is a (loose) check that validates.
+    let file = Path::new("/nonexistent/p.yaml");
+    let loose = BASIC.replace("tolerance: 0.02", "tolerance: 0.49");
+    assert!(Pipeline::from_str(&loose, file, &Overrides::default()).is_ok());
+    // The key's column, not the stage's: the stage starts at column 5.
+    let text = BASIC.replace("tolerance: 0.02", "tolerance: 1");
+    let err = Pipeline::from_str(&text, file, &Overrides::default()).unwrap_err();
+    let line = text.lines().nth(9).unwrap();
+    let col = line.find("1 }").unwrap() + 1;
+    assert!(
+        err.to_string().contains(&format!("line 10 column {col}")),
+        "{err}"
+    );
+}
+
+#[test]
+fn yaml_errors_say_error_once() {
+    for (name, yaml) in [
+        ("unclosed", "name: x\nstages:\n  - load: {\n"),
+        ("type", &*BASIC.replace("lower: 50", "lower: fifty")),
+    ] {
+        let e = invalid(name, yaml, &[]);
+        assert_eq!(e.matches("error:").count(), 1, "{e}");
+        assert!(e.starts_with("medsurf: error: "), "{e}");
+        assert!(e.contains("line "), "{e}");
+    }
+}
+
+#[test]
+fn disagreeing_sform_and_qform_warn_in_the_report_and_once_on_stderr() {
+    let dir = Dir::new("pipe-xforms");
+    let vol = dir.join("vol.nii.gz");
+    write_sphere(&vol, [16, 16, 16], [1.0; 3]);
+    // Move the qform (quaternion offsets at bytes 268..280) 2 mm along x.
+    let mut b = Vec::new();
+    std::io::Read::read_to_end(
+        &mut flate2::read::GzDecoder::new(std::fs::File::open(&vol).unwrap()),
+        &mut b,
+    )
+    .unwrap();
+    let x = f32::from_le_bytes(b[268..272].try_into().unwrap());
+    b[268..272].copy_from_slice(&(x + 2.0).to_le_bytes());
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    std::io::Write::write_all(&mut e, &b).unwrap();
+    std::fs::write(&vol, e.finish().unwrap()).unwrap();
+    std::fs::write(dir.join("p.yaml"), STRICT.replace("0.00001", "0.2")).unwrap();
+    let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap()]);
+    assert_exit(&out, 0);
+    let rep = report(&dir.join("out.report.json"));
+    let d = rep["sform_qform_difference_mm"].as_f64().unwrap();
+    assert!((d - 2.0).abs() < 1e-5, "{d}");
+    let (s, q) = (&rep["sform"], &rep["qform"]);
+    assert_eq!(rep["affine"], *s);
+    let dx = q[0][3].as_f64().unwrap() - s[0][3].as_f64().unwrap();
+    assert!((dx - 2.0).abs() < 1e-5, "{dx}");
+    let w = rep["warnings"].as_array().unwrap();
+    assert_eq!(
+        w.iter()
+            .filter(|w| w.as_str().unwrap().contains("disagree"))
+            .count(),
+        1,
+        "{w:?}"
+    );
+    // On stderr once (the reader logs its warnings; the pipeline does not repeat them).
+    assert_eq!(
+        stderr(&out).matches("disagree").count(),
+        1,
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
+fn single_commands_check_the_output_folder_before_any_work() {
+    let dir = Dir::new("cli-outdir");
+    let mesh = crate::util::repo_path("tests/data/meshes/sphere.ply");
+    let missing = dir.join("missing/dir/x.ply");
+    let m = mesh.to_str().unwrap();
+    let x = missing.to_str().unwrap();
+    let png = dir.join("missing/p.png");
+    let nii = dir.join("missing/v.nii.gz");
+    let vol = crate::util::repo_path("tests/data/volumes/standard.nii.gz");
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["denoise", m, "-o", x],
+        vec!["denoise", m, "-o", x, "--method", "taubin"],
+        vec!["noise", m, "-o", x, "--sigma", "0.1"],
+        vec!["colorize", m, "-o", x],
+        vec!["render", m, "-o", png.to_str().unwrap()],
+        vec!["phantom", "--shape", "sphere", "-o", nii.to_str().unwrap()],
+        vec!["extract", vol.to_str().unwrap(), "-o", x, "--lower", "100"],
+    ];
+    for args in cases {
+        let t = std::time::Instant::now();
+        let out = medsurf(&args);
+        let e = stderr(&out);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(
+            e.contains("does not exist") && e.contains("create it first"),
+            "{args:?}: {e}"
+        );
+        assert!(t.elapsed().as_secs_f64() < 5.0, "{args:?} worked first");
+        assert!(!dir.join("missing").exists());
+    }
+}

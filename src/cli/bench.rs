@@ -91,6 +91,10 @@ pub fn run(args: Args) -> Result<()> {
         if !p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
             anyhow::bail!("--sheet {}: the sheet is a PNG file (.png)", p.display());
         }
+        super::check_output_path(p, "sheet")?;
+    }
+    if let Some(p) = &args.out {
+        super::check_output_path(p, "table")?;
     }
     let names: Vec<String> = if args.methods.trim() == "all" {
         compare::method_names()

@@ -41,6 +41,7 @@ pub fn run(args: Args) -> Result<()> {
             args.output.display()
         );
     }
+    super::check_output_path(&args.output, "output mesh")?;
     let mesh = read_mesh(&args.mesh).context("cannot read the input mesh")?;
     let by = match args.by {
         By::Curvature => ColourBy::Curvature,

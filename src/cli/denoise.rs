@@ -160,6 +160,10 @@ fn run_peer(args: &Args, input: &Path, output: &Path) -> Result<()> {
     let overrides = compare::parse_overrides(&args.params)?;
     let params = compare::resolve(method, &overrides)?;
     MeshFormat::from_path(output)?;
+    super::check_output_path(output, "output mesh")?;
+    if let Some(r) = &args.report {
+        super::check_output_path(r, "report")?;
+    }
     let mut mesh = read_mesh(input)?;
     let pool = super::thread_pool(args.threads)?;
     pool.install(|| method.run(&mut mesh, &params))
@@ -197,8 +201,12 @@ pub fn run(args: Args) -> Result<()> {
     if args.threads == Some(0) {
         anyhow::bail!("--threads must be at least 1");
     }
-    // Check the output extension before doing any work.
+    // Check the output extension and folder before doing any work.
     MeshFormat::from_path(&output)?;
+    super::check_output_path(&output, "output mesh")?;
+    if let Some(r) = &args.report {
+        super::check_output_path(r, "report")?;
+    }
     let mut mesh = read_mesh(&input)
         .with_context(|| format!("cannot read the input mesh {}", input.display()))?;
     let run = |mesh: &mut medsurf::TriMesh| denoise(mesh, &params);

@@ -100,6 +100,11 @@ struct Report {
     /// Voxel -> world (RAS mm) affine, row-major 4x4.
     affine: [[f64; 4]; 4],
     affine_source: String,
+    /// NIfTI: the header's sform and qform (RAS mm) when their codes are set, used or not, and
+    /// the largest distance between where they place a voxel.
+    sform: Option<[[f64; 4]; 4]>,
+    qform: Option<[[f64; 4]; 4]>,
+    sform_qform_difference_mm: Option<f64>,
     space: &'static str,
     surface: SurfaceKind,
     /// `(lower, upper)` bounds applied by the segmentation.
@@ -165,6 +170,11 @@ pub fn run(args: Args) -> Result<()> {
                 .into(),
         ));
     }
+    medsurf::mesh::io::MeshFormat::from_path(&args.output)?;
+    super::check_output_path(&args.output, "output mesh")?;
+    if let Some(r) = &args.report {
+        super::check_output_path(r, "report")?;
+    }
     let space = match args.space {
         SpaceArg::Ras => Space::Ras,
         SpaceArg::Lps => Space::Lps,
@@ -183,9 +193,7 @@ pub fn run(args: Args) -> Result<()> {
     let t = Instant::now();
     let loaded = read_volume(&args.volume, &lp)?;
     timings.load = ms(t);
-    for w in &loaded.warnings {
-        tracing::warn!("{}: {w}", args.volume.display());
-    }
+    // (the reader has logged its warnings)
     let vol = &loaded.volume;
 
     let t = Instant::now();
@@ -245,6 +253,9 @@ pub fn run(args: Args) -> Result<()> {
         dims: vol.dims(),
         affine,
         affine_source: loaded.affine_fields.clone(),
+        sform: loaded.header.sform,
+        qform: loaded.header.qform,
+        sform_qform_difference_mm: loaded.header.sform_qform_difference_mm,
         space: space.as_str(),
         surface,
         threshold: seg.threshold_used,

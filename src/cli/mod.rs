@@ -46,6 +46,29 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
         .unwrap_or(1)
 }
 
+/// Checks, before any work, that a file can be written at `path`: its folder exists and `path`
+/// is not a folder. (The pipeline creates missing folders; the single commands do not.)
+pub fn check_output_path(path: &std::path::Path, what: &str) -> anyhow::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => std::path::Path::new("."),
+    };
+    if !dir.is_dir() {
+        anyhow::bail!(
+            "cannot write the {what} {}: the folder {} does not exist; create it first",
+            path.display(),
+            dir.display()
+        );
+    }
+    if path.is_dir() {
+        anyhow::bail!(
+            "cannot write the {what} {}: it is a folder; give a file name",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
 /// A rayon pool of `threads` workers (default: one per core).
 pub fn thread_pool(threads: Option<usize>) -> anyhow::Result<rayon::ThreadPool> {
     if threads == Some(0) {

@@ -52,8 +52,9 @@ pub fn run(args: Args) -> Result<()> {
         impulsive: args.impulsive,
     };
     params.validate()?;
-    // Check the output extension before doing any work.
+    // Check the output extension and folder before doing any work.
     MeshFormat::from_path(&args.output)?;
+    super::check_output_path(&args.output, "output mesh")?;
     let mesh = read_mesh(&args.input).context("cannot read the input mesh")?;
     let noisy = add_noise(&mesh, &params)?;
     let mut options = WriteOptions::default();

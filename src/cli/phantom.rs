@@ -80,8 +80,10 @@ pub fn run(args: Args) -> Result<()> {
             args.output.display()
         );
     }
+    super::check_output_path(&args.output, "phantom volume")?;
     if let Some(t) = &args.truth {
         MeshFormat::from_path(t)?;
+        super::check_output_path(t, "truth mesh")?;
     }
     let ph = phantom(&params)?;
     write_nifti(&args.output, &ph.volume, &WriteOptions::default())

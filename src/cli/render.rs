@@ -87,6 +87,7 @@ fn check_png(path: &Path) -> Result<()> {
 
 pub fn run(args: Args) -> Result<()> {
     check_png(&args.output)?;
+    super::check_output_path(&args.output, "picture")?;
     let sheet = args.meshes.len() > 1 || args.modes.len() > 1;
     let labels: Vec<String> = if !args.labels.is_empty() {
         args.labels.clone()

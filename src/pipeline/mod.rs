@@ -89,6 +89,18 @@ impl StageSpec {
         }
     }
 
+    fn check_key(&self) -> Option<&'static str> {
+        match self {
+            StageSpec::Load(s) => s.params.check_key(),
+            StageSpec::Threshold(s) => s.params.check_key(),
+            StageSpec::MarchingCubes(s) => s.params.check_key(),
+            StageSpec::Denoise(s) => s.params.check_key(),
+            StageSpec::VolumeCheck(s) => s.params.check_key(),
+            StageSpec::WritePly(s) => s.params.check_key(),
+            StageSpec::Render(s) => s.params.check_key(),
+        }
+    }
+
     fn check(&self) -> Result<(), String> {
         match self {
             StageSpec::Load(s) => s.params.check(),
@@ -290,7 +302,7 @@ impl Pipeline {
         let mut spec: PipelineSpec =
             serde_saphyr::from_str(text).map_err(|e| PipelineError::Yaml {
                 path: path.clone(),
-                message: e.to_string(),
+                message: spec::yaml_message(&e),
             })?;
         let raw = spec::raw_stages(text).map_err(|message| PipelineError::Yaml {
             path: path.clone(),
@@ -324,7 +336,7 @@ impl Pipeline {
                 }
             }
         }
-        check_stages(&path, &spec, &positions)?;
+        check_stages(&path, &spec, &raw)?;
         let base = file.parent().map(Path::to_path_buf).unwrap_or_default();
         let input = match (&ov.input, &spec.input) {
             (Some(p), _) => p.clone(),
@@ -493,10 +505,10 @@ fn apply_set(spec: &mut PipelineSpec, arg: &str) -> Result<(), PipelineError> {
     s.set(key, value.trim()).map_err(err)
 }
 
-fn check_stages(path: &Path, spec: &PipelineSpec, positions: &[Pos]) -> Result<(), PipelineError> {
+fn check_stages(path: &Path, spec: &PipelineSpec, raw: &[RawStage]) -> Result<(), PipelineError> {
     let at = |i: usize, message: String, hint: &str| PipelineError::At {
         path: path.to_path_buf(),
-        pos: positions.get(i).copied().unwrap_or_default(),
+        pos: raw.get(i).map(|r| r.pos).unwrap_or_default(),
         message,
         hint: hint.to_string(),
     };
@@ -534,11 +546,16 @@ fn check_stages(path: &Path, spec: &PipelineSpec, positions: &[Pos]) -> Result<(
         }
         data = gives;
         if let Err(m) = s.check() {
-            return Err(at(
-                i,
-                format!("stage `{}` ({}): {m}", s.name(), s.kind()),
-                "",
-            ));
+            let mut e = at(i, format!("stage `{}` ({}): {m}", s.name(), s.kind()), "");
+            // Point at the offending key when the file has it.
+            let key = s.check_key().and_then(|k| {
+                let r = raw.get(i)?;
+                r.keys.iter().find(|(name, _)| name == k).map(|(_, p)| *p)
+            });
+            if let (PipelineError::At { pos, .. }, Some(p)) = (&mut e, key) {
+                *pos = p;
+            }
+            return Err(e);
         }
         if let StageSpec::MarchingCubes(m) = s
             && m.params.space != crate::surface::Space::Ras

@@ -156,7 +156,8 @@ pub struct RunReport {
     /// epoch (`null` when unknown). With `input_bytes` and `params_sha256`, what `medsurf batch`
     /// compares to skip an up-to-date subject.
     pub input_mtime_ns: Option<u64>,
-    /// The written surface (`null` when the run failed: nothing was written).
+    /// The written surface (`null` when the run failed: nothing was written; see
+    /// `untouched_outputs`).
     pub output: Option<String>,
     /// `ok` or `failed`.
     pub status: String,
@@ -169,6 +170,13 @@ pub struct RunReport {
     /// `sform`, `qform` or `pixdim` (NIfTI), or the format and header fields, e.g.
     /// `metaimage: TransformMatrix+Offset+ElementSpacing (LPS)`.
     pub affine_source: Option<String>,
+    /// NIfTI: the header's sform (RAS mm, row-major) when `sform_code > 0`, used or not.
+    pub sform: Option<[[f64; 4]; 4]>,
+    /// NIfTI: the header's qform (RAS mm) when `qform_code > 0`, used or not.
+    pub qform: Option<[[f64; 4]; 4]>,
+    /// NIfTI with both set: the largest distance (mm) between where they place a voxel; above
+    /// 0.001 mm `warnings` says so.
+    pub sform_qform_difference_mm: Option<f64>,
     pub dims: Option<[usize; 3]>,
     /// Volume of one voxel (mm^3).
     pub voxel_volume_mm3: Option<f64>,
@@ -176,6 +184,9 @@ pub struct RunReport {
     /// Segmented voxels x voxel volume (mm^3).
     pub segmentation_volume_mm3: Option<f64>,
     pub warnings: Vec<String>,
+    /// When the run failed: the output paths that hold a file from before this run, left as it
+    /// was (a failed run writes, replaces and deletes nothing there). Empty otherwise.
+    pub untouched_outputs: Vec<String>,
     pub stages: Vec<StageReport>,
     /// The last volume check of the run.
     pub volume_check: Option<VolumeCheckReport>,

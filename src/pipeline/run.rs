@@ -2,8 +2,10 @@
 //!
 //! Outputs are staged: `write_ply` and `render` write complete files to hidden temporary paths
 //! in the destination folder, and only when every stage has succeeded are they renamed into
-//! place. A failed run (including a failed volume check) leaves nothing at the output paths and
-//! still writes the report, which says why.
+//! place (all of them or, if a rename fails, none). A failed run (including a failed volume
+//! check) writes nothing at the output paths; files already there from an earlier run are left
+//! as they were, never deleted, and the report, written in any case, says why the run failed
+//! and lists those files under `untouched_outputs`.
 
 use super::report::{
     DenoiseSummary, DistanceSummary, RunReport, SegmentationSummary, StageReport,
@@ -115,6 +117,66 @@ fn staging_path(dest: &Path) -> PathBuf {
     dest.with_file_name(format!(".{name}.staged-{}.{ext}", std::process::id()))
 }
 
+/// Renames the staged files into place, all or none: a file already at a destination is kept
+/// (hard-linked, or copied, beside it) until every rename has succeeded, and put back if one
+/// fails.
+fn commit(staged: &[Staged]) -> Result<(), RunError> {
+    let backup_of = |dest: &Path| {
+        let name = dest
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        dest.with_file_name(format!(".{name}.previous-{}", std::process::id()))
+    };
+    let fail = |s: &Staged, e: std::io::Error| RunError::Write {
+        stage: "commit".into(),
+        kind: "write_ply".into(),
+        path: s.dest.clone(),
+        message: e.to_string(),
+    };
+    // (destination, its backup if it existed)
+    let mut done: Vec<(&Path, Option<PathBuf>)> = Vec::new();
+    let mut outcome = Ok(());
+    for s in staged {
+        let backup = if s.dest.is_file() {
+            let b = backup_of(&s.dest);
+            let _ = std::fs::remove_file(&b);
+            let kept =
+                std::fs::hard_link(&s.dest, &b).or_else(|_| std::fs::copy(&s.dest, &b).map(|_| ()));
+            if let Err(e) = kept {
+                outcome = Err(fail(s, e));
+                break;
+            }
+            Some(b)
+        } else {
+            None
+        };
+        if let Err(e) = std::fs::rename(&s.tmp, &s.dest) {
+            if let Some(b) = backup {
+                let _ = std::fs::remove_file(b);
+            }
+            outcome = Err(fail(s, e));
+            break;
+        }
+        done.push((&s.dest, backup));
+    }
+    for (dest, backup) in done {
+        match (&outcome, backup) {
+            (Ok(()), Some(b)) => {
+                let _ = std::fs::remove_file(b);
+            }
+            (Ok(()), None) => {}
+            (Err(_), Some(b)) => {
+                let _ = std::fs::rename(b, dest);
+            }
+            (Err(_), None) => {
+                let _ = std::fs::remove_file(dest);
+            }
+        }
+    }
+    outcome
+}
+
 fn create_parent(path: &Path) -> std::io::Result<()> {
     match path.parent() {
         Some(dir) if !dir.as_os_str().is_empty() => std::fs::create_dir_all(dir),
@@ -162,11 +224,15 @@ impl Pipeline {
             threads: rayon::current_num_threads(),
             affine: None,
             affine_source: None,
+            sform: None,
+            qform: None,
+            sform_qform_difference_mm: None,
             dims: None,
             voxel_volume_mm3: None,
             segmented_voxels: None,
             segmentation_volume_mm3: None,
             warnings: Vec::new(),
+            untouched_outputs: Vec::new(),
             stages: Vec::new(),
             volume_check: None,
             total_seconds: 0.0,
@@ -186,28 +252,27 @@ impl Pipeline {
                 break;
             }
         }
-        let mut committed: Vec<&Path> = Vec::new();
-        if result.is_ok() {
-            for s in &state.staged {
-                if let Err(e) = std::fs::rename(&s.tmp, &s.dest) {
-                    result = Err(RunError::Write {
-                        stage: "commit".into(),
-                        kind: "write_ply".into(),
-                        path: s.dest.clone(),
-                        message: e.to_string(),
-                    });
-                    break;
-                }
-                committed.push(&s.dest);
-            }
+        if result.is_ok()
+            && let Err(e) = commit(&state.staged)
+        {
+            result = Err(e);
         }
         if result.is_err() {
-            // Nothing of a failed run stays: neither staged files nor ones already renamed.
+            // Nothing of a failed run stays, and what was at the output paths before the run
+            // (an earlier run's files) is left exactly as it was: never deleted, never replaced.
             for s in &state.staged {
                 let _ = std::fs::remove_file(&s.tmp);
             }
-            for d in committed {
-                let _ = std::fs::remove_file(d);
+            for dest in self.destinations() {
+                if dest.exists() {
+                    let w = format!(
+                        "the run failed, so it wrote nothing: {} is from before this run and was left as it was",
+                        dest.display()
+                    );
+                    tracing::warn!("{w}");
+                    report.warnings.push(w);
+                    report.untouched_outputs.push(dest.display().to_string());
+                }
             }
         } else if state.staged.iter().any(|s| s.dest == self.output) {
             report.output = Some(self.output.display().to_string());
@@ -223,6 +288,26 @@ impl Pipeline {
         report.total_seconds = t0.elapsed().as_secs_f64();
         report.peak_memory_mib = peak_memory_mib();
         (report, result)
+    }
+
+    /// The files the pipeline writes when it succeeds: each `write_ply`'s and `render`'s.
+    pub fn destinations(&self) -> Vec<PathBuf> {
+        let base = self.file.parent().unwrap_or(Path::new(""));
+        let mut out: Vec<PathBuf> = Vec::new();
+        for stage in &self.spec.stages {
+            let dest = match stage {
+                StageSpec::WritePly(s) => match &s.params.path {
+                    Some(p) => super::resolve(base, p),
+                    None => self.output.clone(),
+                },
+                StageSpec::Render(s) => super::resolve(base, &s.params.output),
+                _ => continue,
+            };
+            if !out.contains(&dest) {
+                out.push(dest);
+            }
+        }
+        out
     }
 
     /// Runs the pipeline and writes the report (JSON, atomically) to `self.report`.
@@ -259,10 +344,11 @@ impl Pipeline {
                         *x = m[(r, c)];
                     }
                 }
-                for w in &loaded.warnings {
-                    tracing::warn!("{}: {w}", self.input.display());
-                }
+                // (the reader has logged its warnings)
                 report.affine = Some(a);
+                report.sform = loaded.header.sform;
+                report.qform = loaded.header.qform;
+                report.sform_qform_difference_mm = loaded.header.sform_qform_difference_mm;
                 report.affine_source = Some(loaded.affine_fields.clone());
                 report.dims = Some(loaded.volume.dims());
                 report.voxel_volume_mm3 = Some(loaded.volume.voxel_volume());

@@ -32,6 +32,11 @@ pub trait StageParams: Serialize + DeserializeOwned + JsonSchema + Default + Clo
     fn check(&self) -> Result<(), String> {
         Ok(())
     }
+    /// The key whose value a failing [`StageParams::check`] is about, when it is one key: the
+    /// error then points at that key's line rather than the stage's.
+    fn check_key(&self) -> Option<&'static str> {
+        None
+    }
 }
 
 /// One documented parameter of a stage kind (for `medsurf stages` and docs).
@@ -222,10 +227,20 @@ fn pos(loc: &serde_saphyr::Location) -> Pos {
     }
 }
 
+/// The text of a YAML error without the parser's own `error: ` prefix (the command line adds
+/// one), with its line and column and the quoted source lines.
+pub fn yaml_message(e: &serde_saphyr::Error) -> String {
+    let text = e.to_string();
+    match text.strip_prefix("error: ") {
+        Some(rest) => rest.to_string(),
+        None => text,
+    }
+}
+
 /// Parses the stage list untyped, for key checks and positions. `Err` carries the parser's
 /// message (the typed pass reports the same problem with its location).
 pub fn raw_stages(text: &str) -> Result<Vec<RawStage>, String> {
-    let raw: RawFile = serde_saphyr::from_str(text).map_err(|e| e.to_string())?;
+    let raw: RawFile = serde_saphyr::from_str(text).map_err(|e| yaml_message(&e))?;
     let mut out = Vec::new();
     for stage in raw.stages {
         for (kind, body) in stage {
@@ -271,7 +286,7 @@ pub fn set_param<T: StageParams>(
 ) -> Result<(), String> {
     check_key(&known_keys::<T>(), key)?;
     let parsed: serde_json::Value = serde_saphyr::from_str(value)
-        .map_err(|e| format!("cannot read the value `{value}`: {e}"))?;
+        .map_err(|e| format!("cannot read the value `{value}`: {}", yaml_message(&e)))?;
     let mut tree = serde_json::to_value(&*body).map_err(|e| e.to_string())?;
     let mut node = &mut tree;
     let parts: Vec<&str> = key.split('.').collect();

@@ -29,13 +29,16 @@ pub enum OnViolation {
     Warn,
 }
 
+/// `volume_check.tolerance` must be below this fraction (50 %).
+pub const MAX_TOLERANCE: f64 = 0.5;
+
 /// `volume_check`: fails (or warns) when |V - V_ref| / V_ref > tolerance for the current surface.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct VolumeCheckParams {
     /// The reference volume: `marching_cubes` (the raw surface) or `voxels` (count x voxel volume).
     pub reference: VolumeReference,
-    /// Largest allowed relative change, e.g. 0.01 for 1 %.
+    /// Largest allowed relative change, a fraction below 0.5: 0.01 for 1 %.
     pub tolerance: f64,
     /// `error` (exit code 3, no output) or `warn`.
     pub on_violation: OnViolation,
@@ -59,7 +62,20 @@ impl StageParams for VolumeCheckParams {
                 self.tolerance
             ));
         }
+        // A fraction of 0.5 or more lets the surface halve or grow by half and still pass:
+        // that is a percentage written as a fraction (`tolerance: 1` meant 1 %), not a check.
+        if self.tolerance >= MAX_TOLERANCE {
+            return Err(format!(
+                "tolerance is a fraction, and {} allows a change of {} %; write 1 % as 0.01 \
+                 (tolerances of {MAX_TOLERANCE} and more are refused)",
+                self.tolerance,
+                100.0 * self.tolerance
+            ));
+        }
         Ok(())
+    }
+    fn check_key(&self) -> Option<&'static str> {
+        Some("tolerance")
     }
 }
 
