@@ -180,11 +180,90 @@ fn qp_matches_clarabel_on_convex_instances() {
     }
 }
 
+/// The KKT conditions of `min 1/2 u^T H u + b^T u, 0 <= u <= 1, a^T u = a0` at `u`, computed
+/// here from the data, independently of the solver: with `g = H u + b` and `c_i = g_i +
+/// lambda a_i`, stationarity needs `c_i = 0` for a free variable, `c_i >= 0` (the lower bound's
+/// multiplier) at 0 and `c_i <= 0` at 1. Returns the smallest, over `lambda`, of the largest
+/// violation, where a free variable within `eps` of a bound may count as at it (an
+/// `eps`-active set, as any tolerance-based solver needs), and that `lambda`.
+fn kkt_violation(n: usize, h: &[f64], b: &[f64], a: &[f64], u: &[f64], eps: f64) -> (f64, f64) {
+    let g: Vec<f64> = (0..n)
+        .map(|i| (0..n).map(|j| h[i * n + j] * u[j]).sum::<f64>() + b[i])
+        .collect();
+    let violation = |lambda: f64| {
+        (0..n)
+            .map(|i| {
+                let c = g[i] + lambda * a[i];
+                let lower = (-c).max(0.0);
+                let upper = c.max(0.0);
+                if u[i] <= 0.0 {
+                    lower
+                } else if u[i] >= 1.0 {
+                    upper
+                } else {
+                    let mut v = c.abs();
+                    if u[i] <= eps {
+                        v = v.min(lower);
+                    }
+                    if u[i] >= 1.0 - eps {
+                        v = v.min(upper);
+                    }
+                    v
+                }
+            })
+            .fold(0.0f64, f64::max)
+    };
+    // The violation is convex (piecewise linear) in lambda: ternary search on a bracket that
+    // holds every -g_i / a_i.
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for i in 0..n {
+        if a[i] > 0.0 {
+            lo = lo.min(-g[i] / a[i]);
+            hi = hi.max(-g[i] / a[i]);
+        }
+    }
+    let (mut lo, mut hi) = (lo - 1.0, hi + 1.0);
+    for _ in 0..300 {
+        let m1 = lo + (hi - lo) / 3.0;
+        let m2 = hi - (hi - lo) / 3.0;
+        if violation(m1) <= violation(m2) {
+            hi = m2;
+        } else {
+            lo = m1;
+        }
+    }
+    let lambda = 0.5 * (lo + hi);
+    (violation(lambda), lambda)
+}
+
+/// The smallest eigenvalue of `H` on the free variables' directions within `a^T d = 0`, from
+/// nalgebra's symmetric eigen-decomposition of `P H_FF P` (`P` the projector onto
+/// `a_F^T d = 0`; the `a_F` direction adds an eigenvalue 0, so the result is at most 0).
+fn reduced_min_eigenvalue(n: usize, h: &[f64], a: &[f64], u: &[f64]) -> f64 {
+    let free: Vec<usize> = (0..n).filter(|&i| u[i] > 0.0 && u[i] < 1.0).collect();
+    let k = free.len();
+    if k == 0 {
+        return 0.0;
+    }
+    let hf = nalgebra::DMatrix::from_fn(k, k, |r, c| h[free[r] * n + free[c]]);
+    let af = nalgebra::DVector::from_fn(k, |r, _| a[free[r]]);
+    let p = if af.norm() > 0.0 {
+        nalgebra::DMatrix::identity(k, k) - &af * af.transpose() / af.norm_squared()
+    } else {
+        nalgebra::DMatrix::identity(k, k)
+    };
+    let m = &p * hf * &p;
+    let m = (&m + m.transpose()) * 0.5;
+    m.symmetric_eigen().eigenvalues.min()
+}
+
 #[test]
 fn qp_reaches_kkt_points_on_nonconvex_instances() {
     let mut ws = QpWorkspace::new();
     let params = SolverParams::default();
     let mut nonconvex = 0;
+    let mut second_order = 0;
+    let mut worst: f64 = 0.0;
     for seed in 0..40u64 {
         let n = 5 + (seed as usize * 7) % 96;
         let (h, b, a, a0) = random_qp(n, 1.0, 0.02, 100 + seed);
@@ -202,17 +281,67 @@ fn qp_reaches_kkt_points_on_nonconvex_instances() {
         let f0 = objective(n, &h, &b, &u);
         let out = qp::solve_qp(&p, &mut u, &params, &mut ws).unwrap();
         assert!(out.converged, "seed {seed}, n = {n}: {out:?}");
-        assert!(out.kkt_residual <= params.tolerance);
+        // Primal feasibility and the first-order conditions, from H, b, a and a0 alone.
         assert_feasible(&u, &a, a0);
+        let (v, lambda) = kkt_violation(n, &h, &b, &a, &u, params.tolerance);
+        worst = worst.max(v);
         assert!(
-            out.objective <= f0 + 1e-12,
-            "no descent from the start point"
+            v <= params.tolerance,
+            "seed {seed}, n = {n}: KKT violation {v:e} (lambda {lambda}) above {:e}",
+            params.tolerance
         );
+        let f = objective(n, &h, &b, &u);
+        assert!((f - out.objective).abs() <= 1e-9 * f.abs().max(1.0));
+        assert!(f <= f0 + 1e-12, "no descent from the start point");
+        // The second-order flag against an eigen-decomposition of the reduced Hessian.
+        let flag = qp::is_second_order_point(&p, &u, &mut Vec::new());
+        let min_eig = reduced_min_eigenvalue(n, &h, &a, &u);
+        let scale = (0..n).map(|i| h[i * n + i].abs()).fold(0.0, f64::max);
+        if flag {
+            assert!(
+                min_eig >= -1e-8 * scale,
+                "seed {seed}: flagged second-order but the reduced Hessian has eigenvalue {min_eig:e}"
+            );
+            second_order += 1;
+        } else {
+            assert!(
+                min_eig < 0.0,
+                "seed {seed}: not flagged second-order but the reduced Hessian is PSD ({min_eig:e})"
+            );
+        }
     }
     assert!(
         nonconvex > 20,
         "the test set should be mostly non-convex ({nonconvex})"
     );
+    eprintln!(
+        "non-convex QPs: {nonconvex} of 40; KKT violation at most {worst:e}; {second_order} second-order points"
+    );
+}
+
+#[test]
+fn second_order_flag_tells_a_saddle_from_a_minimum() {
+    // H = -I on u0 + u1 = 1: g = -u, stationary at u = (1/2, 1/2) with lambda = 1/2
+    // (g + lambda a = 0); along the feasible d = (1, -1) the curvature is -2, so the point is
+    // the maximum of f on the segment, not a minimum.
+    let h = [-1.0, 0.0, 0.0, -1.0];
+    let p = QpProblem {
+        n: 2,
+        h: &h,
+        b: &[0.0, 0.0],
+        a: &[1.0, 1.0],
+        a0: 1.0,
+    };
+    let u = [0.5, 0.5];
+    assert!(kkt_violation(2, &h, &[0.0, 0.0], &[1.0, 1.0], &u, 0.0).0 < 1e-15);
+    assert!(!qp::is_second_order_point(&p, &u, &mut Vec::new()));
+    // The same point of the convex H = identity is the minimiser.
+    let h = [1.0, 0.0, 0.0, 1.0];
+    let p = QpProblem { h: &h, ..p };
+    assert!(qp::is_second_order_point(&p, &u, &mut Vec::new()));
+    // A vertex (both variables at bounds) has no free direction: second-order trivially.
+    let u = [1.0, 0.0];
+    assert!(qp::is_second_order_point(&p, &u, &mut Vec::new()));
 }
 
 #[test]

@@ -10,7 +10,9 @@
 //!
 //! for a symmetric (possibly indefinite) dense `H` with n up to a few hundred. The problems of
 //! the denoiser are usually non-convex (`A Q A` is a Euclidean distance matrix scaled by areas),
-//! so a local optimum is what is asked for, as in the author's code.
+//! so a local optimum is what is asked for, as in the author's code. [`is_second_order_point`]
+//! tells whether a returned point also passes the second-order test (no feasible direction of
+//! negative curvature), without changing the solve.
 //!
 //! # Method
 //! 1. **Spectral projected gradient** (SPG; Birgin, Martinez & Raydan 2000, "Nonmonotone spectral
@@ -737,6 +739,57 @@ pub fn is_convex_on_plane(p: &QpProblem, scratch: &mut Vec<f64>) -> bool {
                 h[j * n + k]
             };
             scratch[jj * m + kk] = v;
+        }
+    }
+    cholesky(scratch, m, 0.0, 1e-10)
+}
+
+/// True when the feasible point `u` (a KKT point, such as [`solve_qp`] returns) passes the
+/// second-order test: `H` is positive semidefinite on the directions that keep every variable
+/// at a bound where it is and `a^T u = a0` (the reduced Hessian on the free variables,
+/// `0 < u_i < 1`), tested by a Cholesky factorisation with a small relative shift, as
+/// [`is_convex_on_plane`] tests the whole plane. With strictly complementary multipliers a KKT
+/// point that passes is a local minimiser; one that fails has a feasible direction of negative
+/// curvature (a saddle point). Reads only `p` and `u`; costs O(m^3 / 6) for `m` free variables.
+pub fn is_second_order_point(p: &QpProblem, u: &[f64], scratch: &mut Vec<f64>) -> bool {
+    let n = p.n;
+    let (h, a) = (p.h, p.a);
+    let free: Vec<usize> = (0..n.min(u.len()))
+        .filter(|&i| u[i] > 0.0 && u[i] < 1.0)
+        .collect();
+    let Some(&first) = free.first() else {
+        return true;
+    };
+    // Eliminate the free variable with the largest weight through the equality.
+    let mut piv = first;
+    for &i in &free {
+        if a[i] > a[piv] {
+            piv = i;
+        }
+    }
+    let eliminate = a[piv] > 0.0;
+    let rest: Vec<usize> = free
+        .iter()
+        .copied()
+        .filter(|&i| !eliminate || i != piv)
+        .collect();
+    let m = rest.len();
+    if m == 0 {
+        return true;
+    }
+    let ratio = |j: usize| if eliminate { a[j] / a[piv] } else { 0.0 };
+    let hpp = h[piv * n + piv];
+    scratch.clear();
+    scratch.resize(m * m, 0.0);
+    for (jj, &j) in rest.iter().enumerate() {
+        let rj = ratio(j);
+        for (kk, &k) in rest.iter().enumerate().take(jj + 1) {
+            let rk = ratio(k);
+            scratch[jj * m + kk] = if eliminate {
+                h[j * n + k] - rj * h[k * n + piv] - rk * h[j * n + piv] + rj * rk * hpp
+            } else {
+                h[j * n + k]
+            };
         }
     }
     cholesky(scratch, m, 0.0, 1e-10)
