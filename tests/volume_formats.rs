@@ -486,3 +486,44 @@ fn header_values_count_voxels_and_frames() {
         assert_eq!(header_values(&data(bad)), None, "{bad}");
     }
 }
+
+#[test]
+fn data_files_that_are_not_regular_files_are_refused_without_reading() {
+    // A header may name any path: a device that never ends, a pipe that waits for a writer.
+    let dir = crate::util::Dir::new("formats-devices");
+    let fifo = dir.join("pipe.raw");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: mkfifo with a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    for (name, target) in [
+        ("zero.mhd", "/dev/zero"),
+        ("pipe.mhd", fifo.to_str().unwrap()),
+    ] {
+        for compressed in ["False", "True"] {
+            let p = dir.join(name);
+            std::fs::write(
+                &p,
+                format!(
+                    "ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\nElementType = MET_UCHAR\nCompressedData = {compressed}\nElementDataFile = {target}\n"
+                ),
+            )
+            .unwrap();
+            let t = std::time::Instant::now();
+            let e = read_volume(&p, &LoadParams::default())
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("not a regular file") && e.contains(name), "{e}");
+            assert!(t.elapsed().as_secs_f64() < 2.0);
+        }
+    }
+    let p = dir.join("zero.nhdr");
+    std::fs::write(
+        &p,
+        "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 4 4 4\nencoding: gzip\ndata file: /dev/zero\n",
+    )
+    .unwrap();
+    let e = read_volume(&p, &LoadParams::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not a regular file"), "{e}");
+}

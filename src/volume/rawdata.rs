@@ -173,6 +173,13 @@ pub(crate) fn read_values(
 ) -> Result<Vec<f32>, PayloadError> {
     let vsize = p.scalar.size() as u64;
     let total_bytes = total * vsize;
+    // A header may name any path: a device (/dev/zero, /dev/urandom), a pipe (opening one waits
+    // for a writer) or a folder holds no voxel data. Checked before opening.
+    if !std::fs::metadata(file)?.is_file() {
+        return Err(PayloadError::Other(
+            "it is not a regular file (a device, pipe or folder holds no voxel data)".into(),
+        ));
+    }
     let f = File::open(file)?;
     let len = f.metadata()?.len();
     let mut r = BufReader::with_capacity(1 << 20, f);
