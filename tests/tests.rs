@@ -3,6 +3,7 @@
 
 mod denoise;
 mod folds;
+mod fuzz_corpus;
 mod render;
 mod surface;
 mod util;
