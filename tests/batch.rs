@@ -266,6 +266,40 @@ fn batch_runs_every_subject_and_reruns_only_what_changed() {
             .ends_with("tables/vols/ellipsoid.nii.gz")
     );
     assert_eq!(lines[2]["voxels"], serde_json::Value::Null);
+
+    // A rerun that fails never deletes or replaces the surface of an earlier run: the
+    // ellipsoid, now held to a volume check it fails, keeps its surface byte for byte; its
+    // report says `failed` and lists the surface under `untouched_outputs`, its row is failed,
+    // and the next rerun runs it again.
+    let surface = dir.join("out/ellipsoid.ply");
+    let old = std::fs::read(&surface).unwrap();
+    std::fs::write(
+        dir.join("tables/cohort.tsv"),
+        TABLE.replace(
+            "ellipsoid.nii.gz\t40\t\t",
+            "ellipsoid.nii.gz\t45\tvoxels\t0.00001",
+        ),
+    )
+    .unwrap();
+    let out = batch(&dir, &[]);
+    assert_exit(&out, 1);
+    let err = stderr(&out);
+    assert!(err.contains("ellipsoid: failed (exit 3)"), "{err}");
+    assert!(
+        std::fs::read(&surface).unwrap() == old,
+        "the old surface changed"
+    );
+    let rep = report(&dir, "ellipsoid");
+    assert_eq!(rep["status"], "failed");
+    assert_eq!(rep["output"], serde_json::Value::Null);
+    assert_eq!(
+        rep["untouched_outputs"],
+        serde_json::json!([surface.display().to_string()])
+    );
+    assert_eq!(row(&summary(&dir), "ellipsoid")[1..3], ["failed", "3"]);
+    let err = stderr(&batch(&dir, &[]));
+    assert!(err.contains("ellipsoid: failed (exit 3)"), "{err}");
+    assert!(!err.contains("ellipsoid: up to date"), "{err}");
 }
 
 #[test]

@@ -67,12 +67,9 @@ fn split_threads(threads: usize, workers: usize) -> Vec<usize> {
 
 /// Runs one subject in `pool`, as `medsurf run` would.
 fn run_subject(job: &Job, pool: &rayon::ThreadPool) -> Outcome {
-    if let Err(e) = job.remove_old_outputs() {
-        return Outcome::Broken(
-            1,
-            format!("cannot remove the outputs of an earlier run: {e}"),
-        );
-    }
+    // Nothing of an earlier run is removed first: a run that fails leaves the files an earlier
+    // run wrote as they were (its report lists them under `untouched_outputs`), as `medsurf run`
+    // does.
     let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         pool.install(|| {
             // Warnings of the stages name the subject.

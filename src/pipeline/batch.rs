@@ -304,8 +304,8 @@ pub struct PlanLine {
     pub params_sha256: String,
     /// Values (voxels, times frames) the input's header declares, `null` when unreadable.
     pub voxels: Option<u64>,
-    /// Files the run writes besides the report (removed before a run, so that a failed run
-    /// leaves none of them).
+    /// Files the run writes besides the report (a run that fails leaves the ones an earlier run
+    /// wrote as they were).
     pub writes: Vec<String>,
 }
 
@@ -355,18 +355,6 @@ impl Job {
             return stale("the input changed (size or modification time)");
         }
         Freshness::UpToDate
-    }
-
-    /// Removes what an earlier run of this subject wrote besides its report, so that a failed
-    /// run leaves no stale surface next to its report.
-    pub fn remove_old_outputs(&self) -> std::io::Result<()> {
-        for p in self.writes() {
-            match std::fs::remove_file(&p) {
-                Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
-                _ => {}
-            }
-        }
-        Ok(())
     }
 
     /// The job as the Snakemake workflow reads it.
