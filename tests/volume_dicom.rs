@@ -427,3 +427,43 @@ fn non_dicom_inputs_are_refused() {
     let e = read_volume(&nii, &p).err().unwrap().to_string();
     assert!(e.contains("series apply to DICOM folders only"), "{e}");
 }
+
+/// A slice whose Rows and Columns promise far more pixel data than the file holds is refused
+/// before the volume is allocated (issue 14: 65535 x 32767 16-bit pixels asked for an 8.6 GB
+/// voxel buffer from a 1 kB file), uncompressed or RLE-compressed.
+#[test]
+fn rows_and_columns_beyond_the_file_are_refused_before_allocating() {
+    fn set_us(d: &mut [u8], tag: [u8; 4], v: u16) {
+        let mut key = tag.to_vec();
+        key.extend_from_slice(b"US\x02\x00");
+        let at = d
+            .windows(key.len())
+            .position(|w| w == &key[..])
+            .expect("the element is in the file")
+            + key.len();
+        d[at..at + 2].copy_from_slice(&v.to_le_bytes());
+    }
+    for (series, compressed) in [("s12", false), ("oblique_rle", true)] {
+        let mut d = std::fs::read(data(&format!("{series}/IM0003.dcm"))).unwrap();
+        let len = d.len();
+        set_us(&mut d, [0x28, 0, 0x10, 0], 0xffff);
+        set_us(&mut d, [0x28, 0, 0x11, 0], 0x7fff);
+        let dir = Dir::new(&format!("dicom-huge-{series}"));
+        std::fs::write(dir.join("IM0003.dcm"), &d).unwrap();
+        let t = std::time::Instant::now();
+        let e = read_volume(&dir.path, &LoadParams::default())
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(t.elapsed().as_secs_f64() < 2.0, "{:?}", t.elapsed());
+        assert!(
+            e.contains("IM0003.dcm")
+                && e.contains("65535 x 32767 x 2 = 4294770690 bytes")
+                && e.contains(&format!("the file has {len} bytes"))
+                && e.contains("truncated or the header is wrong")
+                && e.contains("expands at most") == compressed
+                && !e.contains('\n'),
+            "{e}"
+        );
+    }
+}

@@ -235,6 +235,8 @@ struct Slice {
     float_pixels: bool,
     slope: f64,
     intercept: f64,
+    /// The file's length in bytes (what its pixel data can hold).
+    file_len: u64,
 }
 
 type Obj = DefaultDicomObject;
@@ -424,6 +426,12 @@ fn read_slice(path: &Path) -> Result<Option<Slice>, DicomError> {
             || obj.get(tags::DOUBLE_FLOAT_PIXEL_DATA).is_some(),
         slope,
         intercept: one(tags::RESCALE_INTERCEPT, "RescaleIntercept (0028,1052)")?.unwrap_or(0.0),
+        file_len: std::fs::metadata(path)
+            .map_err(|source| DicomError::Io {
+                path: p.clone(),
+                source,
+            })?
+            .len(),
     }))
 }
 
@@ -470,6 +478,49 @@ struct Grid {
     /// (row spacing, column spacing).
     pixel_spacing: [f64; 2],
     warnings: Vec<String>,
+}
+
+/// Pixel data of at least this many bytes per slice must be within [`MAX_COMPRESSION`] of the
+/// file's length when it is compressed (the threshold of dicom-rs's own guard).
+const LARGE_SLICE_BYTES: u64 = 16 << 20;
+
+/// The most a compressed slice (RLE, JPEG, deflate) may expand: the ratio above which dicom-rs's
+/// JPEG decoder refuses a large frame (RLE's PackBits cannot exceed 64:1 at all).
+const MAX_COMPRESSION: u64 = 64;
+
+/// Checks, before any voxel is allocated, that the file can hold the pixel data its header
+/// announces (Rows x Columns x BitsAllocated/8 bytes): uncompressed, the file must be at least
+/// that long; compressed, a large slice ([`LARGE_SLICE_BYTES`] or more) may expand at most
+/// [`MAX_COMPRESSION`] times. A header of a few bytes thus never makes the reader allocate
+/// gigabytes for the volume.
+fn pixel_bytes_fit(s: &Slice) -> Result<(), DicomError> {
+    let need = u64::from(s.rows) * u64::from(s.cols) * u64::from(s.bits_allocated / 8).max(1);
+    let plain = TransferSyntaxRegistry
+        .get(&s.transfer_syntax)
+        .is_some_and(|ts| ts.is_codec_free());
+    let fits = if plain {
+        need <= s.file_len
+    } else {
+        need < LARGE_SLICE_BYTES || need <= s.file_len.saturating_mul(MAX_COMPRESSION)
+    };
+    if fits {
+        return Ok(());
+    }
+    Err(DicomError::Pixels {
+        path: s.file.clone(),
+        message: format!(
+            "Rows x Columns x BitsAllocated/8 = {} x {} x {} = {need} bytes, but the file has {} bytes{}: the file is truncated or the header is wrong",
+            s.rows,
+            s.cols,
+            s.bits_allocated / 8,
+            s.file_len,
+            if plain {
+                String::new()
+            } else {
+                format!(" (compressed data expands at most {MAX_COMPRESSION} times)")
+            }
+        ),
+    })
 }
 
 /// Checks that `slices` form one regular grid and sorts them along the normal.
@@ -522,6 +573,7 @@ fn grid(dir: &Path, uid: &str, slices: &[Slice]) -> Result<Grid, DicomError> {
                 hint: "medsurf reads 8, 16 and 32-bit pixels",
             });
         }
+        pixel_bytes_fit(s)?;
         if s.bits_stored == 0
             || s.bits_stored > s.bits_allocated
             || s.high_bit >= s.bits_allocated
