@@ -27,6 +27,8 @@ pub enum Target {
     MetaImage,
     /// A NRRD header (`x.nhdr`) and a data file (`x.raw`): see [`split_detached`].
     Nrrd,
+    /// One to four DICOM files in a folder, read as a series: see [`split_series`].
+    Dicom,
     /// PLY bytes.
     Ply,
     /// OBJ bytes.
@@ -41,11 +43,12 @@ pub enum Target {
 
 impl Target {
     /// Every target, in the order of `fuzz/Cargo.toml`.
-    pub const ALL: [Target; 9] = [
+    pub const ALL: [Target; 10] = [
         Target::Nifti,
         Target::NiftiGz,
         Target::MetaImage,
         Target::Nrrd,
+        Target::Dicom,
         Target::Ply,
         Target::Obj,
         Target::Off,
@@ -60,6 +63,7 @@ impl Target {
             Target::NiftiGz => "nifti_gz",
             Target::MetaImage => "metaimage",
             Target::Nrrd => "nrrd",
+            Target::Dicom => "dicom",
             Target::Ply => "ply",
             Target::Obj => "obj",
             Target::Off => "off",
@@ -98,6 +102,7 @@ impl Target {
                 let (head, raw) = split_detached(data);
                 volume(dir, &[("x.nhdr", head), ("x.raw", raw)], "x.nhdr")
             }
+            Target::Dicom => dicom(dir, data),
             Target::Ply => mesh(MeshFormat::Ply, "x.ply"),
             Target::Obj => mesh(MeshFormat::Obj, "x.obj"),
             Target::Off => mesh(MeshFormat::Off, "x.off"),
@@ -140,6 +145,74 @@ pub fn join_detached(head: &[u8], raw: &[u8]) -> Vec<u8> {
     out.extend_from_slice(head);
     out.extend_from_slice(raw);
     out
+}
+
+/// Most files of a [`Target::Dicom`] input.
+pub const SERIES_MAX: usize = 4;
+
+/// Splits a DICOM-series input. Byte 0: bits 0-1 are the number of files less one (1 to
+/// [`SERIES_MAX`]); bit 2 set reads the series through its first file's path (`medsurf run
+/// --input IM0.dcm`), clear through the folder. Then every file but the last is a u16 LE length
+/// and that many bytes; the last file is the rest (an input that ends early has fewer files).
+pub fn split_series(data: &[u8]) -> (bool, Vec<&[u8]>) {
+    let Some((&mode, mut rest)) = data.split_first() else {
+        return (false, vec![&[]]);
+    };
+    let n = usize::from(mode & 3) + 1;
+    let mut files = Vec::with_capacity(n);
+    while files.len() + 1 < n && rest.len() >= 2 {
+        let l = usize::from(u16::from_le_bytes([rest[0], rest[1]]));
+        if l > rest.len() - 2 {
+            break;
+        }
+        files.push(&rest[2..2 + l]);
+        rest = &rest[2 + l..];
+    }
+    files.push(rest);
+    (mode & 4 != 0, files)
+}
+
+/// The inverse of [`split_series`], for building corpus files.
+pub fn join_series(by_file: bool, files: &[&[u8]]) -> Vec<u8> {
+    assert!((1..=SERIES_MAX).contains(&files.len()));
+    let mut out = vec![(files.len() - 1) as u8 | if by_file { 4 } else { 0 }];
+    for (i, f) in files.iter().enumerate() {
+        if i + 1 < files.len() {
+            let l = u16::try_from(f.len()).expect("DICOM files shorter than 64 KiB");
+            out.extend_from_slice(&l.to_le_bytes());
+        }
+        out.extend_from_slice(f);
+    }
+    out
+}
+
+/// Writes the files of a [`Target::Dicom`] input as `IM0.dcm`, `IM1.dcm`, ... into the folder
+/// `series` of `dir` (removing those of a longer earlier input) and reads the series with
+/// `read_volume`.
+fn dicom(dir: &Path, data: &[u8]) -> Result<(), String> {
+    let (by_file, files) = split_series(data);
+    let series = dir.join("series");
+    std::fs::create_dir_all(&series).map_err(|e| format!("harness: {e}"))?;
+    for i in 0..SERIES_MAX {
+        let p = series.join(format!("IM{i}.dcm"));
+        match files.get(i) {
+            Some(bytes) => std::fs::write(&p, bytes).map_err(|e| format!("harness: {e}"))?,
+            None => match std::fs::remove_file(&p) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(format!("harness: {e}"));
+                }
+                _ => {}
+            },
+        }
+    }
+    let path = if by_file {
+        series.join("IM0.dcm")
+    } else {
+        series
+    };
+    read_volume(&path, &LoadParams::default())
+        .map(|_| ())
+        .map_err(|e| e.to_string())
 }
 
 /// Writes `files` into `dir` and reads `main` with `read_volume` (default parameters, and

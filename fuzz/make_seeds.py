@@ -112,6 +112,35 @@ for name in sorted(os.listdir(os.path.join(ROOT, FORMATS))):
         raw = read(FORMATS + want) if data_path and os.path.exists(data_path) else b""
         put("metaimage" if ext == ".mhd" else "nrrd", stem, detached(rename_data_file(head, key), raw))
 
+# ------------------------------------------------------------------ DICOM
+def series(by_file, files):
+    """fuzz/harness.rs split_series: mode byte, then u16 LE length + bytes for every file but
+    the last, then the last file."""
+    out = bytes([(len(files) - 1) | (4 if by_file else 0)])
+    for i, f in enumerate(files):
+        if i + 1 < len(files):
+            out += struct.pack("<H", len(f))
+        out += f
+    return out
+
+
+DICOM = "tests/data/formats/dicom/"
+for name in sorted(os.listdir(os.path.join(ROOT, DICOM))):
+    d = os.path.join(ROOT, DICOM, name)
+    if not os.path.isdir(d):
+        continue
+    for sub, _, names in sorted(os.walk(d)):
+        dcm = sorted(n for n in names if n.endswith(".dcm"))
+        if not dcm:
+            continue
+        rel = os.path.relpath(sub, os.path.join(ROOT, DICOM)).replace(os.sep, "_")
+        # At most four files, the first ones in name order (two of each series of two_series).
+        if name == "two_series":
+            dcm = dcm[:2] + dcm[3:5]
+        files = [read(os.path.relpath(os.path.join(sub, n), ROOT)) for n in dcm[:4]]
+        put("dicom", rel, series(False, files))
+        put("dicom", rel + "_by_file", series(True, files[:1]))
+
 # ------------------------------------------------------------------ meshes
 TETRA_V = [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)]
 TETRA_F = [(0, 2, 1), (0, 1, 3), (0, 3, 2), (1, 2, 3)]

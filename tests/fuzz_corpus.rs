@@ -67,21 +67,25 @@ fn files(dir: &Path) -> Vec<std::path::PathBuf> {
     v
 }
 
-/// An error must be one line that names the input (the harness's file names start with `x.`
-/// or are the pipeline file's) or says what is wrong.
+/// An error must be one line that says what is wrong. Exceptions: a pipeline error shows the
+/// YAML line it points at, and a DICOM folder with several series lists them, one indented line
+/// each, after its one-line message.
 fn assert_clear(target: Target, what: &str, e: &str) {
     assert!(
         !e.trim().is_empty(),
         "{}: {what}: empty error",
         target.name()
     );
-    if target != Target::PipelineYaml {
-        assert!(
-            !e.contains('\n'),
-            "{}: {what}: error spans lines: {e}",
-            target.name()
-        );
-    }
+    let one_line = match target {
+        Target::PipelineYaml => true,
+        Target::Dicom => e.lines().skip(1).all(|l| l.starts_with("  ")),
+        _ => !e.contains('\n'),
+    };
+    assert!(
+        one_line,
+        "{}: {what}: error spans lines: {e}",
+        target.name()
+    );
 }
 
 #[test]
@@ -179,6 +183,26 @@ fn seeds() -> Vec<(Target, &'static str, Vec<u8>)> {
             harness::join_detached(
                 nhdr.as_bytes(),
                 &data("tests/data/formats/sphere_las_detached.raw"),
+            ),
+        ),
+        (
+            Target::Dicom,
+            "s12 series (3 slices)",
+            harness::join_series(
+                false,
+                &[
+                    &data("tests/data/formats/dicom/s12/IM0003.dcm"),
+                    &data("tests/data/formats/dicom/s12/IM0010.dcm"),
+                    &data("tests/data/formats/dicom/s12/IM0017.dcm"),
+                ],
+            ),
+        ),
+        (
+            Target::Dicom,
+            "oblique_rle slice by file",
+            harness::join_series(
+                true,
+                &[&data("tests/data/formats/dicom/oblique_rle/IM0003.dcm")],
             ),
         ),
         (Target::Ply, "tetra binary", encode("t.ply", false)),
