@@ -452,8 +452,7 @@ fn rows_and_columns_beyond_the_file_are_refused_before_allocating() {
         std::fs::write(dir.join("IM0003.dcm"), &d).unwrap();
         let t = std::time::Instant::now();
         let e = read_volume(&dir.path, &LoadParams::default())
-            .err()
-            .expect("refused")
+            .expect_err("refused")
             .to_string();
         assert!(t.elapsed().as_secs_f64() < 2.0, "{:?}", t.elapsed());
         assert!(
