@@ -324,3 +324,41 @@ fn seeded_mutations_of_small_files_fail_cleanly() {
         t0.elapsed().as_secs_f64()
     );
 }
+
+/// What the `dicom` fuzzer found (fuzz/regressions/dicom/), each a clear error now:
+/// `declared_length_*` declare a value of gigabytes in a file of kilobytes (dicom-rs allocated
+/// and zeroed it: out of memory), `rle_short_segment_*` are RLE fragments whose segments decode
+/// to fewer bytes than the image needs (dicom-rs 0.10 indexed out of bounds: a panic; one of
+/// them also has an item longer than the file, which the length check refuses first).
+#[test]
+fn dicom_fuzz_findings_are_clear_errors() {
+    let dir = repo_path("fuzz/regressions/dicom");
+    let mut seen = [0, 0];
+    for path in files(&dir) {
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        let rle = if name.starts_with("declared_length_") {
+            false
+        } else if name.starts_with("rle_") {
+            true
+        } else {
+            continue;
+        };
+        let data = std::fs::read(&path).unwrap();
+        match run_bounded(Target::Dicom, data) {
+            Ok(Err(e)) => {
+                let k = if e.contains("RLE fragment") && e.contains("decodes to") {
+                    1
+                } else {
+                    0
+                };
+                assert!(k == 1 || e.contains("declares a value of"), "{name}: {e}");
+                assert!(rle || k == 0, "{name}: {e}");
+                seen[k] += 1;
+                assert!(e.contains("IM"), "{name}: the error names the file: {e}");
+                assert_clear(Target::Dicom, &name, &e);
+            }
+            other => panic!("{name}: {other:?}"),
+        }
+    }
+    assert!(seen[0] > 0 && seen[1] > 0, "{seen:?}");
+}

@@ -207,6 +207,141 @@ pub fn is_dicom_dir(dir: &Path) -> bool {
     dir.is_dir() && dicom_files(dir).is_ok_and(|(f, _)| !f.is_empty())
 }
 
+/// The most that deflate can expand data (about 1032:1): the bound on a deflated data set.
+const MAX_DEFLATE_RATIO: u64 = 1032;
+
+/// Checks every value length a file declares, before dicom-rs reads it: dicom-rs allocates (and
+/// zeroes) each value at the length its header declares, so a few bytes saying "4 GB" would make
+/// it take 4 GB. A value cannot be longer than the file (for a deflated data set: than the file
+/// can inflate to). The file meta group is walked here (explicit VR little endian, PS3.10 7.1);
+/// the data set with dicom-rs's own token reader, which yields each header before reading its
+/// value, through the whole file (elements after the pixel data too: the pixel reader reads
+/// them). Whatever does not parse is left for dicom-rs to report.
+fn check_lengths(path: &Path) -> Result<(), DicomError> {
+    use dicom_encoding::transfer_syntax::Codec;
+    use dicom_parser::dataset::{DataSetReader, DataToken};
+    use std::io::{BufReader, Seek, SeekFrom};
+    let io_err = |source| DicomError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let too_long = |what: String, len: u64, bound: u64, of: &str| DicomError::Parse {
+        path: path.to_path_buf(),
+        message: format!(
+            "{what} declares a value of {len} bytes, more than {of} ({bound} bytes): the file is truncated or damaged"
+        ),
+    };
+    let mut file = File::open(path).map_err(io_err)?;
+    let file_len = file.metadata().map_err(io_err)?.len();
+    // The meta group: preamble and magic, then (0002,xxxx) elements.
+    let head_len = file_len.min(1 << 16) as usize;
+    let mut head = vec![0u8; head_len];
+    file.read_exact(&mut head).map_err(io_err)?;
+    if !has_dicom_magic(&head) {
+        return Ok(());
+    }
+    let u16_at = |i: usize| u16::from_le_bytes([head[i], head[i + 1]]);
+    let u32_at = |i: usize| u32::from_le_bytes([head[i], head[i + 1], head[i + 2], head[i + 3]]);
+    let mut pos = 132usize;
+    let mut ts_uid = None;
+    let mut meta_end = None;
+    while pos + 8 <= head.len() && u16_at(pos) == 0x0002 {
+        let element = u16_at(pos + 2);
+        let vr = [head[pos + 4], head[pos + 5]];
+        let (len, value_at) = if matches!(
+            &vr,
+            b"OB"
+                | b"OD"
+                | b"OF"
+                | b"OL"
+                | b"OV"
+                | b"OW"
+                | b"SQ"
+                | b"SV"
+                | b"UC"
+                | b"UN"
+                | b"UR"
+                | b"UT"
+                | b"UV"
+        ) {
+            if pos + 12 > head.len() {
+                break;
+            }
+            (u64::from(u32_at(pos + 8)), pos + 12)
+        } else {
+            (u64::from(u16_at(pos + 6)), pos + 8)
+        };
+        if len > file_len {
+            return Err(too_long(
+                format!("file meta element (0002,{element:04X})"),
+                len,
+                file_len,
+                "the whole file",
+            ));
+        }
+        let end = value_at + len as usize;
+        if end > head.len() {
+            break;
+        }
+        if element == 0x0000 && len == 4 {
+            meta_end = Some(end as u64 + u64::from(u32_at(value_at)));
+        } else if element == 0x0010 {
+            let uid = String::from_utf8_lossy(&head[value_at..end]);
+            ts_uid = Some(uid.trim_end_matches(['\0', ' ']).to_string());
+        }
+        pos = end;
+    }
+    let Some(ts) = ts_uid.and_then(|uid| TransferSyntaxRegistry.get(&uid)) else {
+        return Ok(());
+    };
+    let start = meta_end.unwrap_or(pos as u64);
+    if start >= file_len {
+        return Ok(());
+    }
+    file.seek(SeekFrom::Start(start)).map_err(io_err)?;
+    let src = BufReader::new(file);
+    let (reader, bound, of): (Box<dyn Read>, u64, &str) = match ts.codec() {
+        Codec::Dataset(Some(adapter)) => (
+            adapter.adapt_reader(Box::new(src)),
+            file_len.saturating_mul(MAX_DEFLATE_RATIO),
+            "a deflated file of this size can hold",
+        ),
+        Codec::Dataset(None) => return Ok(()),
+        _ => (Box::new(src), file_len, "the whole file"),
+    };
+    let Ok(tokens) = DataSetReader::new_with_ts(reader, ts) else {
+        return Ok(());
+    };
+    for token in tokens {
+        let Ok(token) = token else {
+            return Ok(());
+        };
+        match token {
+            DataToken::ElementHeader(h) => {
+                if let Some(len) = h.len.get()
+                    && u64::from(len) > bound
+                {
+                    return Err(too_long(
+                        format!("element ({:04X},{:04X})", h.tag.group(), h.tag.element()),
+                        u64::from(len),
+                        bound,
+                        of,
+                    ));
+                }
+            }
+            DataToken::ItemStart { len } => {
+                if let Some(len) = len.get()
+                    && u64::from(len) > bound
+                {
+                    return Err(too_long("an item".into(), u64::from(len), bound, of));
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// The header fields of one image file that place and decode it.
 #[derive(Debug, Clone)]
 struct Slice {
@@ -295,6 +430,7 @@ fn uint(obj: &Obj, path: &Path, tag: Tag, field: &'static str) -> Result<Option<
 }
 
 fn open_header(path: &Path) -> Result<Obj, DicomError> {
+    check_lengths(path)?;
     OpenFileOptions::new()
         .read_until(tags::PIXEL_DATA)
         .open_file(path)
@@ -814,6 +950,60 @@ pub(crate) fn stored_values(
     }
 }
 
+/// Checks an RLE Lossless fragment (PS3.5 Annex G) before dicom-rs decodes it: its header must
+/// fit the fragment and each segment the image needs must decode (PackBits, G.3.1) to at least
+/// Rows x Columns bytes. dicom-rs 0.10 panics on a fragment shorter than its header and indexes
+/// out of bounds on a short segment (both found by the fuzzer).
+fn check_rle_fragment(f: &[u8], rows: u32, cols: u32, bits_allocated: u16) -> Result<(), String> {
+    let u32_at = |i: usize| u32::from_le_bytes([f[i], f[i + 1], f[i + 2], f[i + 3]]);
+    if f.len() < 4 {
+        return Err(format!("{} bytes, shorter than its header", f.len()));
+    }
+    let n = u64::from(u32_at(0));
+    if 4 * (n + 1) > f.len() as u64 {
+        return Err(format!(
+            "the header lists {n} segments, more than its {} bytes hold",
+            f.len()
+        ));
+    }
+    let n = n as usize;
+    let mut offsets: Vec<usize> = (0..n).map(|k| u32_at(4 + 4 * k) as usize).collect();
+    offsets.push(f.len());
+    let need = u64::from(rows) * u64::from(cols);
+    let segments = usize::from(bits_allocated / 8).max(1);
+    for k in 0..segments.min(n) {
+        let Some(seg) = f.get(offsets[k]..offsets[k + 1]) else {
+            return Err(format!("segment {k} lies outside the fragment"));
+        };
+        // The bytes the segment decodes to, as a PackBits reader counts them.
+        let (mut got, mut at) = (0u64, 0usize);
+        while at < seg.len() {
+            let h = seg[at] as i8;
+            at += 1;
+            if h == -128 {
+                continue;
+            }
+            if h < 0 {
+                if at >= seg.len() {
+                    break;
+                }
+                got += (1 - i64::from(h)) as u64;
+                at += 1;
+            } else {
+                let run = (h as usize + 1).min(seg.len() - at);
+                got += run as u64;
+                at += h as usize + 1;
+            }
+        }
+        if got < need {
+            return Err(format!(
+                "segment {k} decodes to {got} bytes, but Rows x Columns = {rows} x {cols} need {need}"
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The voxel values of one slice (rows x columns, column index fastest), rescaled.
 fn slice_pixels(s: &Slice) -> Result<Vec<f32>, DicomError> {
     let obj = dicom_object::open_file(&s.file).map_err(|e| DicomError::Parse {
@@ -834,6 +1024,16 @@ fn slice_pixels(s: &Slice) -> Result<Vec<f32>, DicomError> {
                 "no PixelData (7FE0,0010) element".into()
             },
         ));
+    }
+    if s.transfer_syntax == dicom_dictionary_std::uids::RLE_LOSSLESS
+        && let Some(fragments) = obj
+            .get(tags::PIXEL_DATA)
+            .and_then(|e| e.value().fragments())
+    {
+        for (i, f) in fragments.iter().enumerate() {
+            check_rle_fragment(f, s.rows, s.cols, s.bits_allocated)
+                .map_err(|m| px(format!("RLE fragment {i}: {m}; the file is damaged")))?;
+        }
     }
     let decoded = obj
         .decode_pixel_data()
