@@ -1,8 +1,8 @@
 //! What each fuzz target feeds to medsurf, shared by the libFuzzer targets
 //! (`fuzz/fuzz_targets/*.rs`) and the corpus replay and mutation tests (`tests/fuzz_corpus.rs`,
 //! which include this file with `#[path]`). Every entry point is the one the command line
-//! uses: `read_volume` on a file (format detection included), `parse_mesh` on the bytes of a
-//! mesh file, `Pipeline::from_str` on a pipeline's text.
+//! uses: `read_volume` on a file or a DICOM folder (format detection included), `parse_mesh`
+//! on the bytes of a mesh file, `Pipeline::from_str` on a pipeline's text.
 //!
 //! A reader may return `Ok` or `Err` for any input; a panic, a hang or an allocation beyond
 //! what the input can hold is a bug.
