@@ -213,11 +213,13 @@ const MAX_DEFLATE_RATIO: u64 = 1032;
 /// Checks every value length a file declares, before dicom-rs reads it: dicom-rs allocates (and
 /// zeroes) each value at the length its header declares, so a few bytes saying "4 GB" would make
 /// it take 4 GB. A value cannot be longer than the file (for a deflated data set: than the file
-/// can inflate to). The file meta group is walked here (explicit VR little endian, PS3.10 7.1);
-/// the data set with dicom-rs's own token reader, which yields each header before reading its
+/// can inflate to). The file meta group is walked with dicom-rs's own header decoder, the way
+/// dicom-rs reads it (PS3.10 7.1); the data set with its token reader, which yields each header
+/// before reading its
 /// value, through the whole file (elements after the pixel data too: the pixel reader reads
 /// them). Whatever does not parse is left for dicom-rs to report.
 fn check_lengths(path: &Path) -> Result<(), DicomError> {
+    use dicom_encoding::Decode;
     use dicom_encoding::transfer_syntax::Codec;
     use dicom_parser::dataset::{DataSetReader, DataToken};
     use std::io::{BufReader, Seek, SeekFrom};
@@ -233,68 +235,75 @@ fn check_lengths(path: &Path) -> Result<(), DicomError> {
     };
     let mut file = File::open(path).map_err(io_err)?;
     let file_len = file.metadata().map_err(io_err)?.len();
-    // The meta group: preamble and magic, then (0002,xxxx) elements.
-    let head_len = file_len.min(1 << 16) as usize;
-    let mut head = vec![0u8; head_len];
-    file.read_exact(&mut head).map_err(io_err)?;
+    // The meta group, read as dicom-rs reads it (its own explicit VR little endian header
+    // decoder): after the preamble and magic, (0002,0000) with the group's length, then
+    // elements until that many bytes are read.
+    let mut head = Vec::new();
+    (&mut file)
+        .take(132)
+        .read_to_end(&mut head)
+        .map_err(io_err)?;
     if !has_dicom_magic(&head) {
         return Ok(());
     }
-    let u16_at = |i: usize| u16::from_le_bytes([head[i], head[i + 1]]);
-    let u32_at = |i: usize| u32::from_le_bytes([head[i], head[i + 1], head[i + 2], head[i + 3]]);
-    let mut pos = 132usize;
+    let mut meta = BufReader::new(&mut file);
+    let decoder = dicom_encoding::decode::file_header_decoder();
+    let mut pos = 132u64;
+    let Ok((first, n)) = decoder.decode_header(&mut meta) else {
+        return Ok(());
+    };
+    pos += n as u64;
+    let mut word = [0u8; 4];
+    if first.tag != Tag(0x0002, 0x0000)
+        || first.len.get() != Some(4)
+        || meta.read_exact(&mut word).is_err()
+    {
+        return Ok(());
+    }
+    pos += 4;
+    let group_length = u64::from(u32::from_le_bytes(word));
+    let mut read = 0u64;
     let mut ts_uid = None;
-    let mut meta_end = None;
-    while pos + 8 <= head.len() && u16_at(pos) == 0x0002 {
-        let element = u16_at(pos + 2);
-        let vr = [head[pos + 4], head[pos + 5]];
-        let (len, value_at) = if matches!(
-            &vr,
-            b"OB"
-                | b"OD"
-                | b"OF"
-                | b"OL"
-                | b"OV"
-                | b"OW"
-                | b"SQ"
-                | b"SV"
-                | b"UC"
-                | b"UN"
-                | b"UR"
-                | b"UT"
-                | b"UV"
-        ) {
-            if pos + 12 > head.len() {
-                break;
-            }
-            (u64::from(u32_at(pos + 8)), pos + 12)
-        } else {
-            (u64::from(u16_at(pos + 6)), pos + 8)
+    while read < group_length {
+        let Ok((h, n)) = decoder.decode_header(&mut meta) else {
+            return Ok(());
+        };
+        let Some(len) = h.len.get().map(u64::from) else {
+            return Ok(());
         };
         if len > file_len {
             return Err(too_long(
-                format!("file meta element (0002,{element:04X})"),
+                format!(
+                    "file meta element ({:04X},{:04X})",
+                    h.tag.group(),
+                    h.tag.element()
+                ),
                 len,
                 file_len,
                 "the whole file",
             ));
         }
-        let end = value_at + len as usize;
-        if end > head.len() {
-            break;
+        let mut value = Vec::new();
+        if (&mut meta)
+            .take(len)
+            .read_to_end(&mut value)
+            .map_err(io_err)?
+            < len as usize
+        {
+            return Ok(());
         }
-        if element == 0x0000 && len == 4 {
-            meta_end = Some(end as u64 + u64::from(u32_at(value_at)));
-        } else if element == 0x0010 {
-            let uid = String::from_utf8_lossy(&head[value_at..end]);
+        if h.tag == Tag(0x0002, 0x0010) {
+            let uid = String::from_utf8_lossy(&value);
             ts_uid = Some(uid.trim_end_matches(['\0', ' ']).to_string());
         }
-        pos = end;
+        read += n as u64 + len;
+        pos += n as u64 + len;
     }
+    drop(meta);
     let Some(ts) = ts_uid.and_then(|uid| TransferSyntaxRegistry.get(&uid)) else {
         return Ok(());
     };
-    let start = meta_end.unwrap_or(pos as u64);
+    let start = pos;
     if start >= file_len {
         return Ok(());
     }
