@@ -101,8 +101,10 @@ pub fn run(args: Args) -> Result<()> {
             args.output.display()
         );
     }
+    super::check_output_path(&args.output, "phantom volume")?;
     if let Some(t) = &args.truth {
         MeshFormat::from_path(t)?;
+        super::check_output_path(t, "truth mesh")?;
     }
     match (&args.from_mesh, args.shape) {
         (Some(mesh), _) => run_mesh(&args, mesh),

@@ -207,6 +207,150 @@ pub fn is_dicom_dir(dir: &Path) -> bool {
     dir.is_dir() && dicom_files(dir).is_ok_and(|(f, _)| !f.is_empty())
 }
 
+/// The most that deflate can expand data (about 1032:1): the bound on a deflated data set.
+const MAX_DEFLATE_RATIO: u64 = 1032;
+
+/// Checks every value length a file declares, before dicom-rs reads it: dicom-rs allocates (and
+/// zeroes) each value at the length its header declares, so a few bytes saying "4 GB" would make
+/// it take 4 GB. A value cannot be longer than the file (for a deflated data set: than the file
+/// can inflate to). The file meta group is walked with dicom-rs's own header decoder, the way
+/// dicom-rs reads it (PS3.10 7.1); the data set with its token reader, which yields each header
+/// before reading its
+/// value, through the whole file (elements after the pixel data too: the pixel reader reads
+/// them). Whatever does not parse is left for dicom-rs to report.
+fn check_lengths(path: &Path) -> Result<(), DicomError> {
+    use dicom_encoding::Decode;
+    use dicom_encoding::transfer_syntax::Codec;
+    use dicom_parser::dataset::{DataSetReader, DataToken};
+    use std::io::{BufReader, Seek, SeekFrom};
+    let io_err = |source| DicomError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let too_long = |what: String, len: u64, bound: u64, of: &str| DicomError::Parse {
+        path: path.to_path_buf(),
+        message: format!(
+            "{what} declares a value of {len} bytes, more than {of} ({bound} bytes): the file is truncated or damaged"
+        ),
+    };
+    let mut file = File::open(path).map_err(io_err)?;
+    let file_len = file.metadata().map_err(io_err)?.len();
+    // The meta group, read as dicom-rs reads it (its own explicit VR little endian header
+    // decoder): after the preamble and magic, (0002,0000) with the group's length, then
+    // elements until that many bytes are read.
+    let mut head = Vec::new();
+    (&mut file)
+        .take(132)
+        .read_to_end(&mut head)
+        .map_err(io_err)?;
+    if !has_dicom_magic(&head) {
+        return Ok(());
+    }
+    let mut meta = BufReader::new(&mut file);
+    let decoder = dicom_encoding::decode::file_header_decoder();
+    let mut pos = 132u64;
+    let Ok((first, n)) = decoder.decode_header(&mut meta) else {
+        return Ok(());
+    };
+    pos += n as u64;
+    let mut word = [0u8; 4];
+    if first.tag != Tag(0x0002, 0x0000)
+        || first.len.get() != Some(4)
+        || meta.read_exact(&mut word).is_err()
+    {
+        return Ok(());
+    }
+    pos += 4;
+    let group_length = u64::from(u32::from_le_bytes(word));
+    let mut read = 0u64;
+    let mut ts_uid = None;
+    while read < group_length {
+        let Ok((h, n)) = decoder.decode_header(&mut meta) else {
+            return Ok(());
+        };
+        let Some(len) = h.len.get().map(u64::from) else {
+            return Ok(());
+        };
+        if len > file_len {
+            return Err(too_long(
+                format!(
+                    "file meta element ({:04X},{:04X})",
+                    h.tag.group(),
+                    h.tag.element()
+                ),
+                len,
+                file_len,
+                "the whole file",
+            ));
+        }
+        let mut value = Vec::new();
+        if (&mut meta)
+            .take(len)
+            .read_to_end(&mut value)
+            .map_err(io_err)?
+            < len as usize
+        {
+            return Ok(());
+        }
+        if h.tag == Tag(0x0002, 0x0010) {
+            let uid = String::from_utf8_lossy(&value);
+            ts_uid = Some(uid.trim_end_matches(['\0', ' ']).to_string());
+        }
+        read += n as u64 + len;
+        pos += n as u64 + len;
+    }
+    drop(meta);
+    let Some(ts) = ts_uid.and_then(|uid| TransferSyntaxRegistry.get(&uid)) else {
+        return Ok(());
+    };
+    let start = pos;
+    if start >= file_len {
+        return Ok(());
+    }
+    file.seek(SeekFrom::Start(start)).map_err(io_err)?;
+    let src = BufReader::new(file);
+    let (reader, bound, of): (Box<dyn Read>, u64, &str) = match ts.codec() {
+        Codec::Dataset(Some(adapter)) => (
+            adapter.adapt_reader(Box::new(src)),
+            file_len.saturating_mul(MAX_DEFLATE_RATIO),
+            "a deflated file of this size can hold",
+        ),
+        Codec::Dataset(None) => return Ok(()),
+        _ => (Box::new(src), file_len, "the whole file"),
+    };
+    let Ok(tokens) = DataSetReader::new_with_ts(reader, ts) else {
+        return Ok(());
+    };
+    for token in tokens {
+        let Ok(token) = token else {
+            return Ok(());
+        };
+        match token {
+            DataToken::ElementHeader(h) => {
+                if let Some(len) = h.len.get()
+                    && u64::from(len) > bound
+                {
+                    return Err(too_long(
+                        format!("element ({:04X},{:04X})", h.tag.group(), h.tag.element()),
+                        u64::from(len),
+                        bound,
+                        of,
+                    ));
+                }
+            }
+            DataToken::ItemStart { len } => {
+                if let Some(len) = len.get()
+                    && u64::from(len) > bound
+                {
+                    return Err(too_long("an item".into(), u64::from(len), bound, of));
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// The header fields of one image file that place and decode it.
 #[derive(Debug, Clone)]
 struct Slice {
@@ -235,6 +379,8 @@ struct Slice {
     float_pixels: bool,
     slope: f64,
     intercept: f64,
+    /// The file's length in bytes (what its pixel data can hold).
+    file_len: u64,
 }
 
 type Obj = DefaultDicomObject;
@@ -293,6 +439,7 @@ fn uint(obj: &Obj, path: &Path, tag: Tag, field: &'static str) -> Result<Option<
 }
 
 fn open_header(path: &Path) -> Result<Obj, DicomError> {
+    check_lengths(path)?;
     OpenFileOptions::new()
         .read_until(tags::PIXEL_DATA)
         .open_file(path)
@@ -424,6 +571,12 @@ fn read_slice(path: &Path) -> Result<Option<Slice>, DicomError> {
             || obj.get(tags::DOUBLE_FLOAT_PIXEL_DATA).is_some(),
         slope,
         intercept: one(tags::RESCALE_INTERCEPT, "RescaleIntercept (0028,1052)")?.unwrap_or(0.0),
+        file_len: std::fs::metadata(path)
+            .map_err(|source| DicomError::Io {
+                path: p.clone(),
+                source,
+            })?
+            .len(),
     }))
 }
 
@@ -470,6 +623,49 @@ struct Grid {
     /// (row spacing, column spacing).
     pixel_spacing: [f64; 2],
     warnings: Vec<String>,
+}
+
+/// Pixel data of at least this many bytes per slice must be within [`MAX_COMPRESSION`] of the
+/// file's length when it is compressed (the threshold of dicom-rs's own guard).
+const LARGE_SLICE_BYTES: u64 = 16 << 20;
+
+/// The most a compressed slice (RLE, JPEG, deflate) may expand: the ratio above which dicom-rs's
+/// JPEG decoder refuses a large frame (RLE's PackBits cannot exceed 64:1 at all).
+const MAX_COMPRESSION: u64 = 64;
+
+/// Checks, before any voxel is allocated, that the file can hold the pixel data its header
+/// announces (Rows x Columns x BitsAllocated/8 bytes): uncompressed, the file must be at least
+/// that long; compressed, a large slice ([`LARGE_SLICE_BYTES`] or more) may expand at most
+/// [`MAX_COMPRESSION`] times. A header of a few bytes thus never makes the reader allocate
+/// gigabytes for the volume.
+fn pixel_bytes_fit(s: &Slice) -> Result<(), DicomError> {
+    let need = u64::from(s.rows) * u64::from(s.cols) * u64::from(s.bits_allocated / 8).max(1);
+    let plain = TransferSyntaxRegistry
+        .get(&s.transfer_syntax)
+        .is_some_and(|ts| ts.is_codec_free());
+    let fits = if plain {
+        need <= s.file_len
+    } else {
+        need < LARGE_SLICE_BYTES || need <= s.file_len.saturating_mul(MAX_COMPRESSION)
+    };
+    if fits {
+        return Ok(());
+    }
+    Err(DicomError::Pixels {
+        path: s.file.clone(),
+        message: format!(
+            "Rows x Columns x BitsAllocated/8 = {} x {} x {} = {need} bytes, but the file has {} bytes{}: the file is truncated or the header is wrong",
+            s.rows,
+            s.cols,
+            s.bits_allocated / 8,
+            s.file_len,
+            if plain {
+                String::new()
+            } else {
+                format!(" (compressed data expands at most {MAX_COMPRESSION} times)")
+            }
+        ),
+    })
 }
 
 /// Checks that `slices` form one regular grid and sorts them along the normal.
@@ -522,6 +718,7 @@ fn grid(dir: &Path, uid: &str, slices: &[Slice]) -> Result<Grid, DicomError> {
                 hint: "medsurf reads 8, 16 and 32-bit pixels",
             });
         }
+        pixel_bytes_fit(s)?;
         if s.bits_stored == 0
             || s.bits_stored > s.bits_allocated
             || s.high_bit >= s.bits_allocated
@@ -762,6 +959,60 @@ pub(crate) fn stored_values(
     }
 }
 
+/// Checks an RLE Lossless fragment (PS3.5 Annex G) before dicom-rs decodes it: its header must
+/// fit the fragment and each segment the image needs must decode (PackBits, G.3.1) to at least
+/// Rows x Columns bytes. dicom-rs 0.10 panics on a fragment shorter than its header and indexes
+/// out of bounds on a short segment (both found by the fuzzer).
+fn check_rle_fragment(f: &[u8], rows: u32, cols: u32, bits_allocated: u16) -> Result<(), String> {
+    let u32_at = |i: usize| u32::from_le_bytes([f[i], f[i + 1], f[i + 2], f[i + 3]]);
+    if f.len() < 4 {
+        return Err(format!("{} bytes, shorter than its header", f.len()));
+    }
+    let n = u64::from(u32_at(0));
+    if 4 * (n + 1) > f.len() as u64 {
+        return Err(format!(
+            "the header lists {n} segments, more than its {} bytes hold",
+            f.len()
+        ));
+    }
+    let n = n as usize;
+    let mut offsets: Vec<usize> = (0..n).map(|k| u32_at(4 + 4 * k) as usize).collect();
+    offsets.push(f.len());
+    let need = u64::from(rows) * u64::from(cols);
+    let segments = usize::from(bits_allocated / 8).max(1);
+    for k in 0..segments.min(n) {
+        let Some(seg) = f.get(offsets[k]..offsets[k + 1]) else {
+            return Err(format!("segment {k} lies outside the fragment"));
+        };
+        // The bytes the segment decodes to, as a PackBits reader counts them.
+        let (mut got, mut at) = (0u64, 0usize);
+        while at < seg.len() {
+            let h = seg[at] as i8;
+            at += 1;
+            if h == -128 {
+                continue;
+            }
+            if h < 0 {
+                if at >= seg.len() {
+                    break;
+                }
+                got += (1 - i64::from(h)) as u64;
+                at += 1;
+            } else {
+                let run = (h as usize + 1).min(seg.len() - at);
+                got += run as u64;
+                at += h as usize + 1;
+            }
+        }
+        if got < need {
+            return Err(format!(
+                "segment {k} decodes to {got} bytes, but Rows x Columns = {rows} x {cols} need {need}"
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The voxel values of one slice (rows x columns, column index fastest), rescaled.
 fn slice_pixels(s: &Slice) -> Result<Vec<f32>, DicomError> {
     let obj = dicom_object::open_file(&s.file).map_err(|e| DicomError::Parse {
@@ -782,6 +1033,16 @@ fn slice_pixels(s: &Slice) -> Result<Vec<f32>, DicomError> {
                 "no PixelData (7FE0,0010) element".into()
             },
         ));
+    }
+    if s.transfer_syntax == dicom_dictionary_std::uids::RLE_LOSSLESS
+        && let Some(fragments) = obj
+            .get(tags::PIXEL_DATA)
+            .and_then(|e| e.value().fragments())
+    {
+        for (i, f) in fragments.iter().enumerate() {
+            check_rle_fragment(f, s.rows, s.cols, s.bits_allocated)
+                .map_err(|m| px(format!("RLE fragment {i}: {m}; the file is damaged")))?;
+        }
     }
     let decoded = obj
         .decode_pixel_data()
@@ -1042,6 +1303,9 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
         vox_offset: 0,
         extensions: 0,
         frames: 1,
+        sform: None,
+        qform: None,
+        sform_qform_difference_mm: None,
     };
     let nonfinite = volume.data().iter().filter(|v| !v.is_finite()).count();
     Ok(LoadedVolume {
