@@ -9,6 +9,6 @@ stages:
   - threshold: { lower: 50, largest_component: true, fill_holes: true }
   - marching_cubes: { surface: mask }
   - denoise: { name: staircase, preset: staircase, max_vars: 20 }
-  - denoise: { name: noise, preset: noise, max_vars: 20 }
+  - denoise: { name: noise, preset: auto, max_vars: 20 }
   - volume_check: { reference: marching_cubes, tolerance: 0.02, on_violation: error }
   - write_ply: { space: ras, binary: true }

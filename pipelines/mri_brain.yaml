@@ -14,6 +14,6 @@ stages:
   - threshold: { lower: 20, largest_component: true, fill_holes: true }
   - marching_cubes: { surface: scalar }   # mask topology, vertices placed by the intensities
   - denoise: { name: staircase, preset: staircase, max_vars: 20 }
-  - denoise: { name: noise, preset: noise, max_vars: 20 }
+  - denoise: { name: noise, preset: auto, max_vars: 20 }
   - volume_check: { reference: marching_cubes, tolerance: 0.01, on_violation: error }
   - write_ply: { space: ras, binary: true }

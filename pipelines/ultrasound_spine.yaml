@@ -14,7 +14,7 @@ stages:
   - threshold: { lower: 128, largest_component: true, fill_holes: true }
   - marching_cubes: { surface: scalar }   # mask topology, vertices placed by the intensities
   - denoise: { name: staircase, preset: staircase }
-  - denoise: { name: noise, preset: noise }
+  - denoise: { name: noise, preset: auto }
   - volume_check: { reference: marching_cubes, tolerance: 0.02, on_violation: warn }
   - write_ply: { space: ras }
   - render: { output: ../out/spine_sheet.png, modes: [flat, curvature, normals], width: 320, height: 240 }

@@ -629,6 +629,44 @@ fn cli_denoise_is_deterministic_across_threads() {
 }
 
 #[test]
+fn cli_denoise_defaults_to_auto_and_records_its_choice() {
+    use crate::util::{Dir, assert_exit, medsurf, repo_path};
+    let dir = Dir::new("denoise-auto");
+    let input = repo_path("tests/data/meshes/fandisk_noisy0.1.off");
+    let (out, report) = (dir.join("o.ply"), dir.join("r.json"));
+    let run = |extra: &[&str]| {
+        let mut args: Vec<std::ffi::OsString> = vec![
+            "denoise".into(),
+            input.clone().into(),
+            "-o".into(),
+            out.clone().into(),
+            "--report".into(),
+            report.clone().into(),
+            "--external-iterations".into(),
+            "1".into(),
+        ];
+        args.extend(extra.iter().map(|s| s.into()));
+        assert_exit(&medsurf(args), 0);
+        serde_json::from_slice::<serde_json::Value>(&std::fs::read(&report).unwrap()).unwrap()
+    };
+    let r = run(&[]);
+    let sigma = r["auto"]["noise_sigma"]
+        .as_f64()
+        .expect("auto's noise estimate");
+    // The file's noise is 0.1 of the mean edge length (weak): no prefilter, no relaxation.
+    assert!((0.05..0.2).contains(&sigma), "{sigma}");
+    assert_eq!(r["auto"]["strong_noise"], false);
+    assert_eq!(r["params"]["prefilter"]["normal_iterations"], 0);
+    assert_eq!(r["params"]["guard"]["relax_iterations"], 0);
+    // A parameter set by the user wins over auto's choice; another preset has no `auto`.
+    let r = run(&["--prefilter-normal-iterations", "2"]);
+    assert_eq!(r["params"]["prefilter"]["normal_iterations"], 2);
+    let r = run(&["--preset", "noise"]);
+    assert!(r["auto"].is_null());
+    assert_eq!(r["params"]["guard"]["relax_iterations"], 10);
+}
+
+#[test]
 fn cli_denoise_rejects_bad_parameters() {
     use crate::util::{Dir, assert_exit, medsurf, repo_path, stderr};
     let dir = Dir::new("denoise-bad");
@@ -682,6 +720,38 @@ fn denoise_library_determinism_and_closed_output() {
     );
     assert!(medsurf::Topology::build(&a).validate(&a).is_closed());
 }
+
+#[test]
+fn auto_preset_adapts_to_the_noise_and_beats_taubin_on_an_organic_shape() {
+    // A torus knot-like organic case made in code: a torus with weak and strong normal noise.
+    // `auto` (the default) must measure the noise, run the prefilter only for the strong one,
+    // and beat Taubin's filter (the peer's defaults: lambda 0.5, mu -0.53, 10 steps) on both.
+    let clean = mesh::shapes::torus(1.0, 0.4, 64, 32);
+    for (sigma, measured) in [(0.2, AUTO_TORUS_02), (0.5, AUTO_TORUS_05)] {
+        let noisy = add_noise(&clean, sigma, 11);
+        let (params, choice) = Preset::Auto.params_for(&noisy);
+        let choice = choice.expect("auto reports its choice");
+        assert!(
+            (0.75..1.15).contains(&(choice.noise_sigma / sigma)),
+            "{choice:?}"
+        );
+        assert_eq!(choice.strong_noise, sigma > 0.3);
+        let mut m = noisy.clone();
+        denoise::denoise(&mut m, &params).unwrap();
+        let mut t = noisy.clone();
+        medsurf::compare::run("taubin", &mut t, &Default::default()).unwrap();
+        let (ours, taubin) = (msae(&clean, &m), msae(&clean, &t));
+        let before = msae(&clean, &noisy);
+        eprintln!("torus at {sigma}: MSAE noisy {before:.3}, auto {ours:.3}, taubin {taubin:.3}");
+        // Pinned about 5 % above the value measured on 2026-12-15.
+        assert!(
+            ours <= 1.05 * measured && ours < taubin,
+            "auto {ours}, taubin {taubin}"
+        );
+    }
+}
+const AUTO_TORUS_02: f64 = 1.585;
+const AUTO_TORUS_05: f64 = 3.384;
 
 /// Writes `$TMPDIR/medsurf_ico6_noisy.ply` (81,920 faces, noise 0.1) for the whole-process
 /// speed check of docs/denoiser.md (run with `--ignored`).

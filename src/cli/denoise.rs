@@ -29,10 +29,11 @@ pub struct Args {
     /// List the methods with their parameters and defaults, and exit.
     #[arg(long)]
     pub list_methods: bool,
-    /// Parameter preset: staircase, noise, thesis-sharpsphere, thesis-sharpsphere-bilateral,
-    /// thesis-dragon, thesis-block, thesis-devil, thesis-fandisk, thesis-joint,
-    /// thesis-balljoint, thesis-gargoyle, thesis-building, thesis-keyboard.
-    #[arg(long, default_value = "noise")]
+    /// Parameter preset: auto (the noise pass adapted to the noise it measures), staircase,
+    /// noise, thesis-sharpsphere, thesis-sharpsphere-bilateral, thesis-dragon, thesis-block,
+    /// thesis-devil, thesis-fandisk, thesis-joint, thesis-balljoint, thesis-gargoyle,
+    /// thesis-building, thesis-keyboard.
+    #[arg(long, default_value = "auto")]
     pub preset: String,
     /// alpha: weight of the normal-variation term (eq. 4-17).
     #[arg(long, allow_negative_numbers = true)]
@@ -74,7 +75,7 @@ pub struct Args {
     /// (`true`, the default, or `false` for the thesis' unguarded vertex updating).
     #[arg(long)]
     pub guard: Option<bool>,
-    /// Volume preservation: `local` (default of the staircase and noise presets) or `off`.
+    /// Volume preservation: `local` (default of the staircase, noise and auto presets) or `off`.
     #[arg(long, value_parser = parse_volume_mode)]
     pub volume: Option<medsurf::denoise::volume::VolumeMode>,
     /// Worker threads (default: all cores). The output is identical for any value.
@@ -194,10 +195,14 @@ pub fn run(args: Args) -> Result<()> {
         return run_peer(&args, &input, &output);
     }
     let preset: Preset = args.preset.parse()?;
-    let mut params = DenoiseParams::from_preset(preset);
-    adaptive_param_overrides(&args.params)?.apply(&mut params);
-    args.overrides().apply(&mut params);
-    params.validate()?;
+    let param_overrides = adaptive_param_overrides(&args.params)?;
+    let with_overrides = |mut p: DenoiseParams| {
+        param_overrides.apply(&mut p);
+        args.overrides().apply(&mut p);
+        p
+    };
+    // Checked before reading the mesh; `auto` changes only the prefilter once it has seen it.
+    with_overrides(DenoiseParams::from_preset(preset)).validate()?;
     if args.threads == Some(0) {
         anyhow::bail!("--threads must be at least 1");
     }
@@ -209,6 +214,17 @@ pub fn run(args: Args) -> Result<()> {
     }
     let mut mesh = read_mesh(&input)
         .with_context(|| format!("cannot read the input mesh {}", input.display()))?;
+    let (chosen, auto) = preset.params_for(&mesh);
+    let params = with_overrides(chosen);
+    params.validate()?;
+    if let Some(a) = &auto {
+        tracing::info!(
+            "auto: noise {:.3} mean edge lengths, prefilter {} + {}",
+            a.noise_sigma,
+            a.prefilter_normal_iterations,
+            a.prefilter_vertex_iterations
+        );
+    }
     let run = |mesh: &mut medsurf::TriMesh| denoise(mesh, &params);
     let report = match args.threads {
         Some(n) => rayon::ThreadPoolBuilder::new()
@@ -219,6 +235,7 @@ pub fn run(args: Args) -> Result<()> {
         None => run(&mut mesh),
     }
     .with_context(|| format!("cannot denoise {}", input.display()))?;
+    let report = medsurf::denoise::DenoiseReport { auto, ..report };
     let mut options = WriteOptions::default();
     if MeshFormat::from_path(&input)? == MeshFormat::Ply {
         options.comments = read_ply_comments(&input)?;

@@ -18,6 +18,7 @@
 //!
 //! The result is bit-identical for any number of rayon threads.
 
+pub mod adapt;
 pub mod bilateral;
 pub mod guard;
 mod params;
@@ -170,6 +171,7 @@ pub fn denoise_against(
         small_component_vertices: 0,
         guard_and_volume_seconds: 0.0,
         total_seconds: 0.0,
+        auto: None,
     };
     let input_pos = pos.clone();
     // Small closed components stay still through the adaptive steps (see `volume`).

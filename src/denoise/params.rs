@@ -208,6 +208,11 @@ pub enum Preset {
     /// Noise removal (section 7.8, second pass): alpha 1, beta 1, gamma 0.2, delta 15;
     /// 2 external, 3 patch, 5 bilateral (sigma_s 0.7 instead of the thesis' 0.35), 10 vertex.
     Noise,
+    /// The noise pass adapted to its input (the default of `medsurf denoise` and of the bundled
+    /// pipelines' noise pass): `noise` without relaxing the held-back spots, plus the thesis'
+    /// prefilter (3 + 7) when the measured noise is strong and 2 tangential steps instead of 5
+    /// when it is weak ([`super::adapt`]).
+    Auto,
     /// Table 7.9 SharpSphere, the "Ours" row of Table 7.10 (no bilateral), max-vars 20.
     ThesisSharpsphere,
     /// Table 7.9 SharpSphere with its 5 bilateral iterations ("Ours (*)" of Table 7.10).
@@ -234,9 +239,10 @@ pub enum Preset {
 
 impl Preset {
     /// Every preset, in the order of [`Preset::NAMES`].
-    pub const ALL: [Preset; 13] = [
+    pub const ALL: [Preset; 14] = [
         Preset::Staircase,
         Preset::Noise,
+        Preset::Auto,
         Preset::ThesisSharpsphere,
         Preset::ThesisSharpsphereBilateral,
         Preset::ThesisDragon,
@@ -250,9 +256,10 @@ impl Preset {
         Preset::ThesisKeyboard,
     ];
     /// The kebab-case names accepted by `FromStr`, serde and the CLI.
-    pub const NAMES: [&'static str; 13] = [
+    pub const NAMES: [&'static str; 14] = [
         "staircase",
         "noise",
+        "auto",
         "thesis-sharpsphere",
         "thesis-sharpsphere-bilateral",
         "thesis-dragon",
@@ -296,7 +303,7 @@ impl DenoiseParams {
         // (alpha, beta, gamma, delta, external, patch, bilateral, vertex, max_vars, prefilter)
         let (al, be, ga, de, ext, pat, bil, ver, mv, pre) = match preset {
             Preset::Staircase => (1.0, 1.0, 0.2, 0.0, 1, 2, 0, 10, 100, (0, 0)),
-            Preset::Noise => (1.0, 1.0, 0.2, 15.0, 2, 3, 5, 10, 100, (0, 0)),
+            Preset::Noise | Preset::Auto => (1.0, 1.0, 0.2, 15.0, 2, 3, 5, 10, 100, (0, 0)),
             Preset::ThesisSharpsphere => (1.0, 2.0, 0.8, 8.0, 3, 3, 0, 10, 20, (0, 0)),
             Preset::ThesisSharpsphereBilateral => (1.0, 2.0, 0.8, 8.0, 3, 3, 5, 10, 20, (0, 0)),
             Preset::ThesisDragon => (1.0, 1.0, 0.2, 10.0, 2, 3, 0, 10, 20, (0, 0)),
@@ -328,13 +335,17 @@ impl DenoiseParams {
                 // The medical noise pass: a wider range kernel than the thesis' 0.35, so that
                 // slice terraces and speckle bumps are smoothed rather than kept as creases
                 // (measured in docs/results.md; the thesis presets keep 0.35).
-                sigma_s: if preset == Preset::Noise { 0.7 } else { 0.35 },
+                sigma_s: if matches!(preset, Preset::Noise | Preset::Auto) {
+                    0.7
+                } else {
+                    0.35
+                },
                 ..BilateralParams::default()
             },
             vertex_update: VertexUpdateParams {
                 iterations: ver,
                 tangential_iterations: match preset {
-                    Preset::Staircase | Preset::Noise => 5,
+                    Preset::Staircase | Preset::Noise | Preset::Auto => 5,
                     _ => 0,
                 },
             },
@@ -351,7 +362,7 @@ impl DenoiseParams {
             },
             volume: volume::VolumeParams {
                 mode: match preset {
-                    Preset::Staircase | Preset::Noise => volume::VolumeMode::Local,
+                    Preset::Staircase | Preset::Noise | Preset::Auto => volume::VolumeMode::Local,
                     _ => volume::VolumeMode::Off,
                 },
                 ..volume::VolumeParams::default()
@@ -482,9 +493,10 @@ pub struct DenoiseOverrides {
     /// pass input, degrees (default 90).
     pub max_turn_degrees: Option<f64>,
     /// Fold guard: guarded umbrella steps relaxing the spots where steps were held back (10 in
-    /// the staircase and noise presets, 0 in the thesis presets).
+    /// the staircase and noise presets, 0 in auto and the thesis presets).
     pub relax_iterations: Option<usize>,
-    /// Tangential relaxation steps at the end of the pass (5 in the staircase and noise presets).
+    /// Tangential relaxation steps at the end of the pass (5 in the staircase, noise and auto
+    /// presets).
     pub tangential_iterations: Option<usize>,
     /// Volume preservation: `local` (the medical presets' default) or `off` (thesis presets).
     pub volume: Option<volume::VolumeMode>,

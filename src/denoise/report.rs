@@ -102,4 +102,7 @@ pub struct DenoiseReport {
     /// correction (the per-step checks are in each iteration's `vertex_update_seconds`).
     pub guard_and_volume_seconds: f64,
     pub total_seconds: f64,
+    /// What the `auto` preset measured and chose (`None` for the other presets; set by the
+    /// caller of [`super::denoise`], which chose the parameters).
+    pub auto: Option<super::adapt::AutoChoice>,
 }

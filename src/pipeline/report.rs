@@ -60,6 +60,9 @@ pub struct DenoiseSummary {
     /// patches; and the vertices in them.
     pub small_components: usize,
     pub small_component_vertices: usize,
+    /// What the `auto` preset measured (noise level in mean edge lengths) and chose.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub auto: Option<crate::denoise::adapt::AutoChoice>,
 }
 
 /// One stage of the run, in order.

@@ -420,19 +420,21 @@ impl Pipeline {
                 st.segmentation = None;
             }
             StageSpec::Denoise(s) => {
-                let params: DenoiseParams = s.params.resolve();
                 let m = st.mesh.as_mut().expect("checked order");
+                let (params, auto): (DenoiseParams, _) = s.params.resolve_for(m);
                 let before = m.clone();
                 let v_in = mesh::signed_volume(m);
                 // No face may turn by more than 90 degrees against the pass input (a marching-cubes
                 // riser laid flat over two passes is a smoothed staircase, not a fold).
                 let input = before.positions().to_vec();
-                let rep = denoise::denoise_against(m, &params, Some(&input)).map_err(|source| {
-                    RunError::Denoise {
-                        stage: name.clone(),
-                        source,
-                    }
-                })?;
+                let mut rep =
+                    denoise::denoise_against(m, &params, Some(&input)).map_err(|source| {
+                        RunError::Denoise {
+                            stage: name.clone(),
+                            source,
+                        }
+                    })?;
+                rep.auto = auto;
                 if s.params.restore_volume {
                     let t = checks::restore_volume(m, v_in).ok_or(RunError::RestoreVolume {
                         stage: name.clone(),
@@ -463,6 +465,7 @@ impl Pipeline {
                     volume: rep.volume.clone(),
                     small_components: rep.small_components,
                     small_component_vertices: rep.small_component_vertices,
+                    auto: rep.auto,
                 });
                 if let Some(g) = rep.guard.as_ref().filter(|g| !g.is_clean()) {
                     let at = g

@@ -111,7 +111,8 @@ impl StageParams for WritePlyParams {}
 #[serde(default)]
 pub struct DenoiseStageParams {
     /// Parameter set to start from: `staircase` (delta 0, the marching-cubes staircase),
-    /// `noise` (delta 15 + bilateral, the default) or a thesis preset (`medsurf stages`).
+    /// `auto` (the default: the noise pass adapted to the noise it measures), `noise` (delta 15
+    /// + bilateral) or a thesis preset (`medsurf stages`).
     pub preset: Option<crate::denoise::Preset>,
     /// After the pass, move every vertex by the same distance along its normal so that the
     /// pass's input volume is restored exactly (the offset is reported in mm).
@@ -122,13 +123,31 @@ pub struct DenoiseStageParams {
 }
 
 impl DenoiseStageParams {
-    /// The preset (default `noise`) with the overrides applied.
+    /// The preset (default `auto`) with the overrides applied, before seeing the mesh (`auto`
+    /// gives its choice for weak noise).
     pub fn resolve(&self) -> crate::denoise::DenoiseParams {
         let mut p = crate::denoise::DenoiseParams::from_preset(
-            self.preset.unwrap_or(crate::denoise::Preset::Noise),
+            self.preset.unwrap_or(crate::denoise::Preset::Auto),
         );
         self.overrides.apply(&mut p);
         p
+    }
+
+    /// The parameters for `mesh` (what `auto` chose there, then the overrides) and, for `auto`,
+    /// what it measured.
+    pub fn resolve_for(
+        &self,
+        mesh: &crate::mesh::TriMesh,
+    ) -> (
+        crate::denoise::DenoiseParams,
+        Option<crate::denoise::adapt::AutoChoice>,
+    ) {
+        let (mut p, auto) = self
+            .preset
+            .unwrap_or(crate::denoise::Preset::Auto)
+            .params_for(mesh);
+        self.overrides.apply(&mut p);
+        (p, auto)
     }
 }
 
