@@ -212,6 +212,61 @@ fn parse_bool(v: &str) -> Option<bool> {
     }
 }
 
+/// A [`MetaImageError::BadField`] of `path`.
+fn bad(path: &Path, field: &'static str, reason: String) -> MetaImageError {
+    MetaImageError::BadField {
+        path: path.to_path_buf(),
+        field,
+        reason,
+    }
+}
+
+/// The `n` finite numbers of the value `v` of `field` (`ndims` for the message).
+fn numbers(
+    path: &Path,
+    field: &'static str,
+    v: &str,
+    n: usize,
+    ndims: usize,
+) -> Result<Vec<f64>, MetaImageError> {
+    let xs = parse_numbers(v)
+        .ok_or_else(|| bad(path, field, format!("{v:?} is not a list of numbers")))?;
+    if xs.len() != n || xs.iter().any(|x| !x.is_finite()) {
+        return Err(bad(
+            path,
+            field,
+            format!("{v:?}: expected {n} finite numbers (NDims = {ndims})"),
+        ));
+    }
+    Ok(xs)
+}
+
+/// The image a header declares: `NDims`, `DimSize` and `ElementType` (one channel).
+struct Array {
+    ndims: usize,
+    dims: Vec<u64>,
+    scalar: Scalar,
+}
+
+/// How and where the values are stored.
+struct Storage {
+    big: bool,
+    compressed: bool,
+    binary: bool,
+    compressed_size: Option<u64>,
+    header_size: i64,
+    data_file: PathBuf,
+    /// `ElementDataFile = LOCAL`: the data follows the header.
+    local: bool,
+}
+
+/// The voxel -> world placement and the fields it came from.
+struct Placement {
+    spacing: Vec<f64>,
+    affine: nalgebra::Matrix4<f64>,
+    affine_fields: String,
+}
+
 /// Reads one 3D frame of a MetaImage file (`.mha`, or `.mhd` with its data file) into RAS world
 /// coordinates.
 ///
@@ -226,25 +281,57 @@ fn parse_bool(v: &str) -> Option<bool> {
 /// unsupported element types or channels, truncated or oversized data, an out-of-range frame or
 /// a singular affine.
 pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, MetaImageError> {
-    let p = || path.to_path_buf();
-    let bad = |field: &'static str, reason: String| MetaImageError::BadField {
-        path: p(),
-        field,
-        reason,
-    };
     if params.xform != XformChoice::Auto {
         return Err(MetaImageError::Unsupported {
-            path: p(),
+            path: path.to_path_buf(),
             what: format!("xform: {:?}", params.xform).to_lowercase(),
             hint: "the sform/qform choice applies to NIfTI files only; use xform: auto",
         });
     }
     let h = read_header(path)?;
     let mut warnings = Vec::new();
+    let array = array_fields(path, &h)?;
+    let storage = storage_fields(path, &h)?;
+    let placement = placement(path, &h, array.ndims, &mut warnings)?;
+    let (payload, values) = read_voxels(path, &h, &array, &storage, params.frame, &mut warnings)?;
+    let dims = &array.dims;
+    let nonfinite = values.iter().filter(|v| !v.is_finite()).count();
+    if nonfinite > 0 {
+        warnings.push(format!(
+            "{nonfinite} voxel(s) are NaN or infinite; they are treated as background"
+        ));
+    }
+    let nz = if array.ndims >= 3 { dims[2] } else { 1 };
+    let grid = [dims[0] as usize, dims[1] as usize, nz as usize];
+    let volume =
+        Volume::new(grid, values, placement.affine).map_err(|_| MetaImageError::BadAffine {
+            path: path.to_path_buf(),
+            matrix: super::affine_text(&placement.affine),
+        })?;
+    for w in &warnings {
+        tracing::warn!("{}: {w}", path.display());
+    }
+    let header = header_summary(&h, &array, &storage, placement.spacing, &payload);
+    Ok(LoadedVolume {
+        volume,
+        format: VolumeFormat::MetaImage,
+        affine_fields: placement.affine_fields,
+        affine_source: AffineSource::MetaImage,
+        header,
+        warnings,
+        nonfinite_voxels: nonfinite,
+        dicom: None,
+    })
+}
+
+/// `ObjectType` (Image), `NDims` (2 to 4), `DimSize`, `ElementNumberOfChannels` (1) and
+/// `ElementType`.
+fn array_fields(path: &Path, h: &Header) -> Result<Array, MetaImageError> {
     if let Some((_, v)) = h.get(&["ObjectType"])
         && !v.eq_ignore_ascii_case("Image")
     {
         return Err(bad(
+            path,
             "ObjectType",
             format!("{v:?} is not an image (expected Image)"),
         ));
@@ -252,49 +339,41 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
     let ndims = match h.get(&["NDims"]) {
         Some((_, v)) => v
             .parse::<usize>()
-            .map_err(|_| bad("NDims", format!("{v:?} is not a whole number")))?,
-        None => return Err(bad("NDims", "missing".into())),
+            .map_err(|_| bad(path, "NDims", format!("{v:?} is not a whole number")))?,
+        None => return Err(bad(path, "NDims", "missing".into())),
     };
     if !(2..=4).contains(&ndims) {
         return Err(bad(
+            path,
             "NDims",
             format!("{ndims}: only 2D, 3D and 4D images can be read"),
         ));
     }
-    let numbers = |field: &'static str, v: &str, n: usize| -> Result<Vec<f64>, MetaImageError> {
-        let xs = parse_numbers(v)
-            .ok_or_else(|| bad(field, format!("{v:?} is not a list of numbers")))?;
-        if xs.len() != n || xs.iter().any(|x| !x.is_finite()) {
-            return Err(bad(
-                field,
-                format!("{v:?}: expected {n} finite numbers (NDims = {ndims})"),
-            ));
-        }
-        Ok(xs)
-    };
     let dims: Vec<u64> = match h.get(&["DimSize"]) {
         Some((f, v)) => {
-            let xs = numbers(f, v, ndims)?;
+            let xs = numbers(path, f, v, ndims, ndims)?;
             if xs.iter().any(|&x| x < 1.0 || x.fract() != 0.0 || x > 1e12) {
                 return Err(bad(
+                    path,
                     "DimSize",
                     format!("{v:?}: sizes must be whole numbers >= 1"),
                 ));
             }
             xs.iter().map(|&x| x as u64).collect()
         }
-        None => return Err(bad("DimSize", "missing".into())),
+        None => return Err(bad(path, "DimSize", "missing".into())),
     };
     if let Some((_, v)) = h.get(&["ElementNumberOfChannels"]) {
         let c = v.parse::<u64>().map_err(|_| {
             bad(
+                path,
                 "ElementNumberOfChannels",
                 format!("{v:?} is not a whole number"),
             )
         })?;
         if c > 1 {
             return Err(MetaImageError::Unsupported {
-                path: p(),
+                path: path.to_path_buf(),
                 what: format!("ElementNumberOfChannels = {c} (a multi-component image)"),
                 hint: "extract one component to a scalar image first (for example with SimpleITK's VectorIndexSelectionCast)",
             });
@@ -303,19 +382,30 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
     let scalar = match h.get(&["ElementType"]) {
         Some((_, v)) => element_type(v).ok_or_else(|| {
             bad(
+                path,
                 "ElementType",
                 format!(
                     "{v:?} is not a supported scalar type (MET_UCHAR, MET_CHAR, MET_USHORT, MET_SHORT, MET_UINT, MET_INT, MET_ULONG, MET_LONG, MET_ULONG_LONG, MET_LONG_LONG, MET_FLOAT, MET_DOUBLE)"
                 ),
             )
         })?,
-        None => return Err(bad("ElementType", "missing".into())),
+        None => return Err(bad(path, "ElementType", "missing".into())),
     };
+    Ok(Array {
+        ndims,
+        dims,
+        scalar,
+    })
+}
+
+/// The byte order, compression and ASCII flags, `CompressedDataSize`, `HeaderSize` and
+/// `ElementDataFile`.
+fn storage_fields(path: &Path, h: &Header) -> Result<Storage, MetaImageError> {
     let flag = |keys: &[&'static str]| -> Result<Option<bool>, MetaImageError> {
         match h.get(keys) {
             Some((f, v)) => parse_bool(v)
                 .map(Some)
-                .ok_or_else(|| bad(f, format!("{v:?} is not True or False"))),
+                .ok_or_else(|| bad(path, f, format!("{v:?} is not True or False"))),
             None => Ok(None),
         }
     };
@@ -323,18 +413,23 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
     let compressed = flag(&["CompressedData"])?.unwrap_or(false);
     let binary = flag(&["BinaryData"])?.unwrap_or(true);
     let compressed_size = match h.get(&["CompressedDataSize"]) {
-        Some((_, v)) => Some(
-            v.parse::<u64>()
-                .map_err(|_| bad("CompressedDataSize", format!("{v:?} is not a whole number")))?,
-        ),
+        Some((_, v)) => Some(v.parse::<u64>().map_err(|_| {
+            bad(
+                path,
+                "CompressedDataSize",
+                format!("{v:?} is not a whole number"),
+            )
+        })?),
         None => None,
     };
     let header_size = match h.get(&["HeaderSize"]) {
-        Some((_, v)) => v
-            .parse::<i64>()
-            .ok()
-            .filter(|&x| x >= -1)
-            .ok_or_else(|| bad("HeaderSize", format!("{v:?} must be -1 or a byte count")))?,
+        Some((_, v)) => v.parse::<i64>().ok().filter(|&x| x >= -1).ok_or_else(|| {
+            bad(
+                path,
+                "HeaderSize",
+                format!("{v:?} must be -1 or a byte count"),
+            )
+        })?,
         None => 0,
     };
     let (data_file, local) = match h.get(&["ElementDataFile"]) {
@@ -346,12 +441,12 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
                 || (v.contains('%') && v.split_whitespace().count() > 1) =>
         {
             return Err(MetaImageError::Unsupported {
-                path: p(),
+                path: path.to_path_buf(),
                 what: format!("ElementDataFile = {v} (the data split over several files)"),
                 hint: "write the image as one .mha or one .mhd + .raw (for example with SimpleITK's WriteImage)",
             });
         }
-        Some((_, "")) => return Err(bad("ElementDataFile", "empty".into())),
+        Some((_, "")) => return Err(bad(path, "ElementDataFile", "empty".into())),
         Some((_, v)) => {
             let f = Path::new(v);
             let f = if f.is_absolute() {
@@ -361,12 +456,29 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
             };
             (f, false)
         }
-        None => return Err(bad("ElementDataFile", "missing".into())),
+        None => return Err(bad(path, "ElementDataFile", "missing".into())),
     };
+    Ok(Storage {
+        big,
+        compressed,
+        binary,
+        compressed_size,
+        header_size,
+        data_file,
+        local,
+    })
+}
 
-    // --- geometry (first three axes are spatial; a 4th is time/frames)
+/// ITK's placement: `TransformMatrix` (transposed), `ElementSpacing` and `Offset` in LPS, the
+/// first three axes spatial (a 4th is frames); a 2D image gets the normal as 3rd axis.
+fn placement(
+    path: &Path,
+    h: &Header,
+    ndims: usize,
+    warnings: &mut Vec<String>,
+) -> Result<Placement, MetaImageError> {
     let spacing = match h.get(&["ElementSpacing", "ElementSize"]) {
-        Some((f, v)) => numbers(f, v, ndims)?,
+        Some((f, v)) => numbers(path, f, v, ndims, ndims)?,
         None => {
             warnings.push("no ElementSpacing or ElementSize: spacing 1 mm assumed".into());
             vec![1.0; ndims]
@@ -380,16 +492,20 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
         "spacing 1"
     };
     if spacing[..ndims.min(3)].contains(&0.0) {
-        return Err(bad(spacing_field, format!("{spacing:?}: a spacing is 0")));
+        return Err(bad(
+            path,
+            spacing_field,
+            format!("{spacing:?}: a spacing is 0"),
+        ));
     }
     let origin_kv = h.get(&["Offset", "Position", "Origin"]);
     let origin = match origin_kv {
-        Some((f, v)) => numbers(f, v, ndims)?,
+        Some((f, v)) => numbers(path, f, v, ndims, ndims)?,
         None => vec![0.0; ndims],
     };
     let matrix_kv = h.get(&["TransformMatrix", "Rotation", "Orientation"]);
     let tm = match matrix_kv {
-        Some((f, v)) => numbers(f, v, ndims * ndims)?,
+        Some((f, v)) => numbers(path, f, v, ndims * ndims, ndims)?,
         None => {
             let mut m = vec![0.0; ndims * ndims];
             for i in 0..ndims {
@@ -419,30 +535,46 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
         matrix_kv.map_or("identity direction", |(f, _)| f),
         origin_kv.map_or("origin 0", |(f, _)| f),
     );
+    Ok(Placement {
+        spacing,
+        affine,
+        affine_fields,
+    })
+}
 
-    // --- data
+/// The payload read and the values of frame `frame` (the sizes checked first).
+fn read_voxels(
+    path: &Path,
+    h: &Header,
+    array: &Array,
+    s: &Storage,
+    frame: usize,
+    warnings: &mut Vec<String>,
+) -> Result<(Payload, Vec<f32>), MetaImageError> {
+    let (ndims, dims) = (array.ndims, &array.dims);
     let (nx, ny) = (dims[0], dims[1]);
     let nz = if ndims >= 3 { dims[2] } else { 1 };
     let frames = if ndims == 4 { dims[3] } else { 1 };
     let frame_values = nx.saturating_mul(ny).saturating_mul(nz);
-    let total =
-        rawdata::checked_total(&dims, frame_values, scalar).map_err(|r| bad("DimSize", r))?;
-    if params.frame as u64 >= frames {
+    let total = rawdata::checked_total(dims, frame_values, array.scalar)
+        .map_err(|r| bad(path, "DimSize", r))?;
+    if frame as u64 >= frames {
         return Err(MetaImageError::FrameOutOfRange {
-            path: p(),
-            frame: params.frame,
+            path: path.to_path_buf(),
+            frame,
             frames: frames as usize,
         });
     }
-    let (base, start) = match (header_size, local) {
+    let (base, start) = match (s.header_size, s.local) {
         (-1, _) => (0, Start::End),
         (n, _) if n > 0 => (0, Start::At(n as u64)),
         (_, true) => (h.end, Start::At(0)),
         (_, false) => (0, Start::At(0)),
     };
-    let encoding = match (binary, compressed) {
+    let encoding = match (s.binary, s.compressed) {
         (false, true) => {
             return Err(bad(
+                path,
                 "CompressedData",
                 "True with BinaryData = False: compressed ASCII data is not a MetaImage layout"
                     .into(),
@@ -457,53 +589,51 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
         start,
         line_skip: 0,
         encoding,
-        compressed_size,
+        compressed_size: s.compressed_size,
         skip_decompressed: 0,
-        exact: !local && header_size == 0 && encoding == Encoding::Raw,
-        scalar,
-        big_endian: big,
+        exact: !s.local && s.header_size == 0 && encoding == Encoding::Raw,
+        scalar: array.scalar,
+        big_endian: s.big,
     };
     let axis = (ndims == 4).then_some(3);
-    let keep = rawdata::frame_range(&dims, axis, params.frame as u64, total);
-    let mut data_warnings = Vec::new();
-    let values = rawdata::read_values(&data_file, &payload, total, keep, &mut data_warnings)
-        .map_err(|source| MetaImageError::Data {
-            path: p(),
-            place: if local {
-                "after the header, ElementDataFile = LOCAL".into()
-            } else {
-                format!("ElementDataFile {}", data_file.display())
-            },
-            source,
-        })?;
-    warnings.extend(data_warnings);
-    let values = rawdata::pick_frame(values, &dims, axis, params.frame as u64);
-    let nonfinite = values.iter().filter(|v| !v.is_finite()).count();
-    if nonfinite > 0 {
-        warnings.push(format!(
-            "{nonfinite} voxel(s) are NaN or infinite; they are treated as background"
-        ));
-    }
-    let volume =
-        Volume::new([nx as usize, ny as usize, nz as usize], values, affine).map_err(|_| {
-            MetaImageError::BadAffine {
-                path: p(),
-                matrix: super::affine_text(&affine),
+    let keep = rawdata::frame_range(dims, axis, frame as u64, total);
+    let values =
+        rawdata::read_values(&s.data_file, &payload, total, keep, warnings).map_err(|source| {
+            MetaImageError::Data {
+                path: path.to_path_buf(),
+                place: if s.local {
+                    "after the header, ElementDataFile = LOCAL".into()
+                } else {
+                    format!("ElementDataFile {}", s.data_file.display())
+                },
+                source,
             }
         })?;
-    for w in &warnings {
-        tracing::warn!("{}: {w}", path.display());
-    }
+    Ok((
+        payload,
+        rawdata::pick_frame(values, dims, axis, frame as u64),
+    ))
+}
+
+/// What `medsurf info` shows of the header, in NIfTI terms.
+fn header_summary(
+    h: &Header,
+    array: &Array,
+    s: &Storage,
+    spacing: Vec<f64>,
+    payload: &Payload,
+) -> HeaderSummary {
     let orientation = h
         .get(&["AnatomicalOrientation"])
         .map(|(_, v)| v.to_string());
-    let header = HeaderSummary {
+    let dims = &array.dims;
+    HeaderSummary {
         version: 0,
         dims: dims.iter().map(|&d| d as i64).collect(),
         pixdim: spacing,
         qfac: 1.0,
-        datatype: scalar.nifti_code(),
-        datatype_name: scalar.name().to_string(),
+        datatype: array.scalar.nifti_code(),
+        datatype_name: array.scalar.name().to_string(),
         sform_code: 0,
         qform_code: 0,
         spatial_unit: "mm".into(),
@@ -512,30 +642,24 @@ pub fn load_metaimage(path: &Path, params: &LoadParams) -> Result<LoadedVolume, 
         descrip: orientation
             .map(|o| format!("AnatomicalOrientation = {o}"))
             .unwrap_or_default(),
-        byte_order: if big {
+        byte_order: if s.big {
             ByteOrder::Big
         } else {
             ByteOrder::Little
         },
-        gzip: compressed,
-        vox_offset: match start {
-            Start::At(b) => base + b,
+        gzip: s.compressed,
+        vox_offset: match payload.start {
+            Start::At(b) => payload.base + b,
             Start::End => 0,
         },
         extensions: 0,
-        frames: frames as usize,
+        frames: if array.ndims == 4 {
+            dims[3] as usize
+        } else {
+            1
+        },
         sform: None,
         qform: None,
         sform_qform_difference_mm: None,
-    };
-    Ok(LoadedVolume {
-        volume,
-        format: VolumeFormat::MetaImage,
-        affine_fields,
-        affine_source: AffineSource::MetaImage,
-        header,
-        warnings,
-        nonfinite_voxels: nonfinite,
-        dicom: None,
-    })
+    }
 }
