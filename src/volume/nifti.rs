@@ -10,12 +10,12 @@
 //!
 //! * Compression is detected from the content (gzip magic `1f 8b`), not the file name.
 //! * Byte order is detected from `sizeof_hdr` (348 or 540 in either byte order).
-//! * NIfTI-1 headers are parsed by the `nifti` crate (0.18, with its header fix-up: a
-//!   `pixdim[0]` other than +-1 becomes 1); NIfTI-2 headers (540 bytes, 64-bit dims), which the
-//!   crate cannot read, are parsed here. The voxel data of both are decoded here, so that the
-//!   sizes are checked against the file before anything large is allocated, only the requested
-//!   frame is kept in memory, and the scaling follows nibabel (a slope of 0 or a non-finite
-//!   slope means "no scaling").
+//! * NIfTI-1 (348 bytes) and NIfTI-2 (540 bytes, 64-bit dims) headers are parsed here by one
+//!   parser from a table of field offsets per version, with the usual fix-up (a `pixdim[0]`
+//!   other than +-1 becomes 1). The voxel data are decoded here too, so that the sizes are
+//!   checked against the file before anything large is allocated, only the requested frame is
+//!   kept in memory, and the scaling follows nibabel (a slope of 0 or a non-finite slope means
+//!   "no scaling").
 //! * Supported datatypes: uint8, int8, int16, uint16, int32, uint32, int64, uint64, float32,
 //!   float64. Others (binary, complex, RGB, float128) are rejected naming the datatype.
 //! * Non-finite voxels (NaN, +-Inf, after scaling) are kept as they are and counted in
@@ -335,17 +335,24 @@ impl Fields<'_> {
         }
         a
     }
-    fn i16(&self, at: usize) -> i16 {
-        i16::from_le_bytes(self.arr(at))
-    }
     fn i32(&self, at: usize) -> i32 {
         i32::from_le_bytes(self.arr(at))
     }
-    fn i64(&self, at: usize) -> i64 {
-        i64::from_le_bytes(self.arr(at))
+    /// A signed integer of `width` bytes (1: unsigned).
+    fn int(&self, at: usize, width: usize) -> i64 {
+        match width {
+            1 => self.b[at] as i64,
+            2 => i16::from_le_bytes(self.arr(at)) as i64,
+            4 => i32::from_le_bytes(self.arr(at)) as i64,
+            _ => i64::from_le_bytes(self.arr(at)),
+        }
     }
-    fn f64(&self, at: usize) -> f64 {
-        f64::from_le_bytes(self.arr(at))
+    /// An IEEE float of `width` bytes (4 or 8), widened to `f64`.
+    fn float(&self, at: usize, width: usize) -> f64 {
+        match width {
+            4 => f32::from_le_bytes(self.arr(at)) as f64,
+            _ => f64::from_le_bytes(self.arr(at)),
+        }
     }
 }
 
@@ -354,80 +361,124 @@ fn cstr(b: &[u8]) -> String {
     String::from_utf8_lossy(&b[..end]).trim_end().to_string()
 }
 
-/// NIfTI-1: the `nifti` crate parses the 348 bytes; `fix()` is what `ReaderOptions::fix_header`
-/// applies (pixdim[0] not +-1 -> 1), done after recording the stored qfac.
-fn parse_nifti1(path: &Path, buf: &[u8], big: bool) -> Result<(RawHeader, f64), NiftiError> {
-    let mut h = nifti::NiftiHeader::from_reader(Cursor::new(&buf[..348])).map_err(|e| {
-        NiftiError::NotNifti {
-            path: path.to_path_buf(),
-            reason: format!("bad NIfTI-1 header ({e})"),
-        }
-    })?;
-    let crate_big = h.endianness == nifti::Endianness::Big;
-    if crate_big != big || h.sizeof_hdr != 348 {
-        return Err(NiftiError::BadHeader {
-            path: path.to_path_buf(),
-            reason: format!(
-                "inconsistent byte order (sizeof_hdr says {}, dim[0] says {})",
-                if big { "big-endian" } else { "little-endian" },
-                if crate_big {
-                    "big-endian"
-                } else {
-                    "little-endian"
-                }
-            ),
-        });
-    }
-    let stored_qfac = h.pixdim[0] as f64;
-    h.fix();
-    let mut dim = [0i64; 8];
-    for (d, &s) in dim.iter_mut().zip(h.dim.iter()) {
-        // NIfTI-1 dims are signed 16-bit; the crate reads them unsigned.
-        *d = s as i16 as i64;
-    }
-    let f = |a: [f32; 4]| a.map(|x| x as f64);
-    let raw = RawHeader {
-        byte_order: if big {
-            ByteOrder::Big
-        } else {
-            ByteOrder::Little
-        },
-        dim,
-        datatype: h.datatype,
-        pixdim: h.pixdim.map(|x| x as f64),
-        vox_offset: h.vox_offset as f64,
-        scl_slope: h.scl_slope as f64,
-        scl_inter: h.scl_inter as f64,
-        xyzt_units: h.xyzt_units,
-        descrip: cstr(&h.descrip),
-        qform_code: h.qform_code as i32,
-        sform_code: h.sform_code as i32,
-        quatern: [h.quatern_b, h.quatern_c, h.quatern_d].map(|x| x as f64),
-        qoffset: [h.quatern_x, h.quatern_y, h.quatern_z].map(|x| x as f64),
-        srow: [f(h.srow_x), f(h.srow_y), f(h.srow_z)],
-        magic: h.magic,
-    };
-    Ok((raw, stored_qfac))
+/// Where the header fields medsurf reads are, per version: byte offsets, and the widths of
+/// the integer and float fields that differ between the versions.
+struct Layout {
+    /// `dim[8]`: offset and bytes per entry (int16 / int64).
+    dim: (usize, usize),
+    /// `datatype` (int16 in both versions).
+    datatype: usize,
+    /// `pixdim[8]`, `scl_slope`, `scl_inter`, `quatern_*`, `qoffset_*`, `srow_*`: offsets, and
+    /// the bytes of each float (float32 / float64).
+    pixdim: usize,
+    scl_slope: usize,
+    scl_inter: usize,
+    quatern: usize,
+    qoffset: usize,
+    srow: usize,
+    float: usize,
+    /// `vox_offset`: offset, and whether it is a float (NIfTI-1's float32) or an int64.
+    vox_offset: (usize, bool),
+    /// `xyzt_units`: offset and bytes (char / int32; its low byte is used).
+    xyzt_units: (usize, usize),
+    /// `descrip[80]`.
+    descrip: usize,
+    /// `qform_code`, `sform_code`: offsets and bytes (int16 / int32).
+    qform_code: usize,
+    sform_code: usize,
+    code: usize,
+    magic: usize,
 }
 
-/// NIfTI-2 (`nifti2.h`): 540 bytes, parsed here; the same fix-up of pixdim[0] as NIfTI-1.
-fn parse_nifti2(buf: &[u8], big: bool) -> (RawHeader, f64) {
+/// `nifti1.h` (348 bytes).
+const NIFTI1: Layout = Layout {
+    dim: (40, 2),
+    datatype: 70,
+    pixdim: 76,
+    scl_slope: 112,
+    scl_inter: 116,
+    quatern: 256,
+    qoffset: 268,
+    srow: 280,
+    float: 4,
+    vox_offset: (108, true),
+    xyzt_units: (123, 1),
+    descrip: 148,
+    qform_code: 252,
+    sform_code: 254,
+    code: 2,
+    magic: 344,
+};
+
+/// `nifti2.h` (540 bytes).
+const NIFTI2: Layout = Layout {
+    dim: (16, 8),
+    datatype: 12,
+    pixdim: 104,
+    scl_slope: 176,
+    scl_inter: 184,
+    quatern: 352,
+    qoffset: 376,
+    srow: 400,
+    float: 8,
+    vox_offset: (168, false),
+    xyzt_units: (500, 4),
+    descrip: 240,
+    qform_code: 344,
+    sform_code: 348,
+    code: 4,
+    magic: 4,
+};
+
+/// Parses a NIfTI-`version` header (`buf` holds all of it) in the byte order `sizeof_hdr`
+/// gave, and returns it with the stored `pixdim[0]` (qfac); the header's `pixdim[0]` is fixed
+/// up to 1 unless it is +-1.
+///
+/// NIfTI-1 is also checked as the `nifti` crate did when it parsed these headers: a magic other
+/// than `n+1` / `ni1` is not NIfTI, and `dim[0]` must tell the same byte order as `sizeof_hdr`
+/// (read little-endian, `dim[0] > 7` means big-endian).
+fn parse_header(
+    path: &Path,
+    buf: &[u8],
+    version: u8,
+    big: bool,
+) -> Result<(RawHeader, f64), NiftiError> {
+    let l = if version == 1 { &NIFTI1 } else { &NIFTI2 };
+    let mut magic = [0u8; 4];
+    magic.copy_from_slice(&buf[l.magic..l.magic + 4]);
+    if version == 1 {
+        if &magic != b"n+1\0" && &magic != b"ni1\0" {
+            return Err(NiftiError::NotNifti {
+                path: path.to_path_buf(),
+                reason: format!(
+                    "bad magic {:?} for a NIfTI-1 header",
+                    String::from_utf8_lossy(&magic)
+                ),
+            });
+        }
+        let dim0_big = u16::from_le_bytes([buf[40], buf[41]]) > 7;
+        if dim0_big != big {
+            let order = |b: bool| if b { "big-endian" } else { "little-endian" };
+            return Err(NiftiError::BadHeader {
+                path: path.to_path_buf(),
+                reason: format!(
+                    "inconsistent byte order (sizeof_hdr says {}, dim[0] says {})",
+                    order(big),
+                    order(dim0_big)
+                ),
+            });
+        }
+    }
     let r = Fields { b: buf, big };
-    let mut dim = [0i64; 8];
-    for (i, d) in dim.iter_mut().enumerate() {
-        *d = r.i64(16 + 8 * i);
-    }
-    let mut pixdim = [0f64; 8];
-    for (i, p) in pixdim.iter_mut().enumerate() {
-        *p = r.f64(104 + 8 * i);
-    }
+    let dim: [i64; 8] = std::array::from_fn(|i| r.int(l.dim.0 + l.dim.1 * i, l.dim.1));
+    let float = |at: usize| r.float(at, l.float);
+    let floats = |at: usize| -> [f64; 3] { std::array::from_fn(|i| float(at + l.float * i)) };
+    let mut pixdim: [f64; 8] = std::array::from_fn(|i| float(l.pixdim + l.float * i));
     let stored_qfac = pixdim[0];
     if pixdim[0] != 1.0 && pixdim[0] != -1.0 {
         pixdim[0] = 1.0;
     }
-    let row = |at: usize| [r.f64(at), r.f64(at + 8), r.f64(at + 16), r.f64(at + 24)];
-    let mut magic = [0u8; 4];
-    magic.copy_from_slice(&buf[4..8]);
+    let row = |at: usize| -> [f64; 4] { std::array::from_fn(|j| float(at + l.float * j)) };
     let raw = RawHeader {
         byte_order: if big {
             ByteOrder::Big
@@ -435,21 +486,24 @@ fn parse_nifti2(buf: &[u8], big: bool) -> (RawHeader, f64) {
             ByteOrder::Little
         },
         dim,
-        datatype: r.i16(12),
+        datatype: r.int(l.datatype, 2) as i16,
         pixdim,
-        vox_offset: r.i64(168) as f64,
-        scl_slope: r.f64(176),
-        scl_inter: r.f64(184),
-        xyzt_units: (r.i32(500) & 0xff) as u8,
-        descrip: cstr(&buf[240..320]),
-        qform_code: r.i32(344),
-        sform_code: r.i32(348),
-        quatern: [r.f64(352), r.f64(360), r.f64(368)],
-        qoffset: [r.f64(376), r.f64(384), r.f64(392)],
-        srow: [row(400), row(432), row(464)],
+        vox_offset: match l.vox_offset {
+            (at, true) => float(at),
+            (at, false) => r.int(at, 8) as f64,
+        },
+        scl_slope: float(l.scl_slope),
+        scl_inter: float(l.scl_inter),
+        xyzt_units: (r.int(l.xyzt_units.0, l.xyzt_units.1) & 0xff) as u8,
+        descrip: cstr(&buf[l.descrip..l.descrip + 80]),
+        qform_code: r.int(l.qform_code, l.code) as i32,
+        sform_code: r.int(l.sform_code, l.code) as i32,
+        quatern: floats(l.quatern),
+        qoffset: floats(l.qoffset),
+        srow: std::array::from_fn(|i| row(l.srow + 4 * l.float * i)),
         magic,
     };
-    (raw, stored_qfac)
+    Ok((raw, stored_qfac))
 }
 
 /// sform and qform agree when they place every voxel centre of the grid within this distance
@@ -588,8 +642,8 @@ pub(crate) fn header_values(path: &Path) -> Option<u64> {
         _ => return None,
     };
     let h = match version {
-        1 if got >= 348 => parse_nifti1(path, &buf, big).ok()?.0,
-        2 if got >= 540 => parse_nifti2(&buf, big).0,
+        1 if got >= 348 => parse_header(path, &buf, 1, big).ok()?.0,
+        2 if got >= 540 => parse_header(path, &buf, 2, big).ok()?.0,
         _ => return None,
     };
     let ndim = usize::try_from(h.dim[0])
@@ -652,11 +706,6 @@ impl Read for Stream {
 /// A [`NiftiError`] naming the file for unreadable, non-NIfTI, truncated or inconsistent input,
 /// unsupported datatypes, an out-of-range frame, an unset forced xform or a singular affine.
 pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, NiftiError> {
-    let p = || path.to_path_buf();
-    let bad = |reason: String| NiftiError::BadHeader {
-        path: path.to_path_buf(),
-        reason,
-    };
     let (inner, gzip, file_len) = open(path)?;
     let mut r = Stream {
         inner,
@@ -664,40 +713,138 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
         pos: 0,
         cut: false,
     };
-    // A failed read of the decompressed stream: corrupt gzip data (at a known offset), or an
-    // I/O error of the file.
-    let fail = |e: io::Error, at: u64| {
-        if gzip {
-            NiftiError::NotNifti {
-                path: path.to_path_buf(),
-                reason: format!("gzip data is corrupt after {at} decompressed bytes ({e})"),
-            }
+    let cx = Context { path, gzip };
+    let (version, hdr_len, h, stored_qfac) = read_header(&cx, &mut r)?;
+    let layout = data_layout(&cx, &h, hdr_len, params.frame, file_len)?;
+    let (frame_data, extensions) = read_frame(&cx, &mut r, &layout, hdr_len, params.frame)?;
+    let mut warnings = Vec::new();
+    // --- scaling (nibabel get_slope_inter)
+    let (slope, inter) = if h.scl_slope == 0.0 || !h.scl_slope.is_finite() {
+        (1.0, 0.0)
+    } else if !h.scl_inter.is_finite() {
+        return Err(cx.bad(format!(
+            "scl_slope = {} is valid but scl_inter = {} is not finite",
+            h.scl_slope, h.scl_inter
+        )));
+    } else {
+        (h.scl_slope, h.scl_inter)
+    };
+    let values = decode(&frame_data, h.datatype, layout.big, slope, inter);
+    drop(frame_data);
+    let nonfinite = values.par_iter().filter(|v| !v.is_finite()).count();
+    if nonfinite > 0 {
+        warnings.push(format!(
+            "{nonfinite} voxel(s) are NaN or infinite; they are treated as background"
+        ));
+    }
+    let x = xforms(&cx, &h, &layout, stored_qfac, params.xform, &mut warnings)?;
+    let [nx, ny, nz] = layout.grid;
+    let grid = [nx as usize, ny as usize, nz as usize];
+    let volume = Volume::new(grid, values, x.affine).map_err(|_| NiftiError::BadAffine {
+        path: path.to_path_buf(),
+        source_name: x.source_name,
+        matrix: super::affine_text(&x.affine),
+    })?;
+    for w in &warnings {
+        tracing::warn!("{}: {w}", path.display());
+    }
+    let header = HeaderSummary {
+        version,
+        dims: h.dim[1..=layout.ndim].to_vec(),
+        pixdim: h.pixdim[1..=layout.ndim].to_vec(),
+        qfac: stored_qfac,
+        datatype: h.datatype,
+        datatype_name: layout.datatype_name.to_string(),
+        sform_code: h.sform_code,
+        qform_code: h.qform_code,
+        spatial_unit: x.unit_name.to_string(),
+        scl_slope: h.scl_slope,
+        scl_inter: h.scl_inter,
+        descrip: h.descrip.clone(),
+        byte_order: h.byte_order,
+        gzip,
+        vox_offset: layout.vox_offset,
+        extensions,
+        frames: layout.frames as usize,
+        sform: x.sform.as_ref().map(rows4),
+        qform: x.qform.as_ref().map(rows4),
+        sform_qform_difference_mm: x.disagreement.map(|(d, _)| d),
+    };
+    Ok(LoadedVolume {
+        volume,
+        format: if version == 1 {
+            VolumeFormat::Nifti1
+        } else {
+            VolumeFormat::Nifti2
+        },
+        affine_fields: x.source_name.to_string(),
+        affine_source: x.chosen,
+        header,
+        warnings,
+        nonfinite_voxels: nonfinite,
+        dicom: None,
+    })
+}
+
+/// The file being read, for error messages.
+struct Context<'a> {
+    path: &'a Path,
+    gzip: bool,
+}
+
+impl Context<'_> {
+    fn bad(&self, reason: String) -> NiftiError {
+        NiftiError::BadHeader {
+            path: self.path.to_path_buf(),
+            reason,
+        }
+    }
+
+    fn not_nifti(&self, reason: String) -> NiftiError {
+        NiftiError::NotNifti {
+            path: self.path.to_path_buf(),
+            reason,
+        }
+    }
+
+    /// A failed read of the (decompressed) stream: corrupt gzip data (at a known offset), or an
+    /// I/O error of the file.
+    fn fail(&self, e: io::Error, at: u64) -> NiftiError {
+        if self.gzip {
+            self.not_nifti(format!(
+                "gzip data is corrupt after {at} decompressed bytes ({e})"
+            ))
         } else {
             NiftiError::Io {
-                path: path.to_path_buf(),
+                path: self.path.to_path_buf(),
                 source: e,
             }
         }
-    };
-    let truncated = |expected: u64, found: u64, cut: bool| NiftiError::Truncated {
-        path: path.to_path_buf(),
-        expected,
-        found,
-        gzip: if gzip {
-            Some(if cut { GzipEnd::Cut } else { GzipEnd::Complete })
-        } else {
-            None
-        },
-    };
-    // The header: sizeof_hdr first (it gives the version), then the rest of it, and no more,
-    // so that the stream stands at the start of the extension area.
+    }
+
+    fn truncated(&self, expected: u64, found: u64, cut: bool) -> NiftiError {
+        NiftiError::Truncated {
+            path: self.path.to_path_buf(),
+            expected,
+            found,
+            gzip: if self.gzip {
+                Some(if cut { GzipEnd::Cut } else { GzipEnd::Complete })
+            } else {
+                None
+            },
+        }
+    }
+}
+
+/// The header: `sizeof_hdr` first (it gives the version and the byte order), then the rest of
+/// it and no more, so that the stream stands at the start of the extension area. Returns the
+/// version, the header length, the header and the stored qfac; a `.hdr`/`.img` magic is
+/// [`NiftiError::PairNotSupported`].
+fn read_header(cx: &Context, r: &mut Stream) -> Result<(u8, usize, RawHeader, f64), NiftiError> {
     let mut buf = vec![0u8; 540];
-    let got = read_full(&mut r, &mut buf[..4]).map_err(|e| fail(e, r.pos))?;
+    let got = read_full(r, &mut buf[..4]).map_err(|e| cx.fail(e, r.pos))?;
     if got < 4 {
-        return Err(NiftiError::NotNifti {
-            path: p(),
-            reason: format!("only {got} bytes, a NIfTI header has 348 or 540"),
-        });
+        return Err(cx.not_nifti(format!("only {got} bytes, a NIfTI header has 348 or 540")));
     }
     let first = [buf[0], buf[1], buf[2], buf[3]];
     let (version, big) = match (i32::from_le_bytes(first), i32::from_be_bytes(first)) {
@@ -706,53 +853,68 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
         (540, _) => (2, false),
         (_, 540) => (2, true),
         _ => {
-            return Err(NiftiError::NotNifti {
-                path: p(),
-                reason:
-                    "the first 4 bytes (sizeof_hdr) are neither 348 (NIfTI-1) nor 540 (NIfTI-2)"
-                        .into(),
-            });
+            return Err(cx.not_nifti(
+                "the first 4 bytes (sizeof_hdr) are neither 348 (NIfTI-1) nor 540 (NIfTI-2)".into(),
+            ));
         }
     };
     let hdr_len = if version == 1 { 348 } else { 540 };
-    let got = 4 + read_full(&mut r, &mut buf[4..hdr_len]).map_err(|e| fail(e, r.pos))?;
+    let got = 4 + read_full(r, &mut buf[4..hdr_len]).map_err(|e| cx.fail(e, r.pos))?;
     if got < hdr_len {
-        return Err(truncated(hdr_len as u64, got as u64, r.cut));
+        return Err(cx.truncated(hdr_len as u64, got as u64, r.cut));
     }
     buf.truncate(hdr_len);
-    let (h, stored_qfac) = if version == 1 {
-        parse_nifti1(path, &buf, big)?
-    } else {
-        parse_nifti2(&buf, big)
-    };
+    let (h, stored_qfac) = parse_header(cx.path, &buf, version, big)?;
     match (version, &h.magic) {
         (1, b"n+1\0") | (2, b"n+2\0") => {}
-        (1, b"ni1\0") | (2, b"ni2\0") => return Err(NiftiError::PairNotSupported { path: p() }),
-        _ => {
-            return Err(NiftiError::NotNifti {
-                path: p(),
-                reason: format!(
-                    "bad magic {:?} for a NIfTI-{version} header",
-                    String::from_utf8_lossy(&h.magic)
-                ),
+        (1, b"ni1\0") | (2, b"ni2\0") => {
+            return Err(NiftiError::PairNotSupported {
+                path: cx.path.to_path_buf(),
             });
         }
+        _ => {
+            return Err(cx.not_nifti(format!(
+                "bad magic {:?} for a NIfTI-{version} header",
+                String::from_utf8_lossy(&h.magic)
+            )));
+        }
     }
+    Ok((version, hdr_len, h, stored_qfac))
+}
 
-    // --- dimensions
+/// Where the voxels are: the grid, the frames, their bytes and `vox_offset`, all checked
+/// (against the file's length when it is not compressed) before anything is read.
+struct DataLayout {
+    ndim: usize,
+    grid: [u64; 3],
+    frames: u64,
+    datatype_name: &'static str,
+    frame_bytes: u64,
+    data_bytes: u64,
+    vox_offset: u64,
+    big: bool,
+}
+
+fn data_layout(
+    cx: &Context,
+    h: &RawHeader,
+    hdr_len: usize,
+    frame: usize,
+    file_len: Option<u64>,
+) -> Result<DataLayout, NiftiError> {
     let ndim = h.dim[0];
     if !(1..=7).contains(&ndim) {
-        return Err(bad(format!("dim[0] = {ndim}, must be 1..7")));
+        return Err(cx.bad(format!("dim[0] = {ndim}, must be 1..7")));
     }
     let ndim = ndim as usize;
     for i in 1..=ndim {
         if h.dim[i] < 1 {
-            return Err(bad(format!("dim[{i}] = {} must be at least 1", h.dim[i])));
+            return Err(cx.bad(format!("dim[{i}] = {} must be at least 1", h.dim[i])));
         }
     }
     for i in 5..=ndim {
         if h.dim[i] > 1 {
-            return Err(bad(format!(
+            return Err(cx.bad(format!(
                 "dim[{i}] = {}: images with more than 4 dimensions are not supported",
                 h.dim[i]
             )));
@@ -766,30 +928,30 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
         .and_then(|v| v.checked_mul(nz))
         .filter(|&v| v <= MAX_VOXELS)
         .ok_or_else(|| {
-            bad(format!(
+            cx.bad(format!(
                 "dims {nx} x {ny} x {nz} exceed the limit of {MAX_VOXELS} voxels per frame"
             ))
         })?;
-    let (dt_name, bpv) =
+    let (datatype_name, bpv) =
         datatype_info(h.datatype).ok_or_else(|| NiftiError::UnsupportedDatatype {
-            path: p(),
+            path: cx.path.to_path_buf(),
             code: h.datatype,
-            name: datatype_name(h.datatype),
+            name: self::datatype_name(h.datatype),
         })?;
     let frame_bytes = nvox * bpv as u64;
     let data_bytes = frame_bytes
         .checked_mul(frames)
         .filter(|&b| b <= (1u64 << 50))
-        .ok_or_else(|| bad(format!("{frames} frames of {frame_bytes} bytes is absurd")))?;
-    if params.frame as u64 >= frames {
+        .ok_or_else(|| cx.bad(format!("{frames} frames of {frame_bytes} bytes is absurd")))?;
+    if frame as u64 >= frames {
         return Err(NiftiError::FrameOutOfRange {
-            path: p(),
-            frame: params.frame,
+            path: cx.path.to_path_buf(),
+            frame,
             frames: frames as usize,
         });
     }
     if !h.vox_offset.is_finite() || h.vox_offset < hdr_len as f64 || h.vox_offset > 1e12 {
-        return Err(bad(format!(
+        return Err(cx.bad(format!(
             "vox_offset = {} (must be at least {hdr_len}, the header size)",
             h.vox_offset
         )));
@@ -799,74 +961,93 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
     if let Some(len) = file_len
         && len < expected_len
     {
-        return Err(truncated(expected_len, len, false));
+        return Err(cx.truncated(expected_len, len, false));
     }
+    Ok(DataLayout {
+        ndim,
+        grid: [nx, ny, nz],
+        frames,
+        datatype_name,
+        frame_bytes,
+        data_bytes,
+        vox_offset,
+        big: h.byte_order == ByteOrder::Big,
+    })
+}
 
-    // --- stream: extensions, skipped frames, the frame, the rest (to detect truncation).
-    // Nothing is kept but the frame: the extension area (`hdr_len..vox_offset`, which a
-    // compressed file can make as large as it likes) is counted as it streams past.
-    let mut warnings = Vec::new();
+/// Streams the rest of the file: the extensions (counted), the skipped frames, the frame (kept,
+/// returned with the extension count) and the frames after it, to detect truncation; a gzip
+/// stream is read to its end so that a corrupt trailer (CRC) is reported. Nothing is kept but
+/// the frame: the extension area (`hdr_len..vox_offset`, which a compressed file can make as
+/// large as it likes) is counted as it streams past.
+fn read_frame(
+    cx: &Context,
+    r: &mut Stream,
+    layout: &DataLayout,
+    hdr_len: usize,
+    frame: usize,
+) -> Result<(Vec<u8>, usize), NiftiError> {
+    let (vox_offset, frame_bytes) = (layout.vox_offset, layout.frame_bytes);
+    let expected_len = vox_offset + layout.data_bytes;
     let want_ext = vox_offset - hdr_len as u64;
-    let ext = count_extensions(&mut (&mut r).take(want_ext), want_ext, big);
-    let extensions = ext.map_err(|e| fail(e, r.pos))?;
-    let skip = params.frame as u64 * frame_bytes;
+    let ext = count_extensions(&mut r.by_ref().take(want_ext), want_ext, layout.big);
+    let extensions = ext.map_err(|e| cx.fail(e, r.pos))?;
+    let skip = frame as u64 * frame_bytes;
     let mut frame_data: Vec<u8> = Vec::new();
     if r.pos == vox_offset {
-        let skipped = io::copy(&mut (&mut r).take(skip), &mut io::sink());
-        let skipped = skipped.map_err(|e| fail(e, r.pos))?;
+        let skipped = io::copy(&mut r.by_ref().take(skip), &mut io::sink());
+        let skipped = skipped.map_err(|e| cx.fail(e, r.pos))?;
         if skipped == skip {
-            if file_len.is_some() {
+            if !cx.gzip {
                 frame_data.reserve_exact(frame_bytes as usize);
             } else {
                 // A compressed stream may end early: grow with what it delivers.
                 frame_data.reserve(frame_bytes.min(1 << 24) as usize);
             }
-            let n = (&mut r).take(frame_bytes).read_to_end(&mut frame_data);
-            n.map_err(|e| fail(e, r.pos))?;
-            let rest = data_bytes - skip - frame_bytes;
-            let n = io::copy(&mut (&mut r).take(rest), &mut io::sink());
-            n.map_err(|e| fail(e, r.pos))?;
+            let n = r.by_ref().take(frame_bytes).read_to_end(&mut frame_data);
+            n.map_err(|e| cx.fail(e, r.pos))?;
+            let rest = layout.data_bytes - skip - frame_bytes;
+            let n = io::copy(&mut r.by_ref().take(rest), &mut io::sink());
+            n.map_err(|e| cx.fail(e, r.pos))?;
         }
     }
     if r.pos < expected_len {
-        return Err(truncated(expected_len, r.pos, r.cut));
+        return Err(cx.truncated(expected_len, r.pos, r.cut));
     }
-    if gzip {
-        // Read to the end so that a corrupt gzip trailer (CRC) is reported.
-        let n = io::copy(&mut r, &mut io::sink());
-        n.map_err(|e| fail(e, r.pos))?;
+    if cx.gzip {
+        let n = io::copy(r, &mut io::sink());
+        n.map_err(|e| cx.fail(e, r.pos))?;
         if r.cut {
-            return Err(NiftiError::NotNifti {
-                path: p(),
-                reason: format!(
-                    "the gzip stream is cut short after the voxel data ({} decompressed bytes; its end and checksum are missing)",
-                    r.pos
-                ),
-            });
+            return Err(cx.not_nifti(format!(
+                "the gzip stream is cut short after the voxel data ({} decompressed bytes; its end and checksum are missing)",
+                r.pos
+            )));
         }
     }
+    Ok((frame_data, extensions))
+}
 
-    // --- scaling (nibabel get_slope_inter)
-    let (slope, inter) = if h.scl_slope == 0.0 || !h.scl_slope.is_finite() {
-        (1.0, 0.0)
-    } else if !h.scl_inter.is_finite() {
-        return Err(bad(format!(
-            "scl_slope = {} is valid but scl_inter = {} is not finite",
-            h.scl_slope, h.scl_inter
-        )));
-    } else {
-        (h.scl_slope, h.scl_inter)
-    };
-    let values = decode(&frame_data, h.datatype, big, slope, inter);
-    drop(frame_data);
-    let nonfinite = values.par_iter().filter(|v| !v.is_finite()).count();
-    if nonfinite > 0 {
-        warnings.push(format!(
-            "{nonfinite} voxel(s) are NaN or infinite; they are treated as background"
-        ));
-    }
+/// The affines of a header: the chosen one (in mm) and where it came from, the sform and qform
+/// when their codes are set (for the report), and how far apart they place the grid.
+struct Xforms {
+    chosen: AffineSource,
+    source_name: &'static str,
+    affine: Matrix4<f64>,
+    sform: Option<Matrix4<f64>>,
+    qform: Option<Matrix4<f64>>,
+    disagreement: Option<(f64, [u64; 3])>,
+    unit_name: &'static str,
+}
 
-    // --- affine
+/// The affine `choice` picks (nibabel's `get_best_affine` order for `auto`), scaled to mm.
+fn xforms(
+    cx: &Context,
+    h: &RawHeader,
+    layout: &DataLayout,
+    stored_qfac: f64,
+    choice: XformChoice,
+    warnings: &mut Vec<String>,
+) -> Result<Xforms, NiftiError> {
     let (unit_name, unit_scale) = unit_info(h.xyzt_units);
     if unit_name == "invalid" {
         warnings.push(format!(
@@ -881,26 +1062,22 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
         warnings.push(format!("pixdim[0] (qfac) is {stored_qfac}; treated as 1"));
         qfac = 1.0;
     }
-    let chosen = match params.xform {
-        XformChoice::Auto if h.sform_code > 0 => AffineSource::Sform,
-        XformChoice::Auto if h.qform_code > 0 => AffineSource::Qform,
-        XformChoice::Auto => AffineSource::Pixdim,
-        XformChoice::Sform if h.sform_code > 0 => AffineSource::Sform,
-        XformChoice::Qform if h.qform_code > 0 => AffineSource::Qform,
-        XformChoice::Sform => {
-            return Err(NiftiError::XformUnavailable {
-                path: p(),
-                which: "sform",
-            });
-        }
-        XformChoice::Qform => {
-            return Err(NiftiError::XformUnavailable {
-                path: p(),
-                which: "qform",
-            });
-        }
+    let unavailable = |which| NiftiError::XformUnavailable {
+        path: cx.path.to_path_buf(),
+        which,
     };
-    let pd = |i: usize| if i <= ndim { h.pixdim[i] } else { 1.0 };
+    let (chosen, source_name) = match choice {
+        XformChoice::Auto | XformChoice::Sform if h.sform_code > 0 => {
+            (AffineSource::Sform, "sform")
+        }
+        XformChoice::Auto | XformChoice::Qform if h.qform_code > 0 => {
+            (AffineSource::Qform, "qform")
+        }
+        XformChoice::Auto => (AffineSource::Pixdim, "pixdim"),
+        XformChoice::Sform => return Err(unavailable("sform")),
+        XformChoice::Qform => return Err(unavailable("qform")),
+    };
+    let pd = |i: usize| if i <= layout.ndim { h.pixdim[i] } else { 1.0 };
     let spacing = [pd(1), pd(2), pd(3)];
     let spacing = if chosen != AffineSource::Sform && spacing.iter().any(|&s| s < 0.0) {
         warnings.push(format!(
@@ -941,10 +1118,7 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
     let affine = match chosen {
         AffineSource::Sform => sform.expect("sform_code > 0"),
         AffineSource::Qform => qform.expect("qform_code > 0"),
-        AffineSource::MetaImage | AffineSource::Nrrd | AffineSource::Dicom => {
-            unreachable!("NIfTI sources only")
-        }
-        AffineSource::Pixdim => {
+        _ => {
             warnings.push(
                 "sform_code and qform_code are both 0: no orientation in the header; using diag(pixdim) with origin 0 (NIfTI method 1)"
                     .into(),
@@ -955,7 +1129,7 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
         }
     };
     let disagreement = match (&sform, &qform) {
-        (Some(s), Some(q)) => Some(xform_disagreement(s, q, [nx, ny, nz])),
+        (Some(s), Some(q)) => Some(xform_disagreement(s, q, layout.grid)),
         _ => None,
     };
     if let Some((d, corner)) = disagreement
@@ -975,60 +1149,14 @@ pub fn load_nifti(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Nift
             h.sform_code, h.qform_code
         ));
     }
-    let source_name = match chosen {
-        AffineSource::Sform => "sform",
-        AffineSource::Qform => "qform",
-        AffineSource::Pixdim => "pixdim",
-        AffineSource::MetaImage | AffineSource::Nrrd | AffineSource::Dicom => {
-            unreachable!("NIfTI sources only")
-        }
-    };
-    let volume =
-        Volume::new([nx as usize, ny as usize, nz as usize], values, affine).map_err(|_| {
-            NiftiError::BadAffine {
-                path: p(),
-                source_name,
-                matrix: super::affine_text(&affine),
-            }
-        })?;
-    for w in &warnings {
-        tracing::warn!("{}: {w}", path.display());
-    }
-    let header = HeaderSummary {
-        version,
-        dims: h.dim[1..=ndim].to_vec(),
-        pixdim: h.pixdim[1..=ndim].to_vec(),
-        qfac: stored_qfac,
-        datatype: h.datatype,
-        datatype_name: dt_name.to_string(),
-        sform_code: h.sform_code,
-        qform_code: h.qform_code,
-        spatial_unit: unit_name.to_string(),
-        scl_slope: h.scl_slope,
-        scl_inter: h.scl_inter,
-        descrip: h.descrip.clone(),
-        byte_order: h.byte_order,
-        gzip,
-        vox_offset,
-        extensions,
-        frames: frames as usize,
-        sform: sform.as_ref().map(rows4),
-        qform: qform.as_ref().map(rows4),
-        sform_qform_difference_mm: disagreement.map(|(d, _)| d),
-    };
-    Ok(LoadedVolume {
-        volume,
-        format: if version == 1 {
-            VolumeFormat::Nifti1
-        } else {
-            VolumeFormat::Nifti2
-        },
-        affine_fields: source_name.to_string(),
-        affine_source: chosen,
-        header,
-        warnings,
-        nonfinite_voxels: nonfinite,
-        dicom: None,
+    Ok(Xforms {
+        chosen,
+        source_name,
+        affine,
+        sform,
+        qform,
+        disagreement,
+        unit_name,
     })
 }
 
