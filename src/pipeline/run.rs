@@ -11,7 +11,11 @@ use super::report::{
     DenoiseSummary, DistanceSummary, RunReport, SegmentationSummary, StageReport,
     VolumeCheckReport, file_stamp, peak_memory_mib,
 };
-use super::stages::{OnViolation, VolumeReference};
+use super::spec::Named;
+use super::stages::{
+    DenoiseStageParams, OnViolation, RenderStageParams, VolumeCheckParams, VolumeReference,
+    WritePlyParams,
+};
 use super::{Pipeline, StageSpec, checks};
 use crate::denoise::{self, DenoiseParams};
 use crate::mesh::{self, TriMesh};
@@ -322,6 +326,7 @@ impl Pipeline {
         (report, result)
     }
 
+    /// Runs one stage: the match only dispatches to the function of its kind.
     fn run_stage(
         &self,
         stage: &StageSpec,
@@ -331,280 +336,351 @@ impl Pipeline {
     ) -> Result<(), RunError> {
         let name = stage.name().to_string();
         match stage {
-            StageSpec::Load(s) => {
-                let loaded =
-                    read_volume(&self.input, &s.params).map_err(|source| RunError::Load {
-                        stage: name.clone(),
-                        source,
-                    })?;
-                let m = loaded.volume.voxel_to_world();
-                let mut a = [[0.0; 4]; 4];
-                for (r, row) in a.iter_mut().enumerate() {
-                    for (c, x) in row.iter_mut().enumerate() {
-                        *x = m[(r, c)];
-                    }
-                }
-                // (the reader has logged its warnings)
-                report.affine = Some(a);
-                report.sform = loaded.header.sform;
-                report.qform = loaded.header.qform;
-                report.sform_qform_difference_mm = loaded.header.sform_qform_difference_mm;
-                report.affine_source = Some(loaded.affine_fields.clone());
-                report.dims = Some(loaded.volume.dims());
-                report.voxel_volume_mm3 = Some(loaded.volume.voxel_volume());
-                report.warnings.extend(loaded.warnings.iter().cloned());
-                st.volume = Some(loaded);
-            }
-            StageSpec::Threshold(s) => {
-                let vol = &st.volume.as_ref().expect("checked order").volume;
-                let seg = segment(vol, &s.params).map_err(|source| RunError::Threshold {
-                    stage: name.clone(),
-                    source,
-                })?;
-                let range = intensity_range(vol);
-                let (lo, up) = seg.threshold_used;
-                if seg.voxels == 0 {
-                    let (a, b) = range.unwrap_or((f32::NAN, f32::NAN));
-                    let range = match up {
-                        Some(u) => format!("[{lo}, {u}]"),
-                        None => format!("[{lo}, inf)"),
-                    };
-                    return Err(RunError::EmptySegmentation {
-                        stage: name,
-                        range,
-                        lo: a as f64,
-                        hi: b as f64,
-                    });
-                }
-                let vv = vol.voxel_volume();
-                report.segmented_voxels = Some(seg.voxels);
-                report.segmentation_volume_mm3 = Some(seg.voxels as f64 * vv);
-                st.voxel_volume = Some(seg.voxels as f64 * vv);
-                sr.segmentation = Some(SegmentationSummary {
-                    threshold: (lo, up),
-                    voxels: seg.voxels,
-                    components_removed: seg.components_removed,
-                    holes_filled: seg.holes_filled,
-                    intensity_range: range,
-                });
-                st.segmentation = Some(seg);
-            }
-            StageSpec::MarchingCubes(s) => {
-                let vol = &st.volume.as_ref().expect("checked order").volume;
-                let seg = st.segmentation.as_ref().expect("checked order");
-                let level = seg.threshold_used.0 as f32;
-                let m = surface::marching_cubes(vol, &seg.mask, level, &s.params).map_err(
-                    |source| RunError::Surface {
-                        stage: name.clone(),
-                        source,
-                    },
-                )?;
-                if m.is_empty() {
-                    return Err(RunError::EmptySurface { stage: name });
-                }
-                let v = mesh::signed_volume(&m);
-                st.mc_volume = Some(v);
-                st.mc = Some(m.clone());
-                st.snapshots.push((name.clone(), m.clone()));
-                st.mesh = Some(m);
-                self.describe_mesh(st, sr, None);
-                // The baseline for the denoise stages' counts.
-                sr.self_intersections = st
-                    .mesh
-                    .as_ref()
-                    .map(|m| mesh::intersect::self_intersections(m).pairs);
-                // The raw surface is the reference, so these are its own deviations.
-                sr.relative_to_voxels = st.voxel_volume.and_then(|vv| rel(v, vv));
-                // Free what later stages do not need.
-                st.volume = None;
-                st.segmentation = None;
-            }
-            StageSpec::Denoise(s) => {
-                let params: DenoiseParams = s.params.resolve();
-                let m = st.mesh.as_mut().expect("checked order");
-                let before = m.clone();
-                let v_in = mesh::signed_volume(m);
-                // No face may turn by more than 90 degrees against the pass input (a marching-cubes
-                // riser laid flat over two passes is a smoothed staircase, not a fold).
-                let input = before.positions().to_vec();
-                let rep = denoise::denoise_against(m, &params, Some(&input)).map_err(|source| {
-                    RunError::Denoise {
-                        stage: name.clone(),
-                        source,
-                    }
-                })?;
-                if s.params.restore_volume {
-                    let t = checks::restore_volume(m, v_in).ok_or(RunError::RestoreVolume {
-                        stage: name.clone(),
-                        target_mm3: v_in,
-                    })?;
-                    sr.restore_volume_offset_mm = Some(t);
-                }
-                sr.flipped_faces = Some(checks::flipped_faces(&before, m));
-                drop(before);
-                sr.denoise = Some(DenoiseSummary {
-                    params: serde_json::to_value(rep.params).unwrap_or_default(),
-                    qp: serde_json::to_value(&rep.qp).unwrap_or_default(),
-                    seconds: serde_json::json!({
-                        "prefilter": rep.prefilter_seconds,
-                        "iterations": rep.iterations.iter().map(|i| serde_json::json!({
-                            "geometry": i.geometry_seconds,
-                            "neighborhoods": i.neighborhood_seconds,
-                            "qps": i.qp_seconds,
-                            "patch_filter": i.patch_filter_seconds,
-                            "bilateral": i.bilateral_seconds,
-                            "vertex_update": i.vertex_update_seconds,
-                        })).collect::<Vec<_>>(),
-                        "guard_and_volume": rep.guard_and_volume_seconds,
-                        "total": rep.total_seconds,
-                    }),
-                    mean_edge_length_mm: rep.mean_edge_length,
-                    guard: rep.guard.clone(),
-                    volume: rep.volume.clone(),
-                    small_components: rep.small_components,
-                    small_component_vertices: rep.small_component_vertices,
-                });
-                if let Some(g) = rep.guard.as_ref().filter(|g| !g.is_clean()) {
-                    let at = g
-                        .examples
-                        .first()
-                        .map(|p| format!(" (first at {:.1}, {:.1}, {:.1} mm)", p[0], p[1], p[2]))
-                        .unwrap_or_default();
-                    let w = format!(
-                        "stage `{name}`: the fold guard held back {} vertices whose steps would \
-                         have created {} self-intersecting face pairs and turned {} faces by more \
-                         than {} degrees{at}; the surface is free of both",
-                        g.vertices_held_back,
-                        g.prevented_intersections,
-                        g.prevented_flips,
-                        params.guard.max_turn_degrees
-                    );
-                    tracing::warn!("{w}");
-                    report.warnings.push(w);
-                }
-                let mc = st.mc.as_ref().expect("checked order");
-                let d = DistanceStats::of_mesh(m, mc).map_err(|e| RunError::Measure {
-                    stage: name.clone(),
-                    kind: "denoise".into(),
-                    message: e.to_string(),
-                })?;
-                sr.distance_to_mc_mm = Some(DistanceSummary {
-                    mean: d.mean,
-                    p95: d.p95,
-                    max: d.max,
-                });
-                sr.self_intersections = Some(mesh::intersect::self_intersections(m).pairs);
-                let prev = Some(v_in);
-                st.snapshots.push((name.clone(), m.clone()));
-                self.describe_mesh(st, sr, prev);
-            }
-            StageSpec::VolumeCheck(s) => {
-                let m = st.mesh.as_ref().expect("checked order");
-                let v = mesh::signed_volume(m);
-                let (reference, v_ref) = match s.params.reference {
-                    VolumeReference::MarchingCubes => ("marching_cubes", st.mc_volume),
-                    VolumeReference::Voxels => ("voxels", st.voxel_volume),
-                };
-                let v_ref = v_ref.unwrap_or(f64::NAN);
-                let change = rel(v, v_ref).unwrap_or(f64::INFINITY);
-                let passed = change.abs() <= s.params.tolerance;
-                let vc = VolumeCheckReport {
-                    stage: name.clone(),
-                    passed,
-                    reference: reference.into(),
-                    reference_mm3: v_ref,
-                    final_mm3: v,
-                    relative_change: change,
-                    tolerance: s.params.tolerance,
-                    on_violation: match s.params.on_violation {
-                        OnViolation::Error => "error".into(),
-                        OnViolation::Warn => "warn".into(),
-                    },
-                };
-                sr.volume_check = Some(vc.clone());
-                report.volume_check = Some(vc);
-                if !passed {
-                    let e = RunError::VolumeCheck {
-                        stage: name,
-                        reference: reference.into(),
-                        reference_mm3: v_ref,
-                        final_mm3: v,
-                        change: 100.0 * change,
-                        tolerance: 100.0 * s.params.tolerance,
-                    };
-                    match s.params.on_violation {
-                        OnViolation::Error => return Err(e),
-                        OnViolation::Warn => {
-                            tracing::warn!("{e}");
-                            report.warnings.push(e.to_string());
-                        }
-                    }
-                }
-            }
-            StageSpec::WritePly(s) => {
-                let dest = match &s.params.path {
-                    Some(p) => super::resolve(self.file.parent().unwrap_or(Path::new("")), p),
-                    None => self.output.clone(),
-                };
-                let m = st.mesh.as_ref().expect("checked order");
-                let mut out = m.clone();
-                if s.params.space == surface::Space::Lps {
-                    for p in out.positions_mut() {
-                        p.x = -p.x;
-                        p.y = -p.y;
-                    }
-                }
-                let options = mesh::io::WriteOptions {
-                    ascii: !s.params.binary,
-                    comments: vec![
-                        format!("SPACE={}", s.params.space.as_str()),
-                        format!(
-                            "medsurf {} pipeline {}",
-                            env!("CARGO_PKG_VERSION"),
-                            self.spec.name
-                        ),
-                    ],
-                    normals: s.params.normals.then(|| mesh::vertex_normals(&out)),
-                    ..Default::default()
-                };
-                let tmp = staging_path(&dest);
-                let werr = |message: String| RunError::Write {
-                    stage: name.clone(),
-                    kind: "write_ply".into(),
-                    path: dest.clone(),
-                    message,
-                };
-                create_parent(&dest).map_err(|e| werr(e.to_string()))?;
-                mesh::io::write_mesh(&tmp, &out, &options).map_err(|e| werr(e.to_string()))?;
-                st.staged.push(Staged {
-                    tmp,
-                    dest: dest.clone(),
-                });
-                sr.path = Some(dest.display().to_string());
-            }
-            StageSpec::Render(s) => {
-                let dest = super::resolve(
-                    self.file.parent().unwrap_or(Path::new("")),
-                    &s.params.output,
-                );
-                let werr = |message: String| RunError::Write {
-                    stage: name.clone(),
-                    kind: "render".into(),
-                    path: dest.clone(),
-                    message,
-                };
-                create_parent(&dest).map_err(|e| werr(e.to_string()))?;
-                let tmp = staging_path(&dest);
-                let panels: Vec<(String, &TriMesh)> =
-                    st.snapshots.iter().map(|(n, m)| (n.clone(), m)).collect();
-                s.params.render(&panels, &tmp).map_err(werr)?;
-                st.staged.push(Staged {
-                    tmp,
-                    dest: dest.clone(),
-                });
-                sr.path = Some(dest.display().to_string());
+            StageSpec::Load(s) => self.run_load(s, name, st, report),
+            StageSpec::Threshold(s) => self.run_threshold(s, name, st, sr, report),
+            StageSpec::MarchingCubes(s) => self.run_marching_cubes(s, name, st, sr),
+            StageSpec::Denoise(s) => self.run_denoise(s, name, st, sr, report),
+            StageSpec::VolumeCheck(s) => self.run_volume_check(s, name, st, sr, report),
+            StageSpec::WritePly(s) => self.run_write_ply(s, name, st, sr),
+            StageSpec::Render(s) => self.run_render(s, name, st, sr),
+        }
+    }
+
+    /// Reads the input volume and records its grid and affine in the report.
+    fn run_load(
+        &self,
+        s: &Named<crate::volume::nifti::LoadParams>,
+        name: String,
+        st: &mut State,
+        report: &mut RunReport,
+    ) -> Result<(), RunError> {
+        let loaded = read_volume(&self.input, &s.params).map_err(|source| RunError::Load {
+            stage: name.clone(),
+            source,
+        })?;
+        let m = loaded.volume.voxel_to_world();
+        let mut a = [[0.0; 4]; 4];
+        for (r, row) in a.iter_mut().enumerate() {
+            for (c, x) in row.iter_mut().enumerate() {
+                *x = m[(r, c)];
             }
         }
+        // (the reader has logged its warnings)
+        report.affine = Some(a);
+        report.sform = loaded.header.sform;
+        report.qform = loaded.header.qform;
+        report.sform_qform_difference_mm = loaded.header.sform_qform_difference_mm;
+        report.affine_source = Some(loaded.affine_fields.clone());
+        report.dims = Some(loaded.volume.dims());
+        report.voxel_volume_mm3 = Some(loaded.volume.voxel_volume());
+        report.warnings.extend(loaded.warnings.iter().cloned());
+        st.volume = Some(loaded);
+        Ok(())
+    }
+
+    /// Segments the volume; an empty segmentation is an error naming the intensity range.
+    fn run_threshold(
+        &self,
+        s: &Named<crate::volume::threshold::ThresholdParams>,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+        report: &mut RunReport,
+    ) -> Result<(), RunError> {
+        let vol = &st.volume.as_ref().expect("checked order").volume;
+        let seg = segment(vol, &s.params).map_err(|source| RunError::Threshold {
+            stage: name.clone(),
+            source,
+        })?;
+        let range = intensity_range(vol);
+        let (lo, up) = seg.threshold_used;
+        if seg.voxels == 0 {
+            let (a, b) = range.unwrap_or((f32::NAN, f32::NAN));
+            let range = match up {
+                Some(u) => format!("[{lo}, {u}]"),
+                None => format!("[{lo}, inf)"),
+            };
+            return Err(RunError::EmptySegmentation {
+                stage: name,
+                range,
+                lo: a as f64,
+                hi: b as f64,
+            });
+        }
+        let vv = vol.voxel_volume();
+        report.segmented_voxels = Some(seg.voxels);
+        report.segmentation_volume_mm3 = Some(seg.voxels as f64 * vv);
+        st.voxel_volume = Some(seg.voxels as f64 * vv);
+        sr.segmentation = Some(SegmentationSummary {
+            threshold: (lo, up),
+            voxels: seg.voxels,
+            components_removed: seg.components_removed,
+            holes_filled: seg.holes_filled,
+            intensity_range: range,
+        });
+        st.segmentation = Some(seg);
+        Ok(())
+    }
+
+    /// Extracts the surface, the reference of the later stages, and frees the volume.
+    fn run_marching_cubes(
+        &self,
+        s: &Named<surface::McParams>,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+    ) -> Result<(), RunError> {
+        let vol = &st.volume.as_ref().expect("checked order").volume;
+        let seg = st.segmentation.as_ref().expect("checked order");
+        let level = seg.threshold_used.0 as f32;
+        let m = surface::marching_cubes(vol, &seg.mask, level, &s.params).map_err(|source| {
+            RunError::Surface {
+                stage: name.clone(),
+                source,
+            }
+        })?;
+        if m.is_empty() {
+            return Err(RunError::EmptySurface { stage: name });
+        }
+        let v = mesh::signed_volume(&m);
+        st.mc_volume = Some(v);
+        st.mc = Some(m.clone());
+        st.snapshots.push((name.clone(), m.clone()));
+        st.mesh = Some(m);
+        self.describe_mesh(st, sr, None);
+        // The baseline for the denoise stages' counts.
+        sr.self_intersections = st
+            .mesh
+            .as_ref()
+            .map(|m| mesh::intersect::self_intersections(m).pairs);
+        // The raw surface is the reference, so these are its own deviations.
+        sr.relative_to_voxels = st.voxel_volume.and_then(|vv| rel(v, vv));
+        // Free what later stages do not need.
+        st.volume = None;
+        st.segmentation = None;
+        Ok(())
+    }
+
+    /// One denoising pass with its fold guard, volume restoration and distance to the marching-cubes surface.
+    fn run_denoise(
+        &self,
+        s: &Named<DenoiseStageParams>,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+        report: &mut RunReport,
+    ) -> Result<(), RunError> {
+        let params: DenoiseParams = s.params.resolve();
+        let m = st.mesh.as_mut().expect("checked order");
+        let before = m.clone();
+        let v_in = mesh::signed_volume(m);
+        // No face may turn by more than 90 degrees against the pass input (a marching-cubes
+        // riser laid flat over two passes is a smoothed staircase, not a fold).
+        let input = before.positions().to_vec();
+        let rep = denoise::denoise_against(m, &params, Some(&input)).map_err(|source| {
+            RunError::Denoise {
+                stage: name.clone(),
+                source,
+            }
+        })?;
+        if s.params.restore_volume {
+            let t = checks::restore_volume(m, v_in).ok_or(RunError::RestoreVolume {
+                stage: name.clone(),
+                target_mm3: v_in,
+            })?;
+            sr.restore_volume_offset_mm = Some(t);
+        }
+        sr.flipped_faces = Some(checks::flipped_faces(&before, m));
+        drop(before);
+        sr.denoise = Some(DenoiseSummary {
+            params: serde_json::to_value(rep.params).unwrap_or_default(),
+            qp: serde_json::to_value(&rep.qp).unwrap_or_default(),
+            seconds: serde_json::json!({
+                "prefilter": rep.prefilter_seconds,
+                "iterations": rep.iterations.iter().map(|i| serde_json::json!({
+                    "geometry": i.geometry_seconds,
+                    "neighborhoods": i.neighborhood_seconds,
+                    "qps": i.qp_seconds,
+                    "patch_filter": i.patch_filter_seconds,
+                    "bilateral": i.bilateral_seconds,
+                    "vertex_update": i.vertex_update_seconds,
+                })).collect::<Vec<_>>(),
+                "guard_and_volume": rep.guard_and_volume_seconds,
+                "total": rep.total_seconds,
+            }),
+            mean_edge_length_mm: rep.mean_edge_length,
+            guard: rep.guard.clone(),
+            volume: rep.volume.clone(),
+            small_components: rep.small_components,
+            small_component_vertices: rep.small_component_vertices,
+        });
+        if let Some(g) = rep.guard.as_ref().filter(|g| !g.is_clean()) {
+            let at = g
+                .examples
+                .first()
+                .map(|p| format!(" (first at {:.1}, {:.1}, {:.1} mm)", p[0], p[1], p[2]))
+                .unwrap_or_default();
+            let w = format!(
+                "stage `{name}`: the fold guard held back {} vertices whose steps would \
+                 have created {} self-intersecting face pairs and turned {} faces by more \
+                 than {} degrees{at}; the surface is free of both",
+                g.vertices_held_back,
+                g.prevented_intersections,
+                g.prevented_flips,
+                params.guard.max_turn_degrees
+            );
+            tracing::warn!("{w}");
+            report.warnings.push(w);
+        }
+        let mc = st.mc.as_ref().expect("checked order");
+        let d = DistanceStats::of_mesh(m, mc).map_err(|e| RunError::Measure {
+            stage: name.clone(),
+            kind: "denoise".into(),
+            message: e.to_string(),
+        })?;
+        sr.distance_to_mc_mm = Some(DistanceSummary {
+            mean: d.mean,
+            p95: d.p95,
+            max: d.max,
+        });
+        sr.self_intersections = Some(mesh::intersect::self_intersections(m).pairs);
+        let prev = Some(v_in);
+        st.snapshots.push((name.clone(), m.clone()));
+        self.describe_mesh(st, sr, prev);
+        Ok(())
+    }
+
+    /// Compares the surface volume with the reference: an error or a warning when off by more than the tolerance.
+    fn run_volume_check(
+        &self,
+        s: &Named<VolumeCheckParams>,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+        report: &mut RunReport,
+    ) -> Result<(), RunError> {
+        let m = st.mesh.as_ref().expect("checked order");
+        let v = mesh::signed_volume(m);
+        let (reference, v_ref) = match s.params.reference {
+            VolumeReference::MarchingCubes => ("marching_cubes", st.mc_volume),
+            VolumeReference::Voxels => ("voxels", st.voxel_volume),
+        };
+        let v_ref = v_ref.unwrap_or(f64::NAN);
+        let change = rel(v, v_ref).unwrap_or(f64::INFINITY);
+        let passed = change.abs() <= s.params.tolerance;
+        let vc = VolumeCheckReport {
+            stage: name.clone(),
+            passed,
+            reference: reference.into(),
+            reference_mm3: v_ref,
+            final_mm3: v,
+            relative_change: change,
+            tolerance: s.params.tolerance,
+            on_violation: match s.params.on_violation {
+                OnViolation::Error => "error".into(),
+                OnViolation::Warn => "warn".into(),
+            },
+        };
+        sr.volume_check = Some(vc.clone());
+        report.volume_check = Some(vc);
+        if !passed {
+            let e = RunError::VolumeCheck {
+                stage: name,
+                reference: reference.into(),
+                reference_mm3: v_ref,
+                final_mm3: v,
+                change: 100.0 * change,
+                tolerance: 100.0 * s.params.tolerance,
+            };
+            match s.params.on_violation {
+                OnViolation::Error => return Err(e),
+                OnViolation::Warn => {
+                    tracing::warn!("{e}");
+                    report.warnings.push(e.to_string());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Stages the PLY of the current surface (renamed into place when the run succeeds).
+    fn run_write_ply(
+        &self,
+        s: &Named<WritePlyParams>,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+    ) -> Result<(), RunError> {
+        let dest = match &s.params.path {
+            Some(p) => super::resolve(self.file.parent().unwrap_or(Path::new("")), p),
+            None => self.output.clone(),
+        };
+        let m = st.mesh.as_ref().expect("checked order");
+        let mut out = m.clone();
+        if s.params.space == surface::Space::Lps {
+            for p in out.positions_mut() {
+                p.x = -p.x;
+                p.y = -p.y;
+            }
+        }
+        let options = mesh::io::WriteOptions {
+            ascii: !s.params.binary,
+            comments: vec![
+                format!("SPACE={}", s.params.space.as_str()),
+                format!(
+                    "medsurf {} pipeline {}",
+                    env!("CARGO_PKG_VERSION"),
+                    self.spec.name
+                ),
+            ],
+            normals: s.params.normals.then(|| mesh::vertex_normals(&out)),
+            ..Default::default()
+        };
+        let tmp = staging_path(&dest);
+        let werr = |message: String| RunError::Write {
+            stage: name.clone(),
+            kind: "write_ply".into(),
+            path: dest.clone(),
+            message,
+        };
+        create_parent(&dest).map_err(|e| werr(e.to_string()))?;
+        mesh::io::write_mesh(&tmp, &out, &options).map_err(|e| werr(e.to_string()))?;
+        st.staged.push(Staged {
+            tmp,
+            dest: dest.clone(),
+        });
+        sr.path = Some(dest.display().to_string());
+        Ok(())
+    }
+
+    /// Stages the picture sheet of the surfaces so far.
+    fn run_render(
+        &self,
+        s: &Named<RenderStageParams>,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+    ) -> Result<(), RunError> {
+        let dest = super::resolve(
+            self.file.parent().unwrap_or(Path::new("")),
+            &s.params.output,
+        );
+        let werr = |message: String| RunError::Write {
+            stage: name.clone(),
+            kind: "render".into(),
+            path: dest.clone(),
+            message,
+        };
+        create_parent(&dest).map_err(|e| werr(e.to_string()))?;
+        let tmp = staging_path(&dest);
+        let panels: Vec<(String, &TriMesh)> =
+            st.snapshots.iter().map(|(n, m)| (n.clone(), m)).collect();
+        s.params.render(&panels, &tmp).map_err(werr)?;
+        st.staged.push(Staged {
+            tmp,
+            dest: dest.clone(),
+        });
+        sr.path = Some(dest.display().to_string());
         Ok(())
     }
 
