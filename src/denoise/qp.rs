@@ -379,6 +379,11 @@ fn check(p: &QpProblem, u: &[f64]) -> Result<(), QpError> {
 /// Solves one QP from the starting point in `u` (projected onto the feasible set first);
 /// the result overwrites `u`.
 ///
+/// The steps: the projection weights (`weights`), a feasible start, then spectral projected
+/// gradient iterations (`spg_step`: Barzilai-Borwein step, non-monotone line search) until
+/// the KKT residual (`residual`) is below the tolerance, with an active-set Newton refinement
+/// (`newton_refinement`) once the active set has settled.
+///
 /// # Parameters
 /// - `p`: the problem; `u`: start on entry, the KKT point on exit (always feasible);
 /// - `params`: tolerance, iteration limit, Newton refinement, line-search memory;
@@ -401,21 +406,11 @@ pub fn solve_qp(
     }
     let memory = params.memory.max(1);
     ws.reserve(n, memory);
-    let (h, b, a, a0) = (p.h, p.b, p.a, p.a0);
 
     // Projection weights, computed once (taken out of `ws` so that `ws` stays borrowable).
-    let mut inv = std::mem::take(&mut ws.inv);
-    let mut a2 = std::mem::take(&mut ws.a2);
-    let mut total = 0.0;
-    for i in 0..n {
-        inv[i] = if a[i] > 0.0 { 1.0 / a[i] } else { 0.0 };
-        a2[i] = a[i] * a[i];
-        if a[i] > 0.0 {
-            total += a[i];
-        }
-    }
+    let (inv, a2, total) = weights(p.a, ws);
     let wt = Weights {
-        a,
+        a: p.a,
         inv: &inv,
         a2: &a2,
         total,
@@ -423,102 +418,35 @@ pub fn solve_qp(
 
     // Feasible start.
     ws.v.copy_from_slice(u);
-    let mut lambda = project_with(&wt, &ws.v, a0, u, 0.0);
-    let mut lambda_r = lambda;
-
-    let refresh = |u: &[f64], g: &mut [f64]| -> f64 {
-        matvec(h, u, g);
-        let mut f = 0.0;
-        for i in 0..n {
-            f += u[i] * (0.5 * g[i] + b[i]);
-            g[i] += b[i];
-        }
-        f
+    let lambda = project_with(&wt, &ws.v, p.a0, u, 0.0);
+    let mut it = Iterate {
+        f: refresh(p, u, &mut ws.g),
+        r: 0.0,
+        alpha: 1.0,
+        lambda,
+        lambda_r: lambda,
     };
-    let mut f = refresh(u, &mut ws.g);
-
-    // Residual r(u) = ||P(u - g) - u||_inf, computed into ws.t.
-    macro_rules! residual {
-        () => {{
-            for i in 0..n {
-                ws.v[i] = u[i] - ws.g[i];
-            }
-            lambda_r = project_with(&wt, &ws.v, a0, &mut ws.t, lambda_r);
-            let mut r: f64 = 0.0;
-            for i in 0..n {
-                r = r.max((ws.t[i] - u[i]).abs());
-            }
-            r
-        }};
+    it.r = residual(&wt, p.a0, u, ws, &mut it.lambda_r);
+    if it.r > 0.0 {
+        it.alpha = (1.0 / it.r).clamp(ALPHA_MIN, ALPHA_MAX);
     }
-
-    let mut r = residual!();
-    let alpha_min = 1e-12;
-    let alpha_max = 1e8;
-    let mut alpha = if r > 0.0 {
-        (1.0 / r).clamp(alpha_min, alpha_max)
-    } else {
-        1.0
-    };
-    ws.fhist.push(f);
+    ws.fhist.push(it.f);
     let mut newton_tried_for_state = false;
     set_state(u, &mut ws.prev_state);
 
     let mut k = 0usize;
-    while r > params.tolerance && k < params.max_iterations {
+    while it.r > params.tolerance && k < params.max_iterations {
         k += 1;
-        // SPG direction.
-        for i in 0..n {
-            ws.v[i] = u[i] - alpha * ws.g[i];
+        match spg_step(p, &wt, u, ws, &mut it, memory) {
+            SpgStep::Stalled => break,
+            SpgStep::Retry => continue,
+            SpgStep::Moved => {}
         }
-        lambda = project_with(&wt, &ws.v, a0, &mut ws.t, lambda);
-        for i in 0..n {
-            ws.d[i] = ws.t[i] - u[i];
-        }
-        let gd = dot(&ws.g, &ws.d);
-        if gd >= 0.0 {
-            // No descent along the projected step (rounding with a tiny or huge BB step).
-            // A unit step always descends when r > 0 (g^T d <= -|d|^2); below that the
-            // residual is rounding noise.
-            if alpha == 1.0 {
-                break;
-            }
-            alpha = 1.0;
-            continue;
-        }
-        matvec(h, &ws.d, &mut ws.hd);
-        let q = dot(&ws.d, &ws.hd);
-        let fmax = ws.fhist.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let mut step = 1.0;
-        if f + gd + 0.5 * q > fmax + 1e-4 * gd && q > 0.0 {
-            step = (-gd / q).min(1.0);
-        }
-        if step == 1.0 {
-            u.copy_from_slice(&ws.t);
-        } else {
-            for i in 0..n {
-                u[i] += step * ws.d[i];
-            }
-        }
-        for i in 0..n {
-            ws.g[i] += step * ws.hd[i];
-        }
-        f += step * gd + 0.5 * step * step * q;
-        let dd = dot(&ws.d, &ws.d);
-        alpha = if q > 0.0 {
-            (dd / q).clamp(alpha_min, alpha_max)
-        } else {
-            alpha_max
-        };
-        if ws.fhist.len() == memory {
-            ws.fhist.remove(0);
-        }
-        ws.fhist.push(f);
         if k.is_multiple_of(32) {
-            f = refresh(u, &mut ws.g);
+            it.f = refresh(p, u, &mut ws.g);
         }
-        r = residual!();
-        if r <= params.tolerance {
+        it.r = residual(&wt, p.a0, u, ws, &mut it.lambda_r);
+        if it.r <= params.tolerance {
             break;
         }
         if params.newton {
@@ -526,42 +454,176 @@ pub fn solve_qp(
             if ws.state != ws.prev_state {
                 std::mem::swap(&mut ws.state, &mut ws.prev_state);
                 newton_tried_for_state = false;
-            } else if !newton_tried_for_state && r < params.newton_threshold {
+            } else if !newton_tried_for_state && it.r < params.newton_threshold {
                 newton_tried_for_state = true;
-                // Active-set refinement: repeat while the step is cut by a bound.
-                for _ in 0..n {
-                    match newton_face(p, u, ws) {
-                        NewtonStep::Full => {
-                            out.newton_steps += 1;
-                            break;
-                        }
-                        NewtonStep::Blocked => {
-                            out.newton_steps += 1;
-                        }
-                        NewtonStep::Failed => break,
-                    }
-                }
-                f = refresh(u, &mut ws.g);
-                r = residual!();
+                out.newton_steps += newton_refinement(p, u, ws);
+                it.f = refresh(p, u, &mut ws.g);
+                it.r = residual(&wt, p.a0, u, ws, &mut it.lambda_r);
                 set_state(u, &mut ws.prev_state);
                 ws.fhist.clear();
-                ws.fhist.push(f);
+                ws.fhist.push(it.f);
             }
         }
     }
-    let _ = lambda;
-    f = refresh(u, &mut ws.g);
-    #[allow(unused_assignments)]
-    {
-        r = residual!();
-    }
+    it.f = refresh(p, u, &mut ws.g);
+    it.r = residual(&wt, p.a0, u, ws, &mut it.lambda_r);
     ws.inv = inv;
     ws.a2 = a2;
     out.iterations = k as u32;
-    out.kkt_residual = r;
-    out.objective = f;
-    out.converged = r <= params.tolerance;
+    out.kkt_residual = it.r;
+    out.objective = it.f;
+    out.converged = it.r <= params.tolerance;
     Ok(out)
+}
+
+/// Bounds of the Barzilai-Borwein step length.
+const ALPHA_MIN: f64 = 1e-12;
+const ALPHA_MAX: f64 = 1e8;
+
+/// The scalars of the projected gradient loop.
+struct Iterate {
+    /// Objective at `u` (updated incrementally, recomputed every 32 steps).
+    f: f64,
+    /// KKT residual `||P(u - g) - u||_inf`.
+    r: f64,
+    /// Barzilai-Borwein step length.
+    alpha: f64,
+    /// Multiplier of the last projection of a gradient step and of a residual projection
+    /// (each the warm start of the next).
+    lambda: f64,
+    lambda_r: f64,
+}
+
+/// The projection weights `1 / a_i` (0 where `a_i = 0`) and `a_i^2`, in the buffers taken out
+/// of `ws`, and the sum of the positive `a_i`.
+fn weights(a: &[f64], ws: &mut QpWorkspace) -> (Vec<f64>, Vec<f64>, f64) {
+    let mut inv = std::mem::take(&mut ws.inv);
+    let mut a2 = std::mem::take(&mut ws.a2);
+    let mut total = 0.0;
+    for i in 0..a.len() {
+        inv[i] = if a[i] > 0.0 { 1.0 / a[i] } else { 0.0 };
+        a2[i] = a[i] * a[i];
+        if a[i] > 0.0 {
+            total += a[i];
+        }
+    }
+    (inv, a2, total)
+}
+
+/// The gradient `g = H u + b` and the objective `u^T (H u / 2 + b)`.
+fn refresh(p: &QpProblem, u: &[f64], g: &mut [f64]) -> f64 {
+    matvec(p.h, u, g);
+    let mut f = 0.0;
+    for i in 0..p.n {
+        f += u[i] * (0.5 * g[i] + p.b[i]);
+        g[i] += p.b[i];
+    }
+    f
+}
+
+/// The KKT residual `r(u) = ||P(u - g) - u||_inf` (the projection into `ws.t`, warm-started
+/// and updated through `lambda_r`).
+fn residual(wt: &Weights, a0: f64, u: &[f64], ws: &mut QpWorkspace, lambda_r: &mut f64) -> f64 {
+    let n = u.len();
+    for i in 0..n {
+        ws.v[i] = u[i] - ws.g[i];
+    }
+    *lambda_r = project_with(wt, &ws.v, a0, &mut ws.t, *lambda_r);
+    let mut r: f64 = 0.0;
+    for i in 0..n {
+        r = r.max((ws.t[i] - u[i]).abs());
+    }
+    r
+}
+
+/// What one projected gradient step did.
+enum SpgStep {
+    /// `u` moved; the gradient, objective, step length and history are updated.
+    Moved,
+    /// No descent with the Barzilai-Borwein step: retry with a unit step.
+    Retry,
+    /// No descent with a unit step: the residual is rounding noise.
+    Stalled,
+}
+
+/// One spectral projected gradient step: the direction `P(u - alpha g) - u`, a non-monotone
+/// line search against the largest of the last `memory` objectives (exact along the
+/// direction), then the gradient, objective and Barzilai-Borwein step length updated.
+fn spg_step(
+    p: &QpProblem,
+    wt: &Weights,
+    u: &mut [f64],
+    ws: &mut QpWorkspace,
+    it: &mut Iterate,
+    memory: usize,
+) -> SpgStep {
+    let n = p.n;
+    for i in 0..n {
+        ws.v[i] = u[i] - it.alpha * ws.g[i];
+    }
+    it.lambda = project_with(wt, &ws.v, p.a0, &mut ws.t, it.lambda);
+    for i in 0..n {
+        ws.d[i] = ws.t[i] - u[i];
+    }
+    let gd = dot(&ws.g, &ws.d);
+    if gd >= 0.0 {
+        // No descent along the projected step (rounding with a tiny or huge BB step).
+        // A unit step always descends when r > 0 (g^T d <= -|d|^2); below that the
+        // residual is rounding noise.
+        if it.alpha == 1.0 {
+            return SpgStep::Stalled;
+        }
+        it.alpha = 1.0;
+        return SpgStep::Retry;
+    }
+    matvec(p.h, &ws.d, &mut ws.hd);
+    let q = dot(&ws.d, &ws.hd);
+    let fmax = ws.fhist.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let mut step = 1.0;
+    if it.f + gd + 0.5 * q > fmax + 1e-4 * gd && q > 0.0 {
+        step = (-gd / q).min(1.0);
+    }
+    if step == 1.0 {
+        u.copy_from_slice(&ws.t);
+    } else {
+        for i in 0..n {
+            u[i] += step * ws.d[i];
+        }
+    }
+    for i in 0..n {
+        ws.g[i] += step * ws.hd[i];
+    }
+    it.f += step * gd + 0.5 * step * step * q;
+    let dd = dot(&ws.d, &ws.d);
+    it.alpha = if q > 0.0 {
+        (dd / q).clamp(ALPHA_MIN, ALPHA_MAX)
+    } else {
+        ALPHA_MAX
+    };
+    if ws.fhist.len() == memory {
+        ws.fhist.remove(0);
+    }
+    ws.fhist.push(it.f);
+    SpgStep::Moved
+}
+
+/// Active-set refinement: Newton steps on the face of the current active set, repeated while
+/// a step is cut by a bound (at most `n`). Returns the number of steps taken.
+fn newton_refinement(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> u32 {
+    let mut steps = 0;
+    for _ in 0..p.n {
+        match newton_face(p, u, ws) {
+            NewtonStep::Full => {
+                steps += 1;
+                break;
+            }
+            NewtonStep::Blocked => {
+                steps += 1;
+            }
+            NewtonStep::Failed => break,
+        }
+    }
+    steps
 }
 
 /// -1 at the lower bound, 1 at the upper bound, 0 strictly inside.
