@@ -668,147 +668,197 @@ fn pixel_bytes_fit(s: &Slice) -> Result<(), DicomError> {
     })
 }
 
-/// Checks that `slices` form one regular grid and sorts them along the normal.
-fn grid(dir: &Path, uid: &str, slices: &[Slice]) -> Result<Grid, DicomError> {
-    let geo = |reason: String| DicomError::Geometry {
+/// A [`DicomError::Geometry`] of the series `uid` in `dir`.
+fn geometry_error(dir: &Path, uid: &str, reason: String) -> DicomError {
+    DicomError::Geometry {
         dir: dir.to_path_buf(),
         uid: uid.to_string(),
         reason,
-    };
+    }
+}
+
+/// Checks that `slices` form one regular grid and sorts them along the normal.
+fn grid(dir: &Path, uid: &str, slices: &[Slice]) -> Result<Grid, DicomError> {
     let first = &slices[0];
     let mut warnings = Vec::new();
     for s in slices {
-        let p = || s.file.clone();
-        if s.enhanced || s.frames > 1 {
-            return Err(DicomError::Unsupported {
-                path: p(),
-                what: format!(
-                    "a multi-frame or enhanced DICOM image (NumberOfFrames = {}{})",
-                    s.frames,
-                    if s.enhanced {
-                        ", functional groups"
-                    } else {
-                        ""
-                    }
-                ),
-                hint: "convert it to NIfTI first (for example with dcm2niix) or to single-frame files",
-            });
-        }
-        if s.samples != 1 {
-            return Err(DicomError::Unsupported {
-                path: p(),
-                what: format!(
-                    "a colour image (SamplesPerPixel = {}, PhotometricInterpretation {})",
-                    s.samples, s.photometric
-                ),
-                hint: "medsurf reads grey-level (MONOCHROME1/2) images only",
-            });
-        }
-        if s.float_pixels {
-            return Err(DicomError::Unsupported {
-                path: p(),
-                what: "float pixel data".into(),
-                hint: "convert the series to NIfTI first",
-            });
-        }
-        if !matches!(s.bits_allocated, 8 | 16 | 32) {
-            return Err(DicomError::Unsupported {
-                path: p(),
-                what: format!("BitsAllocated = {}", s.bits_allocated),
-                hint: "medsurf reads 8, 16 and 32-bit pixels",
-            });
-        }
-        pixel_bytes_fit(s)?;
-        if s.bits_stored == 0
-            || s.bits_stored > s.bits_allocated
-            || s.high_bit >= s.bits_allocated
-            || s.high_bit + 1 < s.bits_stored
-        {
-            return Err(DicomError::BadField {
-                path: p(),
-                field: "BitsStored (0028,0101) / HighBit (0028,0102)",
-                reason: format!(
-                    "BitsStored {} with HighBit {} do not fit BitsAllocated {}",
-                    s.bits_stored, s.high_bit, s.bits_allocated
-                ),
-            });
-        }
-        if s.position.is_none() {
-            return Err(DicomError::BadField {
-                path: p(),
-                field: "ImagePositionPatient (0020,0032)",
-                reason:
-                    "missing: the slice cannot be placed (a secondary capture or a derived image?)"
-                        .into(),
-            });
-        }
-        if s.orientation.is_none() {
-            return Err(DicomError::BadField {
-                path: p(),
-                field: "ImageOrientationPatient (0020,0037)",
-                reason: "missing: the slice cannot be placed".into(),
-            });
-        }
-        // The same grid and layout as the first slice.
-        let differs = |what: &str, a: String, b: String| {
-            geo(format!(
+        check_slice(s)?;
+        same_layout(dir, uid, first, s)?;
+    }
+    let InPlane {
+        row,
+        col,
+        normal,
+        pixel_spacing,
+    } = in_plane(first, &mut warnings)?;
+
+    // --- order along the normal
+    let d: Vec<f64> = slices
+        .iter()
+        .map(|s| s.position.unwrap().dot(&normal))
+        .collect();
+    let mut order: Vec<usize> = (0..slices.len()).collect();
+    order.sort_by(|&a, &b| {
+        d[a].total_cmp(&d[b])
+            .then_with(|| slices[a].file.cmp(&slices[b].file))
+    });
+    let spacing_k = if order.len() == 1 {
+        single_slice_spacing(first, &mut warnings)
+    } else {
+        slice_spacing(dir, uid, slices, &order, &d, normal)?
+    };
+    Ok(Grid {
+        order,
+        spacing_k,
+        normal,
+        row,
+        col,
+        pixel_spacing,
+        warnings,
+    })
+}
+
+/// A slice medsurf can read: single-frame, grey-level, 8/16/32-bit integer pixels whose bits
+/// fit, placed (`ImagePositionPatient`, `ImageOrientationPatient`).
+fn check_slice(s: &Slice) -> Result<(), DicomError> {
+    let p = || s.file.clone();
+    if s.enhanced || s.frames > 1 {
+        return Err(DicomError::Unsupported {
+            path: p(),
+            what: format!(
+                "a multi-frame or enhanced DICOM image (NumberOfFrames = {}{})",
+                s.frames,
+                if s.enhanced {
+                    ", functional groups"
+                } else {
+                    ""
+                }
+            ),
+            hint: "convert it to NIfTI first (for example with dcm2niix) or to single-frame files",
+        });
+    }
+    if s.samples != 1 {
+        return Err(DicomError::Unsupported {
+            path: p(),
+            what: format!(
+                "a colour image (SamplesPerPixel = {}, PhotometricInterpretation {})",
+                s.samples, s.photometric
+            ),
+            hint: "medsurf reads grey-level (MONOCHROME1/2) images only",
+        });
+    }
+    if s.float_pixels {
+        return Err(DicomError::Unsupported {
+            path: p(),
+            what: "float pixel data".into(),
+            hint: "convert the series to NIfTI first",
+        });
+    }
+    if !matches!(s.bits_allocated, 8 | 16 | 32) {
+        return Err(DicomError::Unsupported {
+            path: p(),
+            what: format!("BitsAllocated = {}", s.bits_allocated),
+            hint: "medsurf reads 8, 16 and 32-bit pixels",
+        });
+    }
+    pixel_bytes_fit(s)?;
+    if s.bits_stored == 0
+        || s.bits_stored > s.bits_allocated
+        || s.high_bit >= s.bits_allocated
+        || s.high_bit + 1 < s.bits_stored
+    {
+        return Err(DicomError::BadField {
+            path: p(),
+            field: "BitsStored (0028,0101) / HighBit (0028,0102)",
+            reason: format!(
+                "BitsStored {} with HighBit {} do not fit BitsAllocated {}",
+                s.bits_stored, s.high_bit, s.bits_allocated
+            ),
+        });
+    }
+    if s.position.is_none() {
+        return Err(DicomError::BadField {
+            path: p(),
+            field: "ImagePositionPatient (0020,0032)",
+            reason: "missing: the slice cannot be placed (a secondary capture or a derived image?)"
+                .into(),
+        });
+    }
+    if s.orientation.is_none() {
+        return Err(DicomError::BadField {
+            path: p(),
+            field: "ImageOrientationPatient (0020,0037)",
+            reason: "missing: the slice cannot be placed".into(),
+        });
+    }
+    Ok(())
+}
+
+/// The same grid and layout as the first slice: rows and columns, orientation, pixel spacing,
+/// bit layout.
+fn same_layout(dir: &Path, uid: &str, first: &Slice, s: &Slice) -> Result<(), DicomError> {
+    let differs = |what: &str, a: String, b: String| {
+        geometry_error(
+            dir,
+            uid,
+            format!(
                 "{} has {what} {b} but {} has {a}: the files do not form one volume (remove the odd file, or split the series)",
                 name_of(&s.file),
                 name_of(&first.file)
-            ))
-        };
-        if (s.rows, s.cols) != (first.rows, first.cols) {
-            return Err(differs(
-                "Rows x Columns",
-                format!("{} x {}", first.rows, first.cols),
-                format!("{} x {}", s.rows, s.cols),
-            ));
-        }
-        let (o, o0) = (s.orientation.unwrap(), first.orientation.unwrap());
-        if o.iter().zip(&o0).any(|(a, b)| (a - b).abs() > 1e-4) {
-            return Err(differs(
-                "ImageOrientationPatient",
-                format!("{o0:?}"),
-                format!("{o:?}"),
-            ));
-        }
-        let (ps, ps0) = (s.pixel_spacing, first.pixel_spacing);
-        let ps_differ = match (ps, ps0) {
-            (Some(a), Some(b)) => a
-                .iter()
-                .zip(&b)
-                .any(|(x, y)| (x - y).abs() > 1e-4 * x.abs().max(y.abs())),
-            (None, None) => false,
-            _ => true,
-        };
-        if ps_differ {
-            return Err(differs(
-                "PixelSpacing",
-                format!("{ps0:?}"),
-                format!("{ps:?}"),
-            ));
-        }
-        if (s.bits_allocated, s.bits_stored, s.high_bit, s.signed)
-            != (
-                first.bits_allocated,
-                first.bits_stored,
-                first.high_bit,
-                first.signed,
-            )
-        {
-            return Err(differs(
-                "BitsAllocated/BitsStored/HighBit/PixelRepresentation",
-                format!(
-                    "{}/{}/{}/{}",
-                    first.bits_allocated, first.bits_stored, first.high_bit, first.signed as u8
-                ),
-                format!(
-                    "{}/{}/{}/{}",
-                    s.bits_allocated, s.bits_stored, s.high_bit, s.signed as u8
-                ),
-            ));
-        }
+            ),
+        )
+    };
+    if (s.rows, s.cols) != (first.rows, first.cols) {
+        return Err(differs(
+            "Rows x Columns",
+            format!("{} x {}", first.rows, first.cols),
+            format!("{} x {}", s.rows, s.cols),
+        ));
     }
+    let (o, o0) = (s.orientation.unwrap(), first.orientation.unwrap());
+    if o.iter().zip(&o0).any(|(a, b)| (a - b).abs() > 1e-4) {
+        return Err(differs(
+            "ImageOrientationPatient",
+            format!("{o0:?}"),
+            format!("{o:?}"),
+        ));
+    }
+    let (ps, ps0) = (s.pixel_spacing, first.pixel_spacing);
+    let ps_differ = match (ps, ps0) {
+        (Some(a), Some(b)) => a
+            .iter()
+            .zip(&b)
+            .any(|(x, y)| (x - y).abs() > 1e-4 * x.abs().max(y.abs())),
+        (None, None) => false,
+        _ => true,
+    };
+    if ps_differ {
+        return Err(differs(
+            "PixelSpacing",
+            format!("{ps0:?}"),
+            format!("{ps:?}"),
+        ));
+    }
+    let layout = |s: &Slice| (s.bits_allocated, s.bits_stored, s.high_bit, s.signed);
+    if layout(s) != layout(first) {
+        let text = |s: &Slice| {
+            format!(
+                "{}/{}/{}/{}",
+                s.bits_allocated, s.bits_stored, s.high_bit, s.signed as u8
+            )
+        };
+        return Err(differs(
+            "BitsAllocated/BitsStored/HighBit/PixelRepresentation",
+            text(first),
+            text(s),
+        ));
+    }
+    Ok(())
+}
+
+/// The in-plane geometry of the first slice: the row and column cosines (orthogonal unit
+/// vectors), the slice normal and the pixel spacing (1 mm, with a warning, when absent).
+fn in_plane(first: &Slice, warnings: &mut Vec<String>) -> Result<InPlane, DicomError> {
     let o = first.orientation.unwrap();
     let row = Vector3::new(o[0], o[1], o[2]);
     let col = Vector3::new(o[3], o[4], o[5]);
@@ -838,87 +888,96 @@ fn grid(dir: &Path, uid: &str, slices: &[Slice]) -> Result<Grid, DicomError> {
             [1.0, 1.0]
         }
     };
-
-    // --- order along the normal
-    let d: Vec<f64> = slices
-        .iter()
-        .map(|s| s.position.unwrap().dot(&normal))
-        .collect();
-    let mut order: Vec<usize> = (0..slices.len()).collect();
-    order.sort_by(|&a, &b| {
-        d[a].total_cmp(&d[b])
-            .then_with(|| slices[a].file.cmp(&slices[b].file))
-    });
-    let n = order.len();
-    let spacing_k = if n == 1 {
-        // As ITK (GDCM): SpacingBetweenSlices, else 1 mm; never SliceThickness.
-        let (v, what) = match first.spacing_between {
-            Some(v) if v > 0.0 => (v, format!("SpacingBetweenSlices, {v} mm")),
-            _ => (1.0, "1 mm (no SpacingBetweenSlices; as ITK)".to_string()),
-        };
-        warnings.push(format!(
-            "a single slice: its spacing along the normal is {what}{}",
-            first
-                .thickness
-                .map(|t| format!("; SliceThickness is {t} mm"))
-                .unwrap_or_default()
-        ));
-        v
-    } else {
-        let gaps: Vec<f64> = order.windows(2).map(|w| d[w[1]] - d[w[0]]).collect();
-        let name = |i: usize| name_of(&slices[order[i]].file);
-        if let Some(i) = gaps.iter().position(|&g| g < 1e-3) {
-            return Err(geo(format!(
-                "{} and {} are at the same position ({:.4} mm along the slice normal): several acquisitions, echoes or time points share this series; medsurf reads one 3D volume (split the series, e.g. with dcm2niix)",
-                name(i),
-                name(i + 1),
-                d[order[i]]
-            )));
-        }
-        let mut sorted = gaps.clone();
-        sorted.sort_by(f64::total_cmp);
-        let typical = sorted[sorted.len() / 2];
-        let tol = (0.01 * typical).max(0.01);
-        if let Some(i) = gaps.iter().position(|&g| (g - typical).abs() > tol) {
-            return Err(geo(format!(
-                "uneven slice spacing: {} and {} are {:.4} mm apart along the slice normal, the other slices {:.4} mm{}; medsurf reads equally spaced slices only",
-                name(i),
-                name(i + 1),
-                gaps[i],
-                typical,
-                if gaps[i] > typical {
-                    " (a missing slice?)"
-                } else {
-                    ""
-                }
-            )));
-        }
-        let spacing = (d[order[n - 1]] - d[order[0]]) / (n - 1) as f64;
-        let p0 = slices[order[0]].position.unwrap();
-        let tol = (0.01 * spacing).max(0.01);
-        for (i, &s) in order.iter().enumerate() {
-            let off = slices[s].position.unwrap() - p0;
-            let perp = off - normal * off.dot(&normal);
-            if perp.norm() > tol {
-                return Err(geo(format!(
-                    "the slice positions do not lie along the slice normal: {} is {:.4} mm beside the line through {} (gantry tilt or a sheared acquisition, slice {i} of {n}); medsurf does not resample tilted series: correct the tilt first (for example with dcm2niix)",
-                    name(i),
-                    perp.norm(),
-                    name(0)
-                )));
-            }
-        }
-        spacing
-    };
-    Ok(Grid {
-        order,
-        spacing_k,
-        normal,
+    Ok(InPlane {
         row,
         col,
+        normal,
         pixel_spacing,
-        warnings,
     })
+}
+
+/// The in-plane geometry of a series.
+struct InPlane {
+    row: Vector3<f64>,
+    col: Vector3<f64>,
+    normal: Vector3<f64>,
+    pixel_spacing: [f64; 2],
+}
+
+/// The spacing along the normal of a single slice, as ITK (GDCM): SpacingBetweenSlices, else
+/// 1 mm; never SliceThickness. With a warning saying which.
+fn single_slice_spacing(first: &Slice, warnings: &mut Vec<String>) -> f64 {
+    let (v, what) = match first.spacing_between {
+        Some(v) if v > 0.0 => (v, format!("SpacingBetweenSlices, {v} mm")),
+        _ => (1.0, "1 mm (no SpacingBetweenSlices; as ITK)".to_string()),
+    };
+    warnings.push(format!(
+        "a single slice: its spacing along the normal is {what}{}",
+        first
+            .thickness
+            .map(|t| format!("; SliceThickness is {t} mm"))
+            .unwrap_or_default()
+    ));
+    v
+}
+
+/// The spacing along the normal of several slices (`order`: sorted by `d`, their distances
+/// along `normal`): distinct positions, even gaps, and all on the line along the normal (no
+/// gantry tilt).
+fn slice_spacing(
+    dir: &Path,
+    uid: &str,
+    slices: &[Slice],
+    order: &[usize],
+    d: &[f64],
+    normal: Vector3<f64>,
+) -> Result<f64, DicomError> {
+    let n = order.len();
+    let geo = |reason: String| geometry_error(dir, uid, reason);
+    let gaps: Vec<f64> = order.windows(2).map(|w| d[w[1]] - d[w[0]]).collect();
+    let name = |i: usize| name_of(&slices[order[i]].file);
+    if let Some(i) = gaps.iter().position(|&g| g < 1e-3) {
+        return Err(geo(format!(
+            "{} and {} are at the same position ({:.4} mm along the slice normal): several acquisitions, echoes or time points share this series; medsurf reads one 3D volume (split the series, e.g. with dcm2niix)",
+            name(i),
+            name(i + 1),
+            d[order[i]]
+        )));
+    }
+    let mut sorted = gaps.clone();
+    sorted.sort_by(f64::total_cmp);
+    let typical = sorted[sorted.len() / 2];
+    let tol = (0.01 * typical).max(0.01);
+    if let Some(i) = gaps.iter().position(|&g| (g - typical).abs() > tol) {
+        return Err(geo(format!(
+            "uneven slice spacing: {} and {} are {:.4} mm apart along the slice normal, the other slices {:.4} mm{}; medsurf reads equally spaced slices only",
+            name(i),
+            name(i + 1),
+            gaps[i],
+            typical,
+            if gaps[i] > typical {
+                " (a missing slice?)"
+            } else {
+                ""
+            }
+        )));
+    }
+    let spacing = (d[order[n - 1]] - d[order[0]]) / (n - 1) as f64;
+    let p0 = slices[order[0]].position.unwrap();
+    let tol = (0.01 * spacing).max(0.01);
+    for (i, &s) in order.iter().enumerate() {
+        let off = slices[s].position.unwrap() - p0;
+        let perp = off - normal * off.dot(&normal);
+        if perp.norm() > tol {
+            return Err(geo(format!(
+                "the slice positions do not lie along the slice normal: {} is {:.4} mm beside the line through {} (gantry tilt or a sheared acquisition, slice {i} of {n}); medsurf does not resample tilted series: correct the tilt first (for example with dcm2niix)",
+                name(i),
+                perp.norm(),
+                name(0)
+            )));
+        }
+    }
+    Ok(spacing)
 }
 
 /// The stored integer values of one frame as `f64`: the `bits_stored` bits ending at
