@@ -1176,10 +1176,89 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
             hint: "a DICOM series is one 3D volume here; use frame 0",
         });
     }
-    let (files, others) = dicom_files(&dir)?;
+    let (mut groups, skipped) = series_of_folder(&dir)?;
+    let wanted = params.series.as_deref().map(str::trim);
+    let uid = pick_series(&dir, &groups, wanted, given.as_deref())?;
+    let other_series: Vec<String> = groups.keys().filter(|k| **k != uid).cloned().collect();
+    let slices = groups.remove(&uid).unwrap_or_default();
+    check_transfer_syntaxes(&slices)?;
+    let g = grid(&dir, &uid, &slices)?;
+    let mut warnings = g.warnings.clone();
+    if skipped > 0 {
+        warnings.push(format!(
+            "{skipped} DICOM file(s) without Rows / Columns (not images) were skipped"
+        ));
+    }
+    if !other_series.is_empty() {
+        tracing::info!(
+            "{}: reading series {uid}; {} other series in the folder",
+            dir.display(),
+            other_series.len()
+        );
+    }
+    let first = &slices[0];
+    if slices.iter().any(|s| s.modality_lut) {
+        warnings.push(
+            "a ModalityLUTSequence is present but not applied (RescaleSlope / RescaleIntercept are)"
+                .into(),
+        );
+    }
+    if first.photometric == "MONOCHROME1" {
+        warnings.push(
+            "PhotometricInterpretation MONOCHROME1: values are kept as stored (viewers show low values bright); thresholds apply to the stored, rescaled values"
+                .into(),
+        );
+    }
+    let values = series_pixels(&dir, &uid, &slices, &g.order)?;
+
+    // --- placement
+    let (nx, ny, nz) = (first.cols as usize, first.rows as usize, slices.len());
+    let [ps_row, ps_col] = g.pixel_spacing;
+    let columns = Matrix3::from_columns(&[g.row * ps_col, g.col * ps_row, g.normal * g.spacing_k]);
+    let origin = slices[g.order[0]].position.unwrap();
+    let affine = ras_affine(columns, origin, World::Lps);
+    let volume = Volume::new([nx, ny, nz], values, affine).map_err(|_| DicomError::BadAffine {
+        dir: dir.clone(),
+        uid: uid.clone(),
+        matrix: super::affine_text(&affine),
+    })?;
+    for w in &warnings {
+        tracing::warn!("{}: {w}", dir.display());
+    }
+    let (ts_name, _) = syntax(&first.transfer_syntax);
+    let info = DicomSeriesInfo {
+        series_uid: uid.clone(),
+        description: first.description.clone(),
+        modality: first.modality.clone(),
+        slices: nz,
+        slice_spacing: g.spacing_k,
+        transfer_syntax: ts_name,
+        files: g.order.iter().map(|&i| name_of(&slices[i].file)).collect(),
+        other_series,
+    };
+    let nonfinite = volume.data().iter().filter(|v| !v.is_finite()).count();
+    Ok(LoadedVolume {
+        volume,
+        format: VolumeFormat::Dicom,
+        affine_fields: format!(
+            "dicom: series {uid} ({nz} slice{}): ImageOrientationPatient+ImagePositionPatient+PixelSpacing (LPS)",
+            if nz == 1 { "" } else { "s" }
+        ),
+        affine_source: AffineSource::Dicom,
+        header: header_summary(first, [nx, ny, nz], [ps_col, ps_row, g.spacing_k]),
+        warnings,
+        nonfinite_voxels: nonfinite,
+        dicom: Some(info),
+    })
+}
+
+/// The image slices of the DICOM files of `dir` (headers read in parallel), grouped by
+/// `SeriesInstanceUID`, and the number of DICOM files that are not images.
+fn series_of_folder(dir: &Path) -> Result<(BTreeMap<String, Vec<Slice>>, usize), DicomError> {
+    let (files, others) = dicom_files(dir)?;
     if files.is_empty() {
         return Err(DicomError::NoImages {
-            dir,
+            dir: dir.to_path_buf(),
             reason: format!(
                 "none of its {others} file(s) has the DICOM magic DICM at byte 128; sub-folders are not searched"
             ),
@@ -1197,21 +1276,30 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
     }
     if groups.is_empty() {
         return Err(DicomError::NoImages {
-            dir,
+            dir: dir.to_path_buf(),
             reason: format!(
                 "its {} DICOM file(s) have no Rows / Columns (not images: a DICOMDIR, reports, ...)",
                 files.len()
             ),
         });
     }
-    let wanted = params.series.as_deref().map(str::trim);
-    let uid = match (wanted, &given) {
+    Ok((groups, skipped))
+}
+
+/// The series to read: `wanted`, else the series of the file `given`, else the only one.
+fn pick_series(
+    dir: &Path,
+    groups: &BTreeMap<String, Vec<Slice>>,
+    wanted: Option<&str>,
+    given: Option<&Path>,
+) -> Result<String, DicomError> {
+    Ok(match (wanted, given) {
         (Some(uid), _) => {
             if !groups.contains_key(uid) {
                 return Err(DicomError::SeriesNotFound {
-                    dir,
+                    dir: dir.to_path_buf(),
                     uid: uid.to_string(),
-                    list: series_list(&groups),
+                    list: series_list(groups),
                 });
             }
             uid.to_string()
@@ -1224,7 +1312,7 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
                 Some((u, _)) => u.clone(),
                 None => {
                     return Err(DicomError::NoImages {
-                        dir,
+                        dir: dir.to_path_buf(),
                         reason: format!("{} is not a DICOM image", file.display()),
                     });
                 }
@@ -1234,15 +1322,17 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
         (None, None) => {
             return Err(DicomError::SeveralSeries {
                 count: groups.len(),
-                list: series_list(&groups),
-                dir,
+                list: series_list(groups),
+                dir: dir.to_path_buf(),
             });
         }
-    };
-    let other_series: Vec<String> = groups.keys().filter(|k| **k != uid).cloned().collect();
-    let slices = groups.remove(&uid).unwrap_or_default();
+    })
+}
+
+/// Every slice's transfer syntax must be one whose pixel data can be decoded here.
+fn check_transfer_syntaxes(slices: &[Slice]) -> Result<(), DicomError> {
     let first = &slices[0];
-    for s in &slices {
+    for s in slices {
         if s.transfer_syntax != first.transfer_syntax {
             tracing::debug!(
                 "{}: transfer syntax {} (the first slice has {})",
@@ -1260,49 +1350,33 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
             });
         }
     }
-    let g = grid(&dir, &uid, &slices)?;
-    let mut warnings = g.warnings.clone();
-    if skipped > 0 {
-        warnings.push(format!(
-            "{skipped} DICOM file(s) without Rows / Columns (not images) were skipped"
-        ));
-    }
-    if !other_series.is_empty() {
-        tracing::info!(
-            "{}: reading series {uid}; {} other series in the folder",
-            dir.display(),
-            other_series.len()
-        );
-    }
-    if slices.iter().any(|s| s.modality_lut) {
-        warnings.push(
-            "a ModalityLUTSequence is present but not applied (RescaleSlope / RescaleIntercept are)"
-                .into(),
-        );
-    }
-    if first.photometric == "MONOCHROME1" {
-        warnings.push(
-            "PhotometricInterpretation MONOCHROME1: values are kept as stored (viewers show low values bright); thresholds apply to the stored, rescaled values"
-                .into(),
-        );
-    }
+    Ok(())
+}
 
-    // --- pixels, slice by slice in k order (the first failing slice in k order is reported)
+/// The voxels, slice by slice in k `order` (decoded in parallel; the first failing slice in k
+/// order is reported), after checking the grid's size.
+fn series_pixels(
+    dir: &Path,
+    uid: &str,
+    slices: &[Slice],
+    order: &[usize],
+) -> Result<Vec<f32>, DicomError> {
+    let first = &slices[0];
     let (nx, ny, nz) = (first.cols as usize, first.rows as usize, slices.len());
     let total = (nx as u64) * (ny as u64) * (nz as u64);
     if total > MAX_VOXELS {
-        return Err(DicomError::Geometry {
+        return Err(geometry_error(
             dir,
             uid,
-            reason: format!(
+            format!(
                 "{nx} x {ny} x {nz} voxels exceed the limit of {MAX_VOXELS}; the series is too large"
             ),
-        });
+        ));
     }
     let mut values = vec![0f32; nx * ny * nz];
     let results: Vec<Result<(), DicomError>> = values
         .par_chunks_mut(nx * ny)
-        .zip(g.order.par_iter())
+        .zip(order.par_iter())
         .map(|(chunk, &i)| {
             chunk.copy_from_slice(&slice_pixels(&slices[i])?);
             Ok(())
@@ -1311,20 +1385,11 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
     for r in results {
         r?;
     }
+    Ok(values)
+}
 
-    // --- placement
-    let [ps_row, ps_col] = g.pixel_spacing;
-    let columns = Matrix3::from_columns(&[g.row * ps_col, g.col * ps_row, g.normal * g.spacing_k]);
-    let origin = slices[g.order[0]].position.unwrap();
-    let affine = ras_affine(columns, origin, World::Lps);
-    let volume = Volume::new([nx, ny, nz], values, affine).map_err(|_| DicomError::BadAffine {
-        dir: dir.clone(),
-        uid: uid.clone(),
-        matrix: super::affine_text(&affine),
-    })?;
-    for w in &warnings {
-        tracing::warn!("{}: {w}", dir.display());
-    }
+/// What `medsurf info` shows of the series, in NIfTI terms (`dims` and `spacing` of the grid).
+fn header_summary(first: &Slice, dims: [usize; 3], spacing: [f64; 3]) -> HeaderSummary {
     let scalar = match (first.bits_allocated, first.signed) {
         (8, false) => super::rawdata::Scalar::U8,
         (8, true) => super::rawdata::Scalar::I8,
@@ -1333,21 +1398,10 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
         (_, false) => super::rawdata::Scalar::U32,
         (_, true) => super::rawdata::Scalar::I32,
     };
-    let (ts_name, _) = syntax(&first.transfer_syntax);
-    let info = DicomSeriesInfo {
-        series_uid: uid.clone(),
-        description: first.description.clone(),
-        modality: first.modality.clone(),
-        slices: nz,
-        slice_spacing: g.spacing_k,
-        transfer_syntax: ts_name,
-        files: g.order.iter().map(|&i| name_of(&slices[i].file)).collect(),
-        other_series,
-    };
-    let header = HeaderSummary {
+    HeaderSummary {
         version: 0,
-        dims: vec![nx as i64, ny as i64, nz as i64],
-        pixdim: vec![ps_col, ps_row, g.spacing_k],
+        dims: dims.iter().map(|&d| d as i64).collect(),
+        pixdim: spacing.to_vec(),
         qfac: 1.0,
         datatype: scalar.nifti_code(),
         datatype_name: scalar.name().to_string(),
@@ -1365,21 +1419,7 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
         sform: None,
         qform: None,
         sform_qform_difference_mm: None,
-    };
-    let nonfinite = volume.data().iter().filter(|v| !v.is_finite()).count();
-    Ok(LoadedVolume {
-        volume,
-        format: VolumeFormat::Dicom,
-        affine_fields: format!(
-            "dicom: series {uid} ({nz} slice{}): ImageOrientationPatient+ImagePositionPatient+PixelSpacing (LPS)",
-            if nz == 1 { "" } else { "s" }
-        ),
-        affine_source: AffineSource::Dicom,
-        header,
-        warnings,
-        nonfinite_voxels: nonfinite,
-        dicom: Some(info),
-    })
+    }
 }
 
 #[cfg(test)]
