@@ -219,38 +219,69 @@ const MAX_DEFLATE_RATIO: u64 = 1032;
 /// value, through the whole file (elements after the pixel data too: the pixel reader reads
 /// them). Whatever does not parse is left for dicom-rs to report.
 fn check_lengths(path: &Path) -> Result<(), DicomError> {
-    use dicom_encoding::Decode;
-    use dicom_encoding::transfer_syntax::Codec;
-    use dicom_parser::dataset::{DataSetReader, DataToken};
     use std::io::{BufReader, Seek, SeekFrom};
-    let io_err = |source| DicomError::Io {
+    let mut file = File::open(path).map_err(|source| io_error(path, source))?;
+    let file_len = file
+        .metadata()
+        .map_err(|source| io_error(path, source))?
+        .len();
+    let Some((start, ts_uid)) = check_meta_lengths(path, &mut file, file_len)? else {
+        return Ok(());
+    };
+    let Some(ts) = ts_uid.and_then(|uid| TransferSyntaxRegistry.get(&uid)) else {
+        return Ok(());
+    };
+    if start >= file_len {
+        return Ok(());
+    }
+    file.seek(SeekFrom::Start(start))
+        .map_err(|source| io_error(path, source))?;
+    check_dataset_lengths(path, BufReader::new(file), file_len, ts)
+}
+
+/// A [`DicomError::Io`] of `path`.
+fn io_error(path: &Path, source: io::Error) -> DicomError {
+    DicomError::Io {
         path: path.to_path_buf(),
         source,
-    };
-    let too_long = |what: String, len: u64, bound: u64, of: &str| DicomError::Parse {
+    }
+}
+
+/// The error of a value length beyond `bound`, the most that `of` can hold.
+fn too_long(path: &Path, what: String, len: u64, bound: u64, of: &str) -> DicomError {
+    DicomError::Parse {
         path: path.to_path_buf(),
         message: format!(
             "{what} declares a value of {len} bytes, more than {of} ({bound} bytes): the file is truncated or damaged"
         ),
-    };
-    let mut file = File::open(path).map_err(io_err)?;
-    let file_len = file.metadata().map_err(io_err)?.len();
-    // The meta group, read as dicom-rs reads it (its own explicit VR little endian header
-    // decoder): after the preamble and magic, (0002,0000) with the group's length, then
-    // elements until that many bytes are read.
+    }
+}
+
+/// The file meta group, read as dicom-rs reads it (its own explicit VR little endian header
+/// decoder): after the preamble and magic, (0002,0000) with the group's length, then elements
+/// until that many bytes are read, each no longer than the file. Returns where the data set
+/// starts and the transfer syntax UID, or `None` when the group does not parse.
+fn check_meta_lengths(
+    path: &Path,
+    file: &mut File,
+    file_len: u64,
+) -> Result<Option<(u64, Option<String>)>, DicomError> {
+    use dicom_encoding::Decode;
+    use std::io::BufReader;
+    let io_err = |source| io_error(path, source);
     let mut head = Vec::new();
-    (&mut file)
+    (&mut *file)
         .take(132)
         .read_to_end(&mut head)
         .map_err(io_err)?;
     if !has_dicom_magic(&head) {
-        return Ok(());
+        return Ok(None);
     }
-    let mut meta = BufReader::new(&mut file);
+    let mut meta = BufReader::new(file);
     let decoder = dicom_encoding::decode::file_header_decoder();
     let mut pos = 132u64;
     let Ok((first, n)) = decoder.decode_header(&mut meta) else {
-        return Ok(());
+        return Ok(None);
     };
     pos += n as u64;
     let mut word = [0u8; 4];
@@ -258,7 +289,7 @@ fn check_lengths(path: &Path) -> Result<(), DicomError> {
         || first.len.get() != Some(4)
         || meta.read_exact(&mut word).is_err()
     {
-        return Ok(());
+        return Ok(None);
     }
     pos += 4;
     let group_length = u64::from(u32::from_le_bytes(word));
@@ -266,22 +297,18 @@ fn check_lengths(path: &Path) -> Result<(), DicomError> {
     let mut ts_uid = None;
     while read < group_length {
         let Ok((h, n)) = decoder.decode_header(&mut meta) else {
-            return Ok(());
+            return Ok(None);
         };
         let Some(len) = h.len.get().map(u64::from) else {
-            return Ok(());
+            return Ok(None);
         };
         if len > file_len {
-            return Err(too_long(
-                format!(
-                    "file meta element ({:04X},{:04X})",
-                    h.tag.group(),
-                    h.tag.element()
-                ),
-                len,
-                file_len,
-                "the whole file",
-            ));
+            let what = format!(
+                "file meta element ({:04X},{:04X})",
+                h.tag.group(),
+                h.tag.element()
+            );
+            return Err(too_long(path, what, len, file_len, "the whole file"));
         }
         let mut value = Vec::new();
         if (&mut meta)
@@ -290,7 +317,7 @@ fn check_lengths(path: &Path) -> Result<(), DicomError> {
             .map_err(io_err)?
             < len as usize
         {
-            return Ok(());
+            return Ok(None);
         }
         if h.tag == Tag(0x0002, 0x0010) {
             let uid = String::from_utf8_lossy(&value);
@@ -299,16 +326,20 @@ fn check_lengths(path: &Path) -> Result<(), DicomError> {
         read += n as u64 + len;
         pos += n as u64 + len;
     }
-    drop(meta);
-    let Some(ts) = ts_uid.and_then(|uid| TransferSyntaxRegistry.get(&uid)) else {
-        return Ok(());
-    };
-    let start = pos;
-    if start >= file_len {
-        return Ok(());
-    }
-    file.seek(SeekFrom::Start(start)).map_err(io_err)?;
-    let src = BufReader::new(file);
+    Ok(Some((pos, ts_uid)))
+}
+
+/// The data set from `src` (standing at its start) with dicom-rs's token reader, which yields
+/// each header before reading its value: no element or item longer than the file (for a
+/// deflated data set: than the file can inflate to).
+fn check_dataset_lengths(
+    path: &Path,
+    src: std::io::BufReader<File>,
+    file_len: u64,
+    ts: &dicom_encoding::TransferSyntax,
+) -> Result<(), DicomError> {
+    use dicom_encoding::transfer_syntax::Codec;
+    use dicom_parser::dataset::{DataSetReader, DataToken};
     let (reader, bound, of): (Box<dyn Read>, u64, &str) = match ts.codec() {
         Codec::Dataset(Some(adapter)) => (
             adapter.adapt_reader(Box::new(src)),
@@ -330,19 +361,15 @@ fn check_lengths(path: &Path) -> Result<(), DicomError> {
                 if let Some(len) = h.len.get()
                     && u64::from(len) > bound
                 {
-                    return Err(too_long(
-                        format!("element ({:04X},{:04X})", h.tag.group(), h.tag.element()),
-                        u64::from(len),
-                        bound,
-                        of,
-                    ));
+                    let what = format!("element ({:04X},{:04X})", h.tag.group(), h.tag.element());
+                    return Err(too_long(path, what, u64::from(len), bound, of));
                 }
             }
             DataToken::ItemStart { len } => {
                 if let Some(len) = len.get()
                     && u64::from(len) > bound
                 {
-                    return Err(too_long("an item".into(), u64::from(len), bound, of));
+                    return Err(too_long(path, "an item".into(), u64::from(len), bound, of));
                 }
             }
             _ => {}
