@@ -493,30 +493,7 @@ fn read_slice(path: &Path) -> Result<Option<Slice>, DicomError> {
             reason: format!("{rows} x {cols}: an image needs at least one row and column"),
         });
     }
-    let missing = |field: &'static str| DicomError::BadField {
-        path: p.clone(),
-        field,
-        reason: "missing".into(),
-    };
-    let bits_allocated = uint(
-        &obj,
-        path,
-        tags::BITS_ALLOCATED,
-        "BitsAllocated (0028,0100)",
-    )?
-    .ok_or_else(|| missing("BitsAllocated (0028,0100)"))? as u16;
-    let bits_stored = uint(&obj, path, tags::BITS_STORED, "BitsStored (0028,0101)")?
-        .map_or(bits_allocated, |b| b as u16);
-    let high_bit = uint(&obj, path, tags::HIGH_BIT, "HighBit (0028,0102)")?
-        .map_or(bits_stored.saturating_sub(1), |b| b as u16);
-    let signed = uint(
-        &obj,
-        path,
-        tags::PIXEL_REPRESENTATION,
-        "PixelRepresentation (0028,0103)",
-    )?
-    .ok_or_else(|| missing("PixelRepresentation (0028,0103)"))?
-        == 1;
+    let (bits_allocated, bits_stored, high_bit, signed) = bit_layout(&obj, path)?;
     let one = |tag, field| -> Result<Option<f64>, DicomError> {
         Ok(floats(&obj, path, tag, field, 1)?.map(|v| v[0]))
     };
@@ -605,6 +582,31 @@ fn read_slice(path: &Path) -> Result<Option<Slice>, DicomError> {
             })?
             .len(),
     }))
+}
+
+/// `BitsAllocated`, `BitsStored` (default: all), `HighBit` (default: `BitsStored - 1`) and
+/// whether `PixelRepresentation` says signed.
+fn bit_layout(obj: &Obj, path: &Path) -> Result<(u16, u16, u16, bool), DicomError> {
+    let missing = |field: &'static str| DicomError::BadField {
+        path: path.to_path_buf(),
+        field,
+        reason: "missing".into(),
+    };
+    let bits_allocated = uint(obj, path, tags::BITS_ALLOCATED, "BitsAllocated (0028,0100)")?
+        .ok_or_else(|| missing("BitsAllocated (0028,0100)"))? as u16;
+    let bits_stored = uint(obj, path, tags::BITS_STORED, "BitsStored (0028,0101)")?
+        .map_or(bits_allocated, |b| b as u16);
+    let high_bit = uint(obj, path, tags::HIGH_BIT, "HighBit (0028,0102)")?
+        .map_or(bits_stored.saturating_sub(1), |b| b as u16);
+    let signed = uint(
+        obj,
+        path,
+        tags::PIXEL_REPRESENTATION,
+        "PixelRepresentation (0028,0103)",
+    )?
+    .ok_or_else(|| missing("PixelRepresentation (0028,0103)"))?
+        == 1;
+    Ok((bits_allocated, bits_stored, high_bit, signed))
 }
 
 /// One line per series: UID, modality, description, slice count.
