@@ -171,8 +171,6 @@ pub(crate) fn read_values(
     keep: (u64, u64),
     warnings: &mut Vec<String>,
 ) -> Result<Vec<f32>, PayloadError> {
-    let vsize = p.scalar.size() as u64;
-    let total_bytes = total * vsize;
     // A header may name any path: a device (/dev/zero, /dev/urandom), a pipe (opening one waits
     // for a writer) or a folder holds no voxel data. Checked before opening.
     if !std::fs::metadata(file)?.is_file() {
@@ -197,160 +195,200 @@ pub(crate) fn read_values(
         pos += n as u64;
     }
     match p.encoding {
-        Encoding::Raw => {
-            let start = match p.start {
-                Start::At(b) => pos
-                    .checked_add(b)
-                    .ok_or_else(|| PayloadError::Other(format!("offset {b} is absurd")))?,
-                Start::End => len
-                    .checked_sub(total_bytes)
-                    .ok_or(PayloadError::Truncated {
-                        expected: total_bytes,
-                        found: len,
-                    })?,
-            };
-            let available = len.saturating_sub(start);
-            if available < total_bytes {
-                return Err(PayloadError::Truncated {
-                    expected: total_bytes,
-                    found: available,
-                });
-            }
-            if available > total_bytes {
-                if p.exact {
-                    return Err(PayloadError::WrongLength {
-                        expected: total_bytes,
-                        found: available,
-                    });
-                }
-                warnings.push(format!(
-                    "{} bytes after the voxel data are ignored",
-                    available - total_bytes
-                ));
-            }
-            r.seek(SeekFrom::Start(start + keep.0 * vsize))?;
-            let want = (keep.1 - keep.0) * vsize;
-            let mut buf = vec![0u8; want as usize];
-            r.read_exact(&mut buf)?;
-            Ok(decode(&buf, p.scalar, p.big_endian))
-        }
-        Encoding::Zlib | Encoding::Gzip => {
-            let start = match (p.start, p.compressed_size) {
-                (Start::At(b), _) => pos + b,
-                (Start::End, Some(c)) => len.checked_sub(c).ok_or(PayloadError::Truncated {
-                    expected: c,
-                    found: len,
-                })?,
-                (Start::End, None) => {
-                    return Err(PayloadError::Other(
-                        "the data is said to be at the end of the file but its compressed size is unknown"
-                            .into(),
-                    ));
-                }
-            };
-            r.seek(SeekFrom::Start(start))?;
-            let limit = p.compressed_size.unwrap_or(u64::MAX);
-            if let Some(c) = p.compressed_size
-                && len.saturating_sub(start) < c
-            {
-                return Err(PayloadError::Truncated {
-                    expected: c,
-                    found: len.saturating_sub(start),
-                });
-            }
-            let mut src = (&mut r).take(limit);
-            let head = src.fill_buf()?;
-            let gzip = p.encoding == Encoding::Gzip || head.starts_with(&[0x1f, 0x8b]);
-            let mut dec: Box<dyn Read + '_> = if gzip {
-                Box::new(flate2::read::MultiGzDecoder::new(src))
-            } else {
-                Box::new(flate2::read::ZlibDecoder::new(src))
-            };
-            let corrupt = |at: u64, e: io::Error| PayloadError::Corrupt {
-                at,
-                message: e.to_string(),
-            };
-            let skip = p.skip_decompressed + keep.0 * vsize;
-            let skipped =
-                io::copy(&mut (&mut dec).take(skip), &mut io::sink()).map_err(|e| corrupt(0, e))?;
-            let want = (keep.1 - keep.0) * vsize;
-            let mut buf = Vec::with_capacity(want.min(1 << 24) as usize);
-            let got = (&mut dec)
-                .take(want)
-                .read_to_end(&mut buf)
-                .map_err(|e| corrupt(skipped, e))? as u64;
-            let rest = total_bytes - keep.1 * vsize;
-            let tail = io::copy(&mut (&mut dec).take(rest + 1), &mut io::sink())
-                .map_err(|e| corrupt(skipped + got, e))?;
-            let found = (skipped + got + tail).saturating_sub(p.skip_decompressed);
-            if found < total_bytes {
-                return Err(PayloadError::Truncated {
-                    expected: total_bytes,
-                    found,
-                });
-            }
-            if found > total_bytes {
-                let extra = io::copy(&mut dec, &mut io::sink())
-                    .map_err(|e| corrupt(skipped + got + tail, e))?;
-                return Err(PayloadError::WrongLength {
-                    expected: total_bytes,
-                    found: found + extra,
-                });
-            }
-            Ok(decode(&buf, p.scalar, p.big_endian))
-        }
-        Encoding::Ascii => {
-            let start = match p.start {
-                Start::At(b) => b, // relative to the current position
-                Start::End => {
-                    return Err(PayloadError::Other(
-                        "ASCII data cannot be located from the end of the file (byte skip -1)"
-                            .into(),
-                    ));
-                }
-            };
-            io::copy(&mut (&mut r).take(start), &mut io::sink())?;
-            // ASCII needs a few bytes per value: the file length bounds what can be in it.
-            if total > len {
-                return Err(PayloadError::Truncated {
-                    expected: total,
-                    found: len,
-                });
-            }
-            let mut text = String::new();
-            r.read_to_string(&mut text)
-                .map_err(|e| PayloadError::Other(format!("the ASCII data is not text ({e})")))?;
-            let mut out = Vec::with_capacity((keep.1 - keep.0) as usize);
-            let mut n = 0u64;
-            for tok in text.split(|c: char| c.is_whitespace() || c == ',') {
-                if tok.is_empty() {
-                    continue;
-                }
-                let v: f64 = tok.parse().map_err(|_| {
-                    PayloadError::Other(format!(
-                        "value {n} of the ASCII data, {tok:?}, is not a number"
-                    ))
-                })?;
-                if n >= keep.0 && n < keep.1 {
-                    out.push(v as f32);
-                }
-                n += 1;
-            }
-            if n < total {
-                return Err(PayloadError::Truncated {
-                    expected: total,
-                    found: n,
-                });
-            }
-            if n > total {
-                return Err(PayloadError::WrongLength {
-                    expected: total,
-                    found: n,
-                });
-            }
-            Ok(out)
-        }
+        Encoding::Raw => read_raw(&mut r, p, total, keep, pos, len, warnings),
+        Encoding::Zlib | Encoding::Gzip => read_compressed(&mut r, p, total, keep, pos, len),
+        Encoding::Ascii => read_ascii(&mut r, p, total, keep, len),
     }
+}
+
+/// The data file, buffered, standing after `base` and the skipped lines.
+type DataReader = BufReader<File>;
+
+/// [`read_values`] of a raw payload: its start (`pos` after the skipped lines, or the end of
+/// the file of `len` bytes), its length checked, then only the kept values read.
+fn read_raw(
+    r: &mut DataReader,
+    p: &Payload,
+    total: u64,
+    keep: (u64, u64),
+    pos: u64,
+    len: u64,
+    warnings: &mut Vec<String>,
+) -> Result<Vec<f32>, PayloadError> {
+    let vsize = p.scalar.size() as u64;
+    let total_bytes = total * vsize;
+    let start = match p.start {
+        Start::At(b) => pos
+            .checked_add(b)
+            .ok_or_else(|| PayloadError::Other(format!("offset {b} is absurd")))?,
+        Start::End => len
+            .checked_sub(total_bytes)
+            .ok_or(PayloadError::Truncated {
+                expected: total_bytes,
+                found: len,
+            })?,
+    };
+    let available = len.saturating_sub(start);
+    if available < total_bytes {
+        return Err(PayloadError::Truncated {
+            expected: total_bytes,
+            found: available,
+        });
+    }
+    if available > total_bytes {
+        if p.exact {
+            return Err(PayloadError::WrongLength {
+                expected: total_bytes,
+                found: available,
+            });
+        }
+        warnings.push(format!(
+            "{} bytes after the voxel data are ignored",
+            available - total_bytes
+        ));
+    }
+    r.seek(SeekFrom::Start(start + keep.0 * vsize))?;
+    let want = (keep.1 - keep.0) * vsize;
+    let mut buf = vec![0u8; want as usize];
+    r.read_exact(&mut buf)?;
+    Ok(decode(&buf, p.scalar, p.big_endian))
+}
+
+/// [`read_values`] of a zlib or gzip payload (gzip detected from its first bytes): the values
+/// before `keep` skipped, the kept ones decoded, the rest counted, so that a short or long
+/// stream is an error.
+fn read_compressed(
+    r: &mut DataReader,
+    p: &Payload,
+    total: u64,
+    keep: (u64, u64),
+    pos: u64,
+    len: u64,
+) -> Result<Vec<f32>, PayloadError> {
+    let vsize = p.scalar.size() as u64;
+    let total_bytes = total * vsize;
+    let start = match (p.start, p.compressed_size) {
+        (Start::At(b), _) => pos + b,
+        (Start::End, Some(c)) => len.checked_sub(c).ok_or(PayloadError::Truncated {
+            expected: c,
+            found: len,
+        })?,
+        (Start::End, None) => {
+            return Err(PayloadError::Other(
+                "the data is said to be at the end of the file but its compressed size is unknown"
+                    .into(),
+            ));
+        }
+    };
+    r.seek(SeekFrom::Start(start))?;
+    let limit = p.compressed_size.unwrap_or(u64::MAX);
+    if let Some(c) = p.compressed_size
+        && len.saturating_sub(start) < c
+    {
+        return Err(PayloadError::Truncated {
+            expected: c,
+            found: len.saturating_sub(start),
+        });
+    }
+    let mut src = r.by_ref().take(limit);
+    let head = src.fill_buf()?;
+    let gzip = p.encoding == Encoding::Gzip || head.starts_with(&[0x1f, 0x8b]);
+    let mut dec: Box<dyn Read + '_> = if gzip {
+        Box::new(flate2::read::MultiGzDecoder::new(src))
+    } else {
+        Box::new(flate2::read::ZlibDecoder::new(src))
+    };
+    let corrupt = |at: u64, e: io::Error| PayloadError::Corrupt {
+        at,
+        message: e.to_string(),
+    };
+    let skip = p.skip_decompressed + keep.0 * vsize;
+    let skipped =
+        io::copy(&mut (&mut dec).take(skip), &mut io::sink()).map_err(|e| corrupt(0, e))?;
+    let want = (keep.1 - keep.0) * vsize;
+    let mut buf = Vec::with_capacity(want.min(1 << 24) as usize);
+    let got = (&mut dec)
+        .take(want)
+        .read_to_end(&mut buf)
+        .map_err(|e| corrupt(skipped, e))? as u64;
+    let rest = total_bytes - keep.1 * vsize;
+    let tail = io::copy(&mut (&mut dec).take(rest + 1), &mut io::sink())
+        .map_err(|e| corrupt(skipped + got, e))?;
+    let found = (skipped + got + tail).saturating_sub(p.skip_decompressed);
+    if found < total_bytes {
+        return Err(PayloadError::Truncated {
+            expected: total_bytes,
+            found,
+        });
+    }
+    if found > total_bytes {
+        let extra =
+            io::copy(&mut dec, &mut io::sink()).map_err(|e| corrupt(skipped + got + tail, e))?;
+        return Err(PayloadError::WrongLength {
+            expected: total_bytes,
+            found: found + extra,
+        });
+    }
+    Ok(decode(&buf, p.scalar, p.big_endian))
+}
+
+/// [`read_values`] of an ASCII payload: whitespace- or comma-separated numbers, exactly
+/// `total` of them.
+fn read_ascii(
+    r: &mut DataReader,
+    p: &Payload,
+    total: u64,
+    keep: (u64, u64),
+    len: u64,
+) -> Result<Vec<f32>, PayloadError> {
+    let start = match p.start {
+        Start::At(b) => b, // relative to the current position
+        Start::End => {
+            return Err(PayloadError::Other(
+                "ASCII data cannot be located from the end of the file (byte skip -1)".into(),
+            ));
+        }
+    };
+    io::copy(&mut r.by_ref().take(start), &mut io::sink())?;
+    // ASCII needs a few bytes per value: the file length bounds what can be in it.
+    if total > len {
+        return Err(PayloadError::Truncated {
+            expected: total,
+            found: len,
+        });
+    }
+    let mut text = String::new();
+    r.read_to_string(&mut text)
+        .map_err(|e| PayloadError::Other(format!("the ASCII data is not text ({e})")))?;
+    let mut out = Vec::with_capacity((keep.1 - keep.0) as usize);
+    let mut n = 0u64;
+    for tok in text.split(|c: char| c.is_whitespace() || c == ',') {
+        if tok.is_empty() {
+            continue;
+        }
+        let v: f64 = tok.parse().map_err(|_| {
+            PayloadError::Other(format!(
+                "value {n} of the ASCII data, {tok:?}, is not a number"
+            ))
+        })?;
+        if n >= keep.0 && n < keep.1 {
+            out.push(v as f32);
+        }
+        n += 1;
+    }
+    if n < total {
+        return Err(PayloadError::Truncated {
+            expected: total,
+            found: n,
+        });
+    }
+    if n > total {
+        return Err(PayloadError::WrongLength {
+            expected: total,
+            found: n,
+        });
+    }
+    Ok(out)
 }
 
 /// Decodes binary values of `scalar` in the given byte order to `f32`.
