@@ -2,6 +2,7 @@
 
 use super::ExitError;
 use anyhow::{Context, Result};
+use indicatif::ProgressBar;
 use medsurf::pipeline::RunError;
 use medsurf::pipeline::batch::{
     BatchError, Freshness, Job, Plan, SummaryRow, read_report, summary_row, write_summary,
@@ -109,45 +110,71 @@ pub fn run(args: Args) -> Result<()> {
     }
     std::fs::create_dir_all(&plan.outdir)
         .with_context(|| format!("cannot create the output folder {}", plan.outdir.display()))?;
-    let summary = plan.summary_path();
     if args.summary_only {
-        let rows: Vec<SummaryRow> = plan
-            .jobs
-            .iter()
-            .map(|j| match read_report(j.report()) {
-                Some(r) => summary_row(&j.subject, &r),
-                None => SummaryRow::without_report(&j.subject, "missing", None),
-            })
-            .collect();
-        write_summary(&summary, &rows)
-            .with_context(|| format!("cannot write {}", summary.display()))?;
-        let missing = rows.iter().filter(|r| r.status == "missing").count();
-        eprintln!(
-            "medsurf: batch: summary of {} subjects ({missing} without a report) in {}",
-            rows.len(),
-            summary.display()
-        );
-        return Ok(());
+        return summary_only(&plan);
     }
-
-    let n = plan.jobs.len();
-    let pb = medsurf::progress::bar(n as u64, "subjects");
+    let pb = medsurf::progress::bar(plan.jobs.len() as u64, "subjects");
     medsurf::progress::hide_later_bars();
-    let say = |msg: String| pb.suspend(|| eprintln!("medsurf: {msg}"));
-    let mut outcomes: Vec<Option<Outcome>> = (0..n).map(|_| None).collect();
+    let (mut outcomes, todo) = triage(&plan, args.force, &pb);
+    let threads = args.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    for (i, o) in run_subjects(&plan, &todo, args.jobs, threads, &pb)? {
+        outcomes[i] = Some(o);
+    }
+    pb.finish_and_clear();
+    finish(&plan, outcomes)
+}
+
+/// A message above the progress bar.
+fn say(pb: &ProgressBar, msg: String) {
+    pb.suspend(|| eprintln!("medsurf: {msg}"));
+}
+
+/// `--summary-only`: the summary of the reports already in the output folder.
+fn summary_only(plan: &Plan) -> Result<()> {
+    let summary = plan.summary_path();
+    let rows: Vec<SummaryRow> = plan
+        .jobs
+        .iter()
+        .map(|j| match read_report(j.report()) {
+            Some(r) => summary_row(&j.subject, &r),
+            None => SummaryRow::without_report(&j.subject, "missing", None),
+        })
+        .collect();
+    write_summary(&summary, &rows)
+        .with_context(|| format!("cannot write {}", summary.display()))?;
+    let missing = rows.iter().filter(|r| r.status == "missing").count();
+    eprintln!(
+        "medsurf: batch: summary of {} subjects ({missing} without a report) in {}",
+        rows.len(),
+        summary.display()
+    );
+    Ok(())
+}
+
+/// The subjects that are up to date (their outcome, counted on the bar) and the indices of
+/// those to run (all with `force`).
+fn triage(plan: &Plan, force: bool, pb: &ProgressBar) -> (Vec<Option<Outcome>>, Vec<usize>) {
+    let mut outcomes: Vec<Option<Outcome>> = (0..plan.jobs.len()).map(|_| None).collect();
     let mut todo = Vec::new();
     for (i, job) in plan.jobs.iter().enumerate() {
-        let fresh = if args.force {
+        let fresh = if force {
             Freshness::Stale("--force".into())
         } else {
             job.freshness()
         };
         match (fresh, read_report(job.report())) {
             (Freshness::UpToDate, Some(report)) => {
-                say(format!(
-                    "{}: up to date (same params_sha256, input size and mtime), skipped",
-                    job.subject
-                ));
+                say(
+                    pb,
+                    format!(
+                        "{}: up to date (same params_sha256, input size and mtime), skipped",
+                        job.subject
+                    ),
+                );
                 outcomes[i] = Some(Outcome::Skipped(report));
                 pb.inc(1);
             }
@@ -158,13 +185,19 @@ pub fn run(args: Args) -> Result<()> {
             (Freshness::UpToDate, None) => todo.push(i),
         }
     }
+    (outcomes, todo)
+}
 
-    let threads = args.threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
-    let workers = args.jobs.min(todo.len()).max(1);
+/// Runs the subjects `todo` (indices of `plan.jobs`), `jobs` at a time, each worker in its own
+/// pool of its share of `threads`; returns the outcomes as they ended.
+fn run_subjects(
+    plan: &Plan,
+    todo: &[usize],
+    jobs: usize,
+    threads: usize,
+    pb: &ProgressBar,
+) -> Result<Vec<(usize, Outcome)>> {
+    let workers = jobs.min(todo.len()).max(1);
     let pools = split_threads(threads, workers)
         .into_iter()
         .map(|t| rayon::ThreadPoolBuilder::new().num_threads(t).build())
@@ -179,22 +212,7 @@ pub fn run(args: Args) -> Result<()> {
                     let Some(&i) = todo.get(k) else { break };
                     let job = &plan.jobs[i];
                     let outcome = run_subject(job, pool);
-                    match &outcome {
-                        Outcome::Ran(r, None) => say(format!(
-                            "{}: ok ({:.1} s)",
-                            job.subject,
-                            r["total_seconds"].as_f64().unwrap_or(0.0)
-                        )),
-                        Outcome::Ran(_, Some(e)) => say(format!(
-                            "{}: failed (exit {}): {e}",
-                            job.subject,
-                            e.exit_code()
-                        )),
-                        Outcome::Broken(code, m) => {
-                            say(format!("{}: failed (exit {code}): {m}", job.subject))
-                        }
-                        Outcome::Skipped(_) => {}
-                    }
+                    announce(job, &outcome, pb);
                     pb.inc(1);
                     if let Ok(mut d) = done.lock() {
                         d.push((i, outcome));
@@ -203,11 +221,34 @@ pub fn run(args: Args) -> Result<()> {
             });
         }
     });
-    pb.finish_and_clear();
-    for (i, o) in done.into_inner().unwrap_or_default() {
-        outcomes[i] = Some(o);
-    }
+    Ok(done.into_inner().unwrap_or_default())
+}
 
+/// The line that says how a subject that ran ended.
+fn announce(job: &Job, outcome: &Outcome, pb: &ProgressBar) {
+    match outcome {
+        Outcome::Ran(r, None) => say(
+            pb,
+            format!(
+                "{}: ok ({:.1} s)",
+                job.subject,
+                r["total_seconds"].as_f64().unwrap_or(0.0)
+            ),
+        ),
+        Outcome::Ran(_, Some(e)) => say(
+            pb,
+            format!("{}: failed (exit {}): {e}", job.subject, e.exit_code()),
+        ),
+        Outcome::Broken(code, m) => say(pb, format!("{}: failed (exit {code}): {m}", job.subject)),
+        Outcome::Skipped(_) => {}
+    }
+}
+
+/// Writes the summary of every subject and says how the batch ended: an error (exit 1) naming
+/// the subjects that failed.
+fn finish(plan: &Plan, outcomes: Vec<Option<Outcome>>) -> Result<()> {
+    let n = plan.jobs.len();
+    let summary = plan.summary_path();
     let mut skipped = 0;
     let mut failed: Vec<String> = Vec::new();
     let rows: Vec<SummaryRow> = plan
