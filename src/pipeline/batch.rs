@@ -140,58 +140,11 @@ impl Table {
             })?
             .clone();
         let header_line = line_at(&bytes, header.position());
-        let names: Vec<&str> = header.iter().collect();
-        if names.iter().all(|n| n.is_empty()) {
-            return Err(at(
-                header_line,
-                "the table is empty; its first line must name the columns, e.g. `subject<TAB>input<TAB>threshold.lower`".into(),
-            ));
-        }
-        let find = |name: &str| names.iter().position(|n| *n == name);
-        for (i, n) in names.iter().enumerate() {
-            if n.is_empty() {
-                return Err(at(
-                    header_line,
-                    format!("column {} has no name (a stray tab?)", i + 1),
-                ));
-            }
-            if names[..i].contains(n) {
-                return Err(at(header_line, format!("two columns are called `{n}`")));
-            }
-        }
-        let (Some(subject_col), Some(input_col)) = (find("subject"), find("input")) else {
-            let missing = if find("subject").is_none() {
-                "subject"
-            } else {
-                "input"
-            };
-            let hint = if names.len() == 1 && names[0].contains([',', ' ', ';']) {
-                "; the columns are separated by tabs, and this header has none"
-            } else {
-                ""
-            };
-            return Err(at(
-                header_line,
-                format!(
-                    "no `{missing}` column: the header must name `subject` and `input` (tab-separated), then any `STAGE.PARAM` override columns{hint}"
-                ),
-            ));
-        };
-        let mut overrides = Vec::new();
-        for (i, n) in names.iter().enumerate() {
-            if i == subject_col || i == input_col {
-                continue;
-            }
-            if !n.contains('.') || n.starts_with('.') || n.ends_with('.') {
-                return Err(at(
-                    header_line,
-                    format!(
-                        "column `{n}` is neither `subject`, `input` nor a `STAGE.PARAM` override (e.g. `threshold.lower`)"
-                    ),
-                ));
-            }
-            overrides.push((i, n.to_string()));
-        }
+        let Columns {
+            subject: subject_col,
+            input: input_col,
+            overrides,
+        } = columns(&header, |m| at(header_line, m))?;
         let mut rows: Vec<Row> = Vec::new();
         let mut seen: HashMap<String, u64> = HashMap::new();
         for record in reader.records() {
@@ -267,6 +220,69 @@ impl Table {
             rows,
         })
     }
+}
+
+/// The columns of a table's header: `subject` and `input` (their indices) and the `STAGE.PARAM`
+/// override columns (index, name); names non-empty and distinct. `at` makes the error.
+fn columns(
+    header: &csv::StringRecord,
+    at: impl Fn(String) -> BatchError,
+) -> Result<Columns, BatchError> {
+    let names: Vec<&str> = header.iter().collect();
+    if names.iter().all(|n| n.is_empty()) {
+        return Err(at(
+            "the table is empty; its first line must name the columns, e.g. `subject<TAB>input<TAB>threshold.lower`".into(),
+        ));
+    }
+    let find = |name: &str| names.iter().position(|n| *n == name);
+    for (i, n) in names.iter().enumerate() {
+        if n.is_empty() {
+            return Err(at(format!("column {} has no name (a stray tab?)", i + 1)));
+        }
+        if names[..i].contains(n) {
+            return Err(at(format!("two columns are called `{n}`")));
+        }
+    }
+    let (Some(subject_col), Some(input_col)) = (find("subject"), find("input")) else {
+        let missing = if find("subject").is_none() {
+            "subject"
+        } else {
+            "input"
+        };
+        let hint = if names.len() == 1 && names[0].contains([',', ' ', ';']) {
+            "; the columns are separated by tabs, and this header has none"
+        } else {
+            ""
+        };
+        return Err(at(format!(
+            "no `{missing}` column: the header must name `subject` and `input` (tab-separated), then any `STAGE.PARAM` override columns{hint}"
+        )));
+    };
+    let mut overrides = Vec::new();
+    for (i, n) in names.iter().enumerate() {
+        if i == subject_col || i == input_col {
+            continue;
+        }
+        if !n.contains('.') || n.starts_with('.') || n.ends_with('.') {
+            return Err(at(format!(
+                "column `{n}` is neither `subject`, `input` nor a `STAGE.PARAM` override (e.g. `threshold.lower`)"
+            )));
+        }
+        overrides.push((i, n.to_string()));
+    }
+    Ok(Columns {
+        subject: subject_col,
+        input: input_col,
+        overrides,
+    })
+}
+
+/// The columns of a table: indices of `subject` and `input`, and the override columns (index,
+/// `STAGE.PARAM`).
+struct Columns {
+    subject: usize,
+    input: usize,
+    overrides: Vec<(usize, String)>,
 }
 
 /// One subject, resolved: its pipeline with the row's input, outputs and overrides applied.
