@@ -150,44 +150,7 @@ fn bad_args(message: String) -> anyhow::Error {
 
 pub fn run(args: Args) -> Result<()> {
     let t_total = Instant::now();
-    let tp = ThresholdParams {
-        lower: args.lower,
-        upper: args.upper,
-        label: args.label,
-        otsu: args.otsu,
-        largest_component: args.largest_component,
-        fill_holes: args.fill_holes,
-    };
-    tp.validate().map_err(|e| bad_args(e.to_string()))?;
-    let surface = match args.surface {
-        SurfaceArg::Mask => SurfaceKind::Mask,
-        SurfaceArg::Scalar => SurfaceKind::Scalar,
-    };
-    if surface == SurfaceKind::Scalar && tp.label.is_some() {
-        return Err(bad_args(
-            "--surface scalar needs an intensity threshold (--lower or --otsu); \
-             a label map has no intensity to interpolate, use --surface mask"
-                .into(),
-        ));
-    }
-    medsurf::mesh::io::MeshFormat::from_path(&args.output)?;
-    super::check_output_path(&args.output, "output mesh")?;
-    if let Some(r) = &args.report {
-        super::check_output_path(r, "report")?;
-    }
-    let space = match args.space {
-        SpaceArg::Ras => Space::Ras,
-        SpaceArg::Lps => Space::Lps,
-    };
-    let lp = LoadParams {
-        xform: match args.xform {
-            XformArg::Auto => XformChoice::Auto,
-            XformArg::Sform => XformChoice::Sform,
-            XformArg::Qform => XformChoice::Qform,
-        },
-        frame: args.frame,
-        series: args.series.clone(),
-    };
+    let (tp, surface, space, lp) = parameters(&args)?;
     let mut timings = Timings::default();
 
     let t = Instant::now();
@@ -201,20 +164,7 @@ pub fn run(args: Args) -> Result<()> {
         segment(vol, &tp).with_context(|| format!("cannot segment {}", args.volume.display()))?;
     timings.segment = ms(t);
     if seg.voxels == 0 {
-        let range = match intensity_range(vol) {
-            Some((lo, hi)) => format!("the intensities range from {lo} to {hi}"),
-            None => "the volume has no finite intensity".into(),
-        };
-        let (lo, hi) = seg.threshold_used;
-        let bounds = match hi {
-            Some(hi) => format!("[{lo}, {hi}]"),
-            None => format!(">= {lo}"),
-        };
-        anyhow::bail!(
-            "no voxel of {} passes the threshold {bounds}: {range}; choose another threshold \
-             (nothing written)",
-            args.volume.display()
-        );
+        return Err(nothing_segmented(vol, &seg, &args.volume));
     }
 
     let level = match surface {
@@ -292,4 +242,70 @@ pub fn run(args: Args) -> Result<()> {
             .with_context(|| format!("cannot write the report {}", path.display()))?;
     }
     Ok(())
+}
+
+/// The threshold, surface kind, output space and load parameters of the arguments, checked
+/// (with the output paths) before anything is read.
+fn parameters(args: &Args) -> Result<(ThresholdParams, SurfaceKind, Space, LoadParams)> {
+    let tp = ThresholdParams {
+        lower: args.lower,
+        upper: args.upper,
+        label: args.label,
+        otsu: args.otsu,
+        largest_component: args.largest_component,
+        fill_holes: args.fill_holes,
+    };
+    tp.validate().map_err(|e| bad_args(e.to_string()))?;
+    let surface = match args.surface {
+        SurfaceArg::Mask => SurfaceKind::Mask,
+        SurfaceArg::Scalar => SurfaceKind::Scalar,
+    };
+    if surface == SurfaceKind::Scalar && tp.label.is_some() {
+        return Err(bad_args(
+            "--surface scalar needs an intensity threshold (--lower or --otsu); \
+             a label map has no intensity to interpolate, use --surface mask"
+                .into(),
+        ));
+    }
+    medsurf::mesh::io::MeshFormat::from_path(&args.output)?;
+    super::check_output_path(&args.output, "output mesh")?;
+    if let Some(r) = &args.report {
+        super::check_output_path(r, "report")?;
+    }
+    let space = match args.space {
+        SpaceArg::Ras => Space::Ras,
+        SpaceArg::Lps => Space::Lps,
+    };
+    let lp = LoadParams {
+        xform: match args.xform {
+            XformArg::Auto => XformChoice::Auto,
+            XformArg::Sform => XformChoice::Sform,
+            XformArg::Qform => XformChoice::Qform,
+        },
+        frame: args.frame,
+        series: args.series.clone(),
+    };
+    Ok((tp, surface, space, lp))
+}
+
+/// The error of a threshold that no voxel of `volume` passes, with the intensity range.
+fn nothing_segmented(
+    vol: &medsurf::volume::Volume<f32>,
+    seg: &medsurf::volume::threshold::Segmentation,
+    volume: &std::path::Path,
+) -> anyhow::Error {
+    let range = match intensity_range(vol) {
+        Some((lo, hi)) => format!("the intensities range from {lo} to {hi}"),
+        None => "the volume has no finite intensity".into(),
+    };
+    let (lo, hi) = seg.threshold_used;
+    let bounds = match hi {
+        Some(hi) => format!("[{lo}, {hi}]"),
+        None => format!(">= {lo}"),
+    };
+    anyhow::anyhow!(
+        "no voxel of {} passes the threshold {bounds}: {range}; choose another threshold \
+         (nothing written)",
+        volume.display()
+    )
 }
