@@ -96,6 +96,45 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(p) = &args.out {
         super::check_output_path(p, "table")?;
     }
+    let runs = method_runs(&args)?;
+    let clean = read_mesh(&args.clean)?;
+    let noisy = noisy_mesh(&args, &clean)?;
+    let title = title(&args);
+    let table = bench::run_bench(&title, &clean, &noisy, &runs, |res, reference| {
+        medsurf::metrics::compare(res, reference)
+            .map(|r| r.metrics().map(|(_, v)| v))
+            .map_err(|e| e.to_string())
+    })?;
+    let text = match args.format {
+        Format::Markdown => table.to_markdown(),
+        Format::Csv => table.to_csv(),
+        Format::Json => table.to_json() + "\n",
+    };
+    match &args.out {
+        Some(p) => medsurf::io_util::write_bytes_atomic(p, text.as_bytes())
+            .with_context(|| format!("cannot write {}", p.display()))?,
+        None => print!("{text}"),
+    }
+    if let Some(p) = &args.sheet {
+        let mut panels: Vec<(&str, &medsurf::TriMesh)> = vec![("clean", &clean)];
+        for r in table.reference.iter().chain(&table.rows) {
+            if let Some(m) = &r.mesh {
+                let label = if r.method == "(noisy input)" {
+                    "noisy"
+                } else {
+                    r.method.as_str()
+                };
+                panels.push((label, m));
+            }
+        }
+        medsurf::render::render_panels(&panels, &sheet_options)?.write_png(p)?;
+    }
+    Ok(())
+}
+
+/// The methods to run (`--methods`, `all` for every one) with their parameter overrides
+/// (`--params`), checked before any runs.
+fn method_runs(args: &Args) -> Result<Vec<bench::MethodRun>> {
     let names: Vec<String> = if args.methods.trim() == "all" {
         compare::method_names()
             .into_iter()
@@ -128,8 +167,13 @@ pub fn run(args: Args) -> Result<()> {
         })
         .collect();
     bench::validate_runs(&runs)?;
-    let clean = read_mesh(&args.clean)?;
-    let noisy = match (&args.noisy, args.sigma) {
+    Ok(runs)
+}
+
+/// The noisy mesh: `--noisy` as read (a warning when its counts differ from the clean mesh),
+/// or the clean mesh with seeded noise of `--sigma`.
+fn noisy_mesh(args: &Args, clean: &medsurf::TriMesh) -> Result<medsurf::TriMesh> {
+    Ok(match (&args.noisy, args.sigma) {
         (Some(p), _) => {
             let m = read_mesh(p)?;
             if m.n_vertices() != clean.n_vertices() || m.n_faces() != clean.n_faces() {
@@ -145,7 +189,7 @@ pub fn run(args: Args) -> Result<()> {
             m
         }
         (None, Some(sigma)) => add_noise(
-            &clean,
+            clean,
             &NoiseParams {
                 sigma,
                 direction: args.direction.into(),
@@ -154,8 +198,12 @@ pub fn run(args: Args) -> Result<()> {
             },
         )?,
         (None, None) => bail!("give --noisy NOISY or --sigma K to make the noisy mesh"),
-    };
-    let title = args.title.clone().unwrap_or_else(|| {
+    })
+}
+
+/// The table's title: `--title`, else the clean mesh's name and how the noisy one was made.
+fn title(args: &Args) -> String {
+    args.title.clone().unwrap_or_else(|| {
         let name = args
             .clean
             .file_name()
@@ -169,35 +217,5 @@ pub fn run(args: Args) -> Result<()> {
             ),
             _ => name,
         }
-    });
-    let table = bench::run_bench(&title, &clean, &noisy, &runs, |res, reference| {
-        medsurf::metrics::compare(res, reference)
-            .map(|r| r.metrics().map(|(_, v)| v))
-            .map_err(|e| e.to_string())
-    })?;
-    let text = match args.format {
-        Format::Markdown => table.to_markdown(),
-        Format::Csv => table.to_csv(),
-        Format::Json => table.to_json() + "\n",
-    };
-    match &args.out {
-        Some(p) => medsurf::io_util::write_bytes_atomic(p, text.as_bytes())
-            .with_context(|| format!("cannot write {}", p.display()))?,
-        None => print!("{text}"),
-    }
-    if let Some(p) = &args.sheet {
-        let mut panels: Vec<(&str, &medsurf::TriMesh)> = vec![("clean", &clean)];
-        for r in table.reference.iter().chain(&table.rows) {
-            if let Some(m) = &r.mesh {
-                let label = if r.method == "(noisy input)" {
-                    "noisy"
-                } else {
-                    r.method.as_str()
-                };
-                panels.push((label, m));
-            }
-        }
-        medsurf::render::render_panels(&panels, &sheet_options)?.write_png(p)?;
-    }
-    Ok(())
+    })
 }
