@@ -382,6 +382,41 @@ fn fine_range(min: f64, max: f64, o: f64, h: f64, n: usize) -> Option<[usize; 2]
     Some([lo.max(0.0) as usize, (hi.min((n - 1) as f64)) as usize])
 }
 
+/// The fine sample grid of [`partial_volume`]: `k` samples per voxel and axis; the centre of
+/// sample `i` along axis `a` is `o[a] + (i + 1/2) h[a]`, `n[a]` samples in all.
+struct Fine {
+    o: [f64; 3],
+    h: [f64; 3],
+    n: [usize; 3],
+    k: usize,
+}
+
+impl Fine {
+    fn at(&self, a: usize, i: usize) -> f64 {
+        self.o[a] + (i as f64 + 0.5) * self.h[a]
+    }
+
+    /// First fine x sample whose centre is strictly after `v`.
+    fn first_after(&self, v: f64) -> usize {
+        let nfx = self.n[0];
+        let g = ((v - self.o[0]) / self.h[0] - 0.5).floor() + 1.0;
+        let mut i = if g <= 0.0 {
+            0
+        } else if g >= nfx as f64 {
+            nfx
+        } else {
+            g as usize
+        };
+        while i < nfx && self.at(0, i) <= v {
+            i += 1;
+        }
+        while i > 0 && self.at(0, i - 1) > v {
+            i -= 1;
+        }
+        i
+    }
+}
+
 /// The partial-volume intensities of `mesh` on `grid`: `100 x` the inside fraction of each
 /// voxel's box from `sub^3` sub-samples (see the module documentation). The mesh is assumed
 /// closed ([`check_closed`]); on an open mesh a row with an odd number of crossings treats its
@@ -393,42 +428,13 @@ pub fn partial_volume(mesh: &TriMesh, grid: &MeshGrid, sub: usize) -> Volume<f32
     assert!(sub > 0 && grid.dims.iter().all(|&d| d > 0));
     let [nx, ny, nz] = grid.dims;
     let k = sub;
-    let h = grid.spacing.map(|s| s / k as f64);
-    // Centre of fine sample i along axis a: o[a] + (i + 1/2) h[a].
-    let o = [0, 1, 2].map(|a| grid.origin[a] - 0.5 * grid.spacing[a]);
-    let (nfx, nfy, nfz) = (nx * k, ny * k, nz * k);
-    let fine = |a: usize, i: usize| o[a] + (i as f64 + 0.5) * h[a];
-
-    // Triangles that rays along x can meet, counter-clockwise in yz, with their sample ranges;
-    // and per voxel slab (z index) the triangles over it, in face order.
-    let mut tris: Vec<Projected> = Vec::with_capacity(mesh.n_faces());
-    let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); nz];
-    for f in 0..mesh.n_faces() {
-        let [p0, p1, p2] = mesh.triangle(f);
-        let mut yz = [p0, p1, p2].map(|p| Coord { x: p.y, y: p.z });
-        let mut x = [p0.x, p1.x, p2.x];
-        let area = orient2d(yz[0], yz[1], yz[2]);
-        if area == 0.0 {
-            continue;
-        }
-        if area < 0.0 {
-            yz.swap(1, 2);
-            x.swap(1, 2);
-        }
-        let (ymin, ymax) = (p0.y.min(p1.y).min(p2.y), p0.y.max(p1.y).max(p2.y));
-        let (zmin, zmax) = (p0.z.min(p1.z).min(p2.z), p0.z.max(p1.z).max(p2.z));
-        let (Some(b), Some(c)) = (
-            fine_range(ymin, ymax, o[1], h[1], nfy),
-            fine_range(zmin, zmax, o[2], h[2], nfz),
-        ) else {
-            continue;
-        };
-        let t = tris.len() as u32;
-        for bucket in &mut buckets[c[0] / k..=c[1] / k] {
-            bucket.push(t);
-        }
-        tris.push(Projected { yz, x, b, c });
-    }
+    let fine = Fine {
+        o: [0, 1, 2].map(|a| grid.origin[a] - 0.5 * grid.spacing[a]),
+        h: grid.spacing.map(|s| s / k as f64),
+        n: [nx * k, ny * k, nz * k],
+        k,
+    };
+    let (tris, buckets) = project_triangles(mesh, &fine, nz);
 
     let k3 = (k * k * k) as f64;
     let mut data = vec![0f32; nx * ny * nz];
@@ -439,59 +445,8 @@ pub fn partial_volume(mesh: &TriMesh, grid: &MeshGrid, sub: usize) -> Volume<f32
         .enumerate()
         .map(|(kz, (out, bucket))| {
             let mut counts = vec![0u32; nx * ny];
-            // (row, x) with row = local layer * nfy + fine y index.
-            let mut cross: Vec<(usize, f64)> = Vec::new();
-            let (c_lo, c_hi) = (kz * k, kz * k + k - 1);
-            for &t in bucket {
-                let t = &tris[t as usize];
-                let [a, b, c] = t.yz;
-                for ci in t.c[0].max(c_lo)..=t.c[1].min(c_hi) {
-                    let z = fine(2, ci);
-                    for bi in t.b[0]..=t.b[1] {
-                        let p = Coord {
-                            x: fine(1, bi),
-                            y: z,
-                        };
-                        if !(left_of(a, b, p) && left_of(b, c, p) && left_of(c, a, p)) {
-                            continue;
-                        }
-                        // Barycentric x (rounded; the decision above is exact).
-                        let w = [
-                            fast_orient(b, c, p).max(0.0),
-                            fast_orient(c, a, p).max(0.0),
-                            fast_orient(a, b, p).max(0.0),
-                        ];
-                        let sw = w[0] + w[1] + w[2];
-                        // Relative to corner 0, so that a triangle of constant x gives
-                        // exactly that x.
-                        let xs = if sw > 0.0 {
-                            t.x[0] + (w[1] * (t.x[1] - t.x[0]) + w[2] * (t.x[2] - t.x[0])) / sw
-                        } else {
-                            (t.x[0] + t.x[1] + t.x[2]) / 3.0
-                        };
-                        cross.push(((ci - c_lo) * nfy + bi, xs));
-                    }
-                }
-            }
-            cross.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
-            // First fine x sample whose centre is strictly after `v`.
-            let first_after = |v: f64| -> usize {
-                let g = ((v - o[0]) / h[0] - 0.5).floor() + 1.0;
-                let mut i = if g <= 0.0 {
-                    0
-                } else if g >= nfx as f64 {
-                    nfx
-                } else {
-                    g as usize
-                };
-                while i < nfx && fine(0, i) <= v {
-                    i += 1;
-                }
-                while i > 0 && fine(0, i - 1) > v {
-                    i -= 1;
-                }
-                i
-            };
+            let cross = slab_crossings(&tris, bucket, &fine, kz);
+            let nfy = fine.n[1];
             let mut odd = 0usize;
             for row in cross.chunk_by(|p, q| p.0 == q.0) {
                 if row.len() % 2 == 1 {
@@ -500,7 +455,7 @@ pub fn partial_volume(mesh: &TriMesh, grid: &MeshGrid, sub: usize) -> Volume<f32
                 let bi = row[0].0 % nfy;
                 let line = &mut counts[(bi / k) * nx..(bi / k + 1) * nx];
                 for pair in row.chunks_exact(2) {
-                    let (a0, a1) = (first_after(pair[0].1), first_after(pair[1].1));
+                    let (a0, a1) = (fine.first_after(pair[0].1), fine.first_after(pair[1].1));
                     add_run(line, k, a0, a1);
                 }
             }
@@ -519,6 +474,82 @@ pub fn partial_volume(mesh: &TriMesh, grid: &MeshGrid, sub: usize) -> Volume<f32
         );
     }
     Volume::new(grid.dims, data, grid.affine()).expect("dims match and the affine is diagonal")
+}
+
+/// Triangles that rays along x can meet, counter-clockwise in yz, with their sample ranges;
+/// and per voxel slab (z index, `nz` of them) the triangles over it, in face order.
+fn project_triangles(mesh: &TriMesh, fine: &Fine, nz: usize) -> (Vec<Projected>, Vec<Vec<u32>>) {
+    let (o, h, k) = (fine.o, fine.h, fine.k);
+    let mut tris: Vec<Projected> = Vec::with_capacity(mesh.n_faces());
+    let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); nz];
+    for f in 0..mesh.n_faces() {
+        let [p0, p1, p2] = mesh.triangle(f);
+        let mut yz = [p0, p1, p2].map(|p| Coord { x: p.y, y: p.z });
+        let mut x = [p0.x, p1.x, p2.x];
+        let area = orient2d(yz[0], yz[1], yz[2]);
+        if area == 0.0 {
+            continue;
+        }
+        if area < 0.0 {
+            yz.swap(1, 2);
+            x.swap(1, 2);
+        }
+        let (ymin, ymax) = (p0.y.min(p1.y).min(p2.y), p0.y.max(p1.y).max(p2.y));
+        let (zmin, zmax) = (p0.z.min(p1.z).min(p2.z), p0.z.max(p1.z).max(p2.z));
+        let (Some(b), Some(c)) = (
+            fine_range(ymin, ymax, o[1], h[1], fine.n[1]),
+            fine_range(zmin, zmax, o[2], h[2], fine.n[2]),
+        ) else {
+            continue;
+        };
+        let t = tris.len() as u32;
+        for bucket in &mut buckets[c[0] / k..=c[1] / k] {
+            bucket.push(t);
+        }
+        tris.push(Projected { yz, x, b, c });
+    }
+    (tris, buckets)
+}
+
+/// Where the sample rays along x of voxel slab `kz` cross the triangles of `bucket`: (row, x)
+/// with row = local layer * fine y count + fine y index, sorted by row, then x.
+fn slab_crossings(tris: &[Projected], bucket: &[u32], fine: &Fine, kz: usize) -> Vec<(usize, f64)> {
+    let (k, nfy) = (fine.k, fine.n[1]);
+    let mut cross: Vec<(usize, f64)> = Vec::new();
+    let (c_lo, c_hi) = (kz * k, kz * k + k - 1);
+    for &t in bucket {
+        let t = &tris[t as usize];
+        let [a, b, c] = t.yz;
+        for ci in t.c[0].max(c_lo)..=t.c[1].min(c_hi) {
+            let z = fine.at(2, ci);
+            for bi in t.b[0]..=t.b[1] {
+                let p = Coord {
+                    x: fine.at(1, bi),
+                    y: z,
+                };
+                if !(left_of(a, b, p) && left_of(b, c, p) && left_of(c, a, p)) {
+                    continue;
+                }
+                // Barycentric x (rounded; the decision above is exact).
+                let w = [
+                    fast_orient(b, c, p).max(0.0),
+                    fast_orient(c, a, p).max(0.0),
+                    fast_orient(a, b, p).max(0.0),
+                ];
+                let sw = w[0] + w[1] + w[2];
+                // Relative to corner 0, so that a triangle of constant x gives
+                // exactly that x.
+                let xs = if sw > 0.0 {
+                    t.x[0] + (w[1] * (t.x[1] - t.x[0]) + w[2] * (t.x[2] - t.x[0])) / sw
+                } else {
+                    (t.x[0] + t.x[1] + t.x[2]) / 3.0
+                };
+                cross.push(((ci - c_lo) * nfy + bi, xs));
+            }
+        }
+    }
+    cross.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
+    cross
 }
 
 /// `orient2d` in plain floating point (for interpolation weights only).
