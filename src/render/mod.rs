@@ -388,42 +388,12 @@ pub fn render_panels(
         }
     }
     let (w, h, ss) = (opts.width, opts.height, opts.supersample);
-    let multi_mode = opts.modes.len() > 1;
-    let texts: Vec<Vec<String>> = opts
-        .modes
-        .iter()
-        .map(|mode| {
-            panels
-                .iter()
-                .map(|(label, _)| match (label.is_empty(), multi_mode) {
-                    (true, true) => mode.name().to_string(),
-                    (true, false) => String::new(),
-                    (false, true) => format!("{label} - {mode}"),
-                    (false, false) => label.to_string(),
-                })
-                .collect()
-        })
-        .collect();
+    let texts = panel_texts(panels, &opts.modes);
     let any_label = texts.iter().flatten().any(|t| !t.is_empty());
 
     // Curvature per vertex and its shared range.
     let want_curv = opts.modes.contains(&Mode::Curvature);
-    let curv: Vec<Vec<f64>> = if want_curv {
-        panels
-            .iter()
-            .map(|(_, m)| signed_mean_curvature(m))
-            .collect()
-    } else {
-        Vec::new()
-    };
-    let range = match opts.range {
-        Some(r) => r,
-        None if want_curv => {
-            let pooled: Vec<f64> = curv.iter().flatten().copied().collect();
-            colormap::symmetric_range(&pooled, CURVATURE_QUANTILE)
-        }
-        None => (-1.0, 1.0),
-    };
+    let (curv, range) = curvatures(panels, opts, want_curv);
     let ticks = sheet::ticks(range);
     let layout = sheet::Layout::new(
         w,
@@ -496,6 +466,52 @@ pub fn render_panels(
         }
     }
     Ok(sheet_img)
+}
+
+/// The label of each panel, per mode then per mesh: `label - mode`, just `label` with one
+/// mode, just the mode when the label is empty (nothing for an empty label and one mode).
+fn panel_texts(panels: &[(&str, &TriMesh)], modes: &[Mode]) -> Vec<Vec<String>> {
+    let multi_mode = modes.len() > 1;
+    modes
+        .iter()
+        .map(|mode| {
+            panels
+                .iter()
+                .map(|(label, _)| match (label.is_empty(), multi_mode) {
+                    (true, true) => mode.name().to_string(),
+                    (true, false) => String::new(),
+                    (false, true) => format!("{label} - {mode}"),
+                    (false, false) => label.to_string(),
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The signed mean curvature per vertex of each mesh (when a panel shows it) and the colour
+/// range: `opts.range`, else symmetric over the pooled values, else (-1, 1).
+fn curvatures(
+    panels: &[(&str, &TriMesh)],
+    opts: &RenderOptions,
+    want_curv: bool,
+) -> (Vec<Vec<f64>>, (f64, f64)) {
+    let curv: Vec<Vec<f64>> = if want_curv {
+        panels
+            .iter()
+            .map(|(_, m)| signed_mean_curvature(m))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let range = match opts.range {
+        Some(r) => r,
+        None if want_curv => {
+            let pooled: Vec<f64> = curv.iter().flatten().copied().collect();
+            colormap::symmetric_range(&pooled, CURVATURE_QUANTILE)
+        }
+        None => (-1.0, 1.0),
+    };
+    (curv, range)
 }
 
 /// What [`vertex_colours`] colours by.
