@@ -10,7 +10,7 @@
 #![allow(dead_code)]
 
 use medsurf::mesh::io::{MeshFormat, parse_mesh};
-use medsurf::pipeline::{Overrides, Pipeline};
+use medsurf::pipeline::{Pipeline, RunOverrides};
 use medsurf::volume::{LoadParams, read_volume};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -110,7 +110,7 @@ impl Target {
             Target::PipelineYaml => {
                 let text = std::str::from_utf8(data).map_err(|e| e.to_string())?;
                 let file = dir.join("pipeline.yaml");
-                let p = Pipeline::from_str(text, &file, &Overrides::default())
+                let p = Pipeline::from_str(text, &file, &RunOverrides::default())
                     .map_err(|e| e.to_string())?;
                 // What `run` computes before reading any voxel.
                 let _ = p.params_hash();

@@ -3,7 +3,7 @@
 
 use crate::util::{Dir, assert_exit, medsurf, stderr, stdout};
 use medsurf::mesh::{self, TriMesh, io::read_mesh};
-use medsurf::pipeline::{Overrides, Pipeline};
+use medsurf::pipeline::{Pipeline, RunOverrides};
 use medsurf::volume::Volume;
 use medsurf::volume::nifti_write::{WriteOptions, write_nifti};
 use medsurf::volume::phantom::{PhantomParams, PhantomShape, phantom};
@@ -215,7 +215,7 @@ fn bad_pipelines_name_the_line() {
 #[test]
 fn set_overrides_reach_the_stages() {
     let file = Path::new("/nonexistent/p.yaml");
-    let ov = Overrides {
+    let ov = RunOverrides {
         sets: vec![
             "threshold.lower=0.5".into(),
             "noise.delta=10".into(),
@@ -224,7 +224,7 @@ fn set_overrides_reach_the_stages() {
         ..Default::default()
     };
     let p = Pipeline::from_str(BASIC, file, &ov).unwrap();
-    let plain = Pipeline::from_str(BASIC, file, &Overrides::default()).unwrap();
+    let plain = Pipeline::from_str(BASIC, file, &RunOverrides::default()).unwrap();
     assert_ne!(p.params_hash(), plain.params_hash());
     let json = serde_json::to_value(&p.spec.stages).unwrap();
     assert_eq!(json[1]["threshold"]["lower"], 0.5);
@@ -383,7 +383,7 @@ stages:
   - denoise: { name: noise, preset: noise }
   - write_ply: {}
 ";
-    let p = Pipeline::from_str(yaml, &dir.join("p.yaml"), &Overrides::default()).unwrap();
+    let p = Pipeline::from_str(yaml, &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
     let (_, result) = p.run();
     result.unwrap();
     let raw = read_mesh(dir.join("raw.ply")).unwrap();
@@ -574,10 +574,10 @@ fn volume_check_tolerance_is_a_fraction_below_one_half() {
     // Just below is a (loose) check that validates.
     let file = Path::new("/nonexistent/p.yaml");
     let loose = BASIC.replace("tolerance: 0.02", "tolerance: 0.49");
-    assert!(Pipeline::from_str(&loose, file, &Overrides::default()).is_ok());
+    assert!(Pipeline::from_str(&loose, file, &RunOverrides::default()).is_ok());
     // The key's column, not the stage's: the stage starts at column 5.
     let text = BASIC.replace("tolerance: 0.02", "tolerance: 1");
-    let err = Pipeline::from_str(&text, file, &Overrides::default()).unwrap_err();
+    let err = Pipeline::from_str(&text, file, &RunOverrides::default()).unwrap_err();
     let line = text.lines().nth(9).unwrap();
     let col = line.find("1 }").unwrap() + 1;
     assert!(

@@ -2,7 +2,7 @@
 
 use super::ExitError;
 use anyhow::Result;
-use medsurf::pipeline::{Overrides, Pipeline, PipelineError, stage_catalog};
+use medsurf::pipeline::{Pipeline, PipelineError, RunOverrides, stage_catalog};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -57,7 +57,7 @@ fn invalid(e: PipelineError) -> anyhow::Error {
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
-    let ov = Overrides {
+    let ov = RunOverrides {
         input: args.input,
         output: args.output,
         report: args.report,
@@ -86,7 +86,7 @@ pub fn run(args: RunArgs) -> Result<()> {
 }
 
 pub fn validate(args: ValidateArgs) -> Result<()> {
-    let ov = Overrides {
+    let ov = RunOverrides {
         sets: args.sets,
         ..Default::default()
     };

@@ -11,7 +11,7 @@
 //! `OUTDIR/summary.tsv`.
 
 use super::report::file_stamp;
-use super::{Overrides, Pipeline, PipelineError, resolve};
+use super::{Pipeline, PipelineError, RunOverrides, resolve};
 use serde::Serialize;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -409,12 +409,12 @@ impl Plan {
             source,
         })?;
         let base = table.path.parent().unwrap_or(Path::new(""));
-        let overrides = |row: &Row, sets: Vec<String>| Overrides {
+        let overrides = |row: &Row, sets: Vec<String>| RunOverrides {
             input: Some(resolve(base, Path::new(&row.input))),
             output: Some(outdir.join(format!("{}.ply", row.subject))),
             report: Some(outdir.join(format!("{}.report.json", row.subject))),
             sets,
-            ..Overrides::default()
+            ..RunOverrides::default()
         };
         // The pipeline as written: its own errors are not the table's.
         let plain = Pipeline::from_str(&text, pipeline, &overrides(&table.rows[0], Vec::new()))?;

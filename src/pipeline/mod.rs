@@ -225,9 +225,11 @@ pub enum PipelineError {
     Set { arg: String, message: String },
 }
 
-/// Command-line overrides of a pipeline file.
+/// What one run changes of a pipeline file: the command line's `--input`, `--output`,
+/// `--report`, `--set` and `--series` (or a batch table's row). Not to be confused with
+/// [`crate::denoise::DenoiseOverrides`], the optional parameters of one denoising pass.
 #[derive(Debug, Clone, Default)]
-pub struct Overrides {
+pub struct RunOverrides {
     /// `--input`: replaces the file's `input` (relative to the current directory).
     pub input: Option<PathBuf>,
     /// `--output`.
@@ -287,7 +289,7 @@ pub(crate) fn resolve(base: &Path, p: &Path) -> PathBuf {
 
 impl Pipeline {
     /// Reads, checks and resolves a pipeline file. Nothing is read but the YAML.
-    pub fn load(file: &Path, ov: &Overrides) -> Result<Pipeline, PipelineError> {
+    pub fn load(file: &Path, ov: &RunOverrides) -> Result<Pipeline, PipelineError> {
         let text = std::fs::read_to_string(file).map_err(|source| PipelineError::Read {
             path: file.to_path_buf(),
             source,
@@ -297,7 +299,7 @@ impl Pipeline {
 
     /// As [`Pipeline::load`], from the file's text (`file` names it in errors and anchors
     /// relative paths).
-    pub fn from_str(text: &str, file: &Path, ov: &Overrides) -> Result<Pipeline, PipelineError> {
+    pub fn from_str(text: &str, file: &Path, ov: &RunOverrides) -> Result<Pipeline, PipelineError> {
         let path = file.to_path_buf();
         let mut spec: PipelineSpec =
             serde_saphyr::from_str(text).map_err(|e| PipelineError::Yaml {
