@@ -455,6 +455,21 @@ fn header_field_checks() {
     // a header + image pair header
     let e = try_patch("pair.nii.gz", &|b| b[344..348].copy_from_slice(b"ni1\0")).unwrap_err();
     assert!(matches!(e, NiftiError::PairNotSupported { .. }), "{e}");
+    // a NIfTI-1 header with another magic names it
+    let e = try_patch("magic.nii.gz", &|b| b[344..348].copy_from_slice(b"n+2\0")).unwrap_err();
+    assert!(matches!(e, NiftiError::NotNifti { .. }), "{e}");
+    assert!(e.to_string().contains(r#"bad magic "n+2\0""#), "{e}");
+    // dim[0] written big-endian in a little-endian header (sizeof_hdr): the byte orders differ
+    let e = try_patch("order.nii.gz", &|b| {
+        b[40..42].copy_from_slice(&3i16.to_be_bytes())
+    })
+    .unwrap_err();
+    assert!(matches!(e, NiftiError::BadHeader { .. }), "{e}");
+    assert!(
+        e.to_string()
+            .contains("sizeof_hdr says little-endian, dim[0] says big-endian"),
+        "{e}"
+    );
 }
 
 #[test]
