@@ -219,38 +219,69 @@ const MAX_DEFLATE_RATIO: u64 = 1032;
 /// value, through the whole file (elements after the pixel data too: the pixel reader reads
 /// them). Whatever does not parse is left for dicom-rs to report.
 fn check_lengths(path: &Path) -> Result<(), DicomError> {
-    use dicom_encoding::Decode;
-    use dicom_encoding::transfer_syntax::Codec;
-    use dicom_parser::dataset::{DataSetReader, DataToken};
     use std::io::{BufReader, Seek, SeekFrom};
-    let io_err = |source| DicomError::Io {
+    let mut file = File::open(path).map_err(|source| io_error(path, source))?;
+    let file_len = file
+        .metadata()
+        .map_err(|source| io_error(path, source))?
+        .len();
+    let Some((start, ts_uid)) = check_meta_lengths(path, &mut file, file_len)? else {
+        return Ok(());
+    };
+    let Some(ts) = ts_uid.and_then(|uid| TransferSyntaxRegistry.get(&uid)) else {
+        return Ok(());
+    };
+    if start >= file_len {
+        return Ok(());
+    }
+    file.seek(SeekFrom::Start(start))
+        .map_err(|source| io_error(path, source))?;
+    check_dataset_lengths(path, BufReader::new(file), file_len, ts)
+}
+
+/// A [`DicomError::Io`] of `path`.
+fn io_error(path: &Path, source: io::Error) -> DicomError {
+    DicomError::Io {
         path: path.to_path_buf(),
         source,
-    };
-    let too_long = |what: String, len: u64, bound: u64, of: &str| DicomError::Parse {
+    }
+}
+
+/// The error of a value length beyond `bound`, the most that `of` can hold.
+fn too_long(path: &Path, what: String, len: u64, bound: u64, of: &str) -> DicomError {
+    DicomError::Parse {
         path: path.to_path_buf(),
         message: format!(
             "{what} declares a value of {len} bytes, more than {of} ({bound} bytes): the file is truncated or damaged"
         ),
-    };
-    let mut file = File::open(path).map_err(io_err)?;
-    let file_len = file.metadata().map_err(io_err)?.len();
-    // The meta group, read as dicom-rs reads it (its own explicit VR little endian header
-    // decoder): after the preamble and magic, (0002,0000) with the group's length, then
-    // elements until that many bytes are read.
+    }
+}
+
+/// The file meta group, read as dicom-rs reads it (its own explicit VR little endian header
+/// decoder): after the preamble and magic, (0002,0000) with the group's length, then elements
+/// until that many bytes are read, each no longer than the file. Returns where the data set
+/// starts and the transfer syntax UID, or `None` when the group does not parse.
+fn check_meta_lengths(
+    path: &Path,
+    file: &mut File,
+    file_len: u64,
+) -> Result<Option<(u64, Option<String>)>, DicomError> {
+    use dicom_encoding::Decode;
+    use std::io::BufReader;
+    let io_err = |source| io_error(path, source);
     let mut head = Vec::new();
-    (&mut file)
+    (&mut *file)
         .take(132)
         .read_to_end(&mut head)
         .map_err(io_err)?;
     if !has_dicom_magic(&head) {
-        return Ok(());
+        return Ok(None);
     }
-    let mut meta = BufReader::new(&mut file);
+    let mut meta = BufReader::new(file);
     let decoder = dicom_encoding::decode::file_header_decoder();
     let mut pos = 132u64;
     let Ok((first, n)) = decoder.decode_header(&mut meta) else {
-        return Ok(());
+        return Ok(None);
     };
     pos += n as u64;
     let mut word = [0u8; 4];
@@ -258,7 +289,7 @@ fn check_lengths(path: &Path) -> Result<(), DicomError> {
         || first.len.get() != Some(4)
         || meta.read_exact(&mut word).is_err()
     {
-        return Ok(());
+        return Ok(None);
     }
     pos += 4;
     let group_length = u64::from(u32::from_le_bytes(word));
@@ -266,22 +297,18 @@ fn check_lengths(path: &Path) -> Result<(), DicomError> {
     let mut ts_uid = None;
     while read < group_length {
         let Ok((h, n)) = decoder.decode_header(&mut meta) else {
-            return Ok(());
+            return Ok(None);
         };
         let Some(len) = h.len.get().map(u64::from) else {
-            return Ok(());
+            return Ok(None);
         };
         if len > file_len {
-            return Err(too_long(
-                format!(
-                    "file meta element ({:04X},{:04X})",
-                    h.tag.group(),
-                    h.tag.element()
-                ),
-                len,
-                file_len,
-                "the whole file",
-            ));
+            let what = format!(
+                "file meta element ({:04X},{:04X})",
+                h.tag.group(),
+                h.tag.element()
+            );
+            return Err(too_long(path, what, len, file_len, "the whole file"));
         }
         let mut value = Vec::new();
         if (&mut meta)
@@ -290,7 +317,7 @@ fn check_lengths(path: &Path) -> Result<(), DicomError> {
             .map_err(io_err)?
             < len as usize
         {
-            return Ok(());
+            return Ok(None);
         }
         if h.tag == Tag(0x0002, 0x0010) {
             let uid = String::from_utf8_lossy(&value);
@@ -299,16 +326,20 @@ fn check_lengths(path: &Path) -> Result<(), DicomError> {
         read += n as u64 + len;
         pos += n as u64 + len;
     }
-    drop(meta);
-    let Some(ts) = ts_uid.and_then(|uid| TransferSyntaxRegistry.get(&uid)) else {
-        return Ok(());
-    };
-    let start = pos;
-    if start >= file_len {
-        return Ok(());
-    }
-    file.seek(SeekFrom::Start(start)).map_err(io_err)?;
-    let src = BufReader::new(file);
+    Ok(Some((pos, ts_uid)))
+}
+
+/// The data set from `src` (standing at its start) with dicom-rs's token reader, which yields
+/// each header before reading its value: no element or item longer than the file (for a
+/// deflated data set: than the file can inflate to).
+fn check_dataset_lengths(
+    path: &Path,
+    src: std::io::BufReader<File>,
+    file_len: u64,
+    ts: &dicom_encoding::TransferSyntax,
+) -> Result<(), DicomError> {
+    use dicom_encoding::transfer_syntax::Codec;
+    use dicom_parser::dataset::{DataSetReader, DataToken};
     let (reader, bound, of): (Box<dyn Read>, u64, &str) = match ts.codec() {
         Codec::Dataset(Some(adapter)) => (
             adapter.adapt_reader(Box::new(src)),
@@ -330,19 +361,15 @@ fn check_lengths(path: &Path) -> Result<(), DicomError> {
                 if let Some(len) = h.len.get()
                     && u64::from(len) > bound
                 {
-                    return Err(too_long(
-                        format!("element ({:04X},{:04X})", h.tag.group(), h.tag.element()),
-                        u64::from(len),
-                        bound,
-                        of,
-                    ));
+                    let what = format!("element ({:04X},{:04X})", h.tag.group(), h.tag.element());
+                    return Err(too_long(path, what, u64::from(len), bound, of));
                 }
             }
             DataToken::ItemStart { len } => {
                 if let Some(len) = len.get()
                     && u64::from(len) > bound
                 {
-                    return Err(too_long("an item".into(), u64::from(len), bound, of));
+                    return Err(too_long(path, "an item".into(), u64::from(len), bound, of));
                 }
             }
             _ => {}
@@ -466,30 +493,7 @@ fn read_slice(path: &Path) -> Result<Option<Slice>, DicomError> {
             reason: format!("{rows} x {cols}: an image needs at least one row and column"),
         });
     }
-    let missing = |field: &'static str| DicomError::BadField {
-        path: p.clone(),
-        field,
-        reason: "missing".into(),
-    };
-    let bits_allocated = uint(
-        &obj,
-        path,
-        tags::BITS_ALLOCATED,
-        "BitsAllocated (0028,0100)",
-    )?
-    .ok_or_else(|| missing("BitsAllocated (0028,0100)"))? as u16;
-    let bits_stored = uint(&obj, path, tags::BITS_STORED, "BitsStored (0028,0101)")?
-        .map_or(bits_allocated, |b| b as u16);
-    let high_bit = uint(&obj, path, tags::HIGH_BIT, "HighBit (0028,0102)")?
-        .map_or(bits_stored.saturating_sub(1), |b| b as u16);
-    let signed = uint(
-        &obj,
-        path,
-        tags::PIXEL_REPRESENTATION,
-        "PixelRepresentation (0028,0103)",
-    )?
-    .ok_or_else(|| missing("PixelRepresentation (0028,0103)"))?
-        == 1;
+    let (bits_allocated, bits_stored, high_bit, signed) = bit_layout(&obj, path)?;
     let one = |tag, field| -> Result<Option<f64>, DicomError> {
         Ok(floats(&obj, path, tag, field, 1)?.map(|v| v[0]))
     };
@@ -580,6 +584,31 @@ fn read_slice(path: &Path) -> Result<Option<Slice>, DicomError> {
     }))
 }
 
+/// `BitsAllocated`, `BitsStored` (default: all), `HighBit` (default: `BitsStored - 1`) and
+/// whether `PixelRepresentation` says signed.
+fn bit_layout(obj: &Obj, path: &Path) -> Result<(u16, u16, u16, bool), DicomError> {
+    let missing = |field: &'static str| DicomError::BadField {
+        path: path.to_path_buf(),
+        field,
+        reason: "missing".into(),
+    };
+    let bits_allocated = uint(obj, path, tags::BITS_ALLOCATED, "BitsAllocated (0028,0100)")?
+        .ok_or_else(|| missing("BitsAllocated (0028,0100)"))? as u16;
+    let bits_stored = uint(obj, path, tags::BITS_STORED, "BitsStored (0028,0101)")?
+        .map_or(bits_allocated, |b| b as u16);
+    let high_bit = uint(obj, path, tags::HIGH_BIT, "HighBit (0028,0102)")?
+        .map_or(bits_stored.saturating_sub(1), |b| b as u16);
+    let signed = uint(
+        obj,
+        path,
+        tags::PIXEL_REPRESENTATION,
+        "PixelRepresentation (0028,0103)",
+    )?
+    .ok_or_else(|| missing("PixelRepresentation (0028,0103)"))?
+        == 1;
+    Ok((bits_allocated, bits_stored, high_bit, signed))
+}
+
 /// One line per series: UID, modality, description, slice count.
 fn series_list(groups: &BTreeMap<String, Vec<Slice>>) -> String {
     let mut s = String::new();
@@ -668,147 +697,197 @@ fn pixel_bytes_fit(s: &Slice) -> Result<(), DicomError> {
     })
 }
 
-/// Checks that `slices` form one regular grid and sorts them along the normal.
-fn grid(dir: &Path, uid: &str, slices: &[Slice]) -> Result<Grid, DicomError> {
-    let geo = |reason: String| DicomError::Geometry {
+/// A [`DicomError::Geometry`] of the series `uid` in `dir`.
+fn geometry_error(dir: &Path, uid: &str, reason: String) -> DicomError {
+    DicomError::Geometry {
         dir: dir.to_path_buf(),
         uid: uid.to_string(),
         reason,
-    };
+    }
+}
+
+/// Checks that `slices` form one regular grid and sorts them along the normal.
+fn grid(dir: &Path, uid: &str, slices: &[Slice]) -> Result<Grid, DicomError> {
     let first = &slices[0];
     let mut warnings = Vec::new();
     for s in slices {
-        let p = || s.file.clone();
-        if s.enhanced || s.frames > 1 {
-            return Err(DicomError::Unsupported {
-                path: p(),
-                what: format!(
-                    "a multi-frame or enhanced DICOM image (NumberOfFrames = {}{})",
-                    s.frames,
-                    if s.enhanced {
-                        ", functional groups"
-                    } else {
-                        ""
-                    }
-                ),
-                hint: "convert it to NIfTI first (for example with dcm2niix) or to single-frame files",
-            });
-        }
-        if s.samples != 1 {
-            return Err(DicomError::Unsupported {
-                path: p(),
-                what: format!(
-                    "a colour image (SamplesPerPixel = {}, PhotometricInterpretation {})",
-                    s.samples, s.photometric
-                ),
-                hint: "medsurf reads grey-level (MONOCHROME1/2) images only",
-            });
-        }
-        if s.float_pixels {
-            return Err(DicomError::Unsupported {
-                path: p(),
-                what: "float pixel data".into(),
-                hint: "convert the series to NIfTI first",
-            });
-        }
-        if !matches!(s.bits_allocated, 8 | 16 | 32) {
-            return Err(DicomError::Unsupported {
-                path: p(),
-                what: format!("BitsAllocated = {}", s.bits_allocated),
-                hint: "medsurf reads 8, 16 and 32-bit pixels",
-            });
-        }
-        pixel_bytes_fit(s)?;
-        if s.bits_stored == 0
-            || s.bits_stored > s.bits_allocated
-            || s.high_bit >= s.bits_allocated
-            || s.high_bit + 1 < s.bits_stored
-        {
-            return Err(DicomError::BadField {
-                path: p(),
-                field: "BitsStored (0028,0101) / HighBit (0028,0102)",
-                reason: format!(
-                    "BitsStored {} with HighBit {} do not fit BitsAllocated {}",
-                    s.bits_stored, s.high_bit, s.bits_allocated
-                ),
-            });
-        }
-        if s.position.is_none() {
-            return Err(DicomError::BadField {
-                path: p(),
-                field: "ImagePositionPatient (0020,0032)",
-                reason:
-                    "missing: the slice cannot be placed (a secondary capture or a derived image?)"
-                        .into(),
-            });
-        }
-        if s.orientation.is_none() {
-            return Err(DicomError::BadField {
-                path: p(),
-                field: "ImageOrientationPatient (0020,0037)",
-                reason: "missing: the slice cannot be placed".into(),
-            });
-        }
-        // The same grid and layout as the first slice.
-        let differs = |what: &str, a: String, b: String| {
-            geo(format!(
+        check_slice(s)?;
+        same_layout(dir, uid, first, s)?;
+    }
+    let InPlane {
+        row,
+        col,
+        normal,
+        pixel_spacing,
+    } = in_plane(first, &mut warnings)?;
+
+    // --- order along the normal
+    let d: Vec<f64> = slices
+        .iter()
+        .map(|s| s.position.unwrap().dot(&normal))
+        .collect();
+    let mut order: Vec<usize> = (0..slices.len()).collect();
+    order.sort_by(|&a, &b| {
+        d[a].total_cmp(&d[b])
+            .then_with(|| slices[a].file.cmp(&slices[b].file))
+    });
+    let spacing_k = if order.len() == 1 {
+        single_slice_spacing(first, &mut warnings)
+    } else {
+        slice_spacing(dir, uid, slices, &order, &d, normal)?
+    };
+    Ok(Grid {
+        order,
+        spacing_k,
+        normal,
+        row,
+        col,
+        pixel_spacing,
+        warnings,
+    })
+}
+
+/// A slice medsurf can read: single-frame, grey-level, 8/16/32-bit integer pixels whose bits
+/// fit, placed (`ImagePositionPatient`, `ImageOrientationPatient`).
+fn check_slice(s: &Slice) -> Result<(), DicomError> {
+    let p = || s.file.clone();
+    if s.enhanced || s.frames > 1 {
+        return Err(DicomError::Unsupported {
+            path: p(),
+            what: format!(
+                "a multi-frame or enhanced DICOM image (NumberOfFrames = {}{})",
+                s.frames,
+                if s.enhanced {
+                    ", functional groups"
+                } else {
+                    ""
+                }
+            ),
+            hint: "convert it to NIfTI first (for example with dcm2niix) or to single-frame files",
+        });
+    }
+    if s.samples != 1 {
+        return Err(DicomError::Unsupported {
+            path: p(),
+            what: format!(
+                "a colour image (SamplesPerPixel = {}, PhotometricInterpretation {})",
+                s.samples, s.photometric
+            ),
+            hint: "medsurf reads grey-level (MONOCHROME1/2) images only",
+        });
+    }
+    if s.float_pixels {
+        return Err(DicomError::Unsupported {
+            path: p(),
+            what: "float pixel data".into(),
+            hint: "convert the series to NIfTI first",
+        });
+    }
+    if !matches!(s.bits_allocated, 8 | 16 | 32) {
+        return Err(DicomError::Unsupported {
+            path: p(),
+            what: format!("BitsAllocated = {}", s.bits_allocated),
+            hint: "medsurf reads 8, 16 and 32-bit pixels",
+        });
+    }
+    pixel_bytes_fit(s)?;
+    if s.bits_stored == 0
+        || s.bits_stored > s.bits_allocated
+        || s.high_bit >= s.bits_allocated
+        || s.high_bit + 1 < s.bits_stored
+    {
+        return Err(DicomError::BadField {
+            path: p(),
+            field: "BitsStored (0028,0101) / HighBit (0028,0102)",
+            reason: format!(
+                "BitsStored {} with HighBit {} do not fit BitsAllocated {}",
+                s.bits_stored, s.high_bit, s.bits_allocated
+            ),
+        });
+    }
+    if s.position.is_none() {
+        return Err(DicomError::BadField {
+            path: p(),
+            field: "ImagePositionPatient (0020,0032)",
+            reason: "missing: the slice cannot be placed (a secondary capture or a derived image?)"
+                .into(),
+        });
+    }
+    if s.orientation.is_none() {
+        return Err(DicomError::BadField {
+            path: p(),
+            field: "ImageOrientationPatient (0020,0037)",
+            reason: "missing: the slice cannot be placed".into(),
+        });
+    }
+    Ok(())
+}
+
+/// The same grid and layout as the first slice: rows and columns, orientation, pixel spacing,
+/// bit layout.
+fn same_layout(dir: &Path, uid: &str, first: &Slice, s: &Slice) -> Result<(), DicomError> {
+    let differs = |what: &str, a: String, b: String| {
+        geometry_error(
+            dir,
+            uid,
+            format!(
                 "{} has {what} {b} but {} has {a}: the files do not form one volume (remove the odd file, or split the series)",
                 name_of(&s.file),
                 name_of(&first.file)
-            ))
-        };
-        if (s.rows, s.cols) != (first.rows, first.cols) {
-            return Err(differs(
-                "Rows x Columns",
-                format!("{} x {}", first.rows, first.cols),
-                format!("{} x {}", s.rows, s.cols),
-            ));
-        }
-        let (o, o0) = (s.orientation.unwrap(), first.orientation.unwrap());
-        if o.iter().zip(&o0).any(|(a, b)| (a - b).abs() > 1e-4) {
-            return Err(differs(
-                "ImageOrientationPatient",
-                format!("{o0:?}"),
-                format!("{o:?}"),
-            ));
-        }
-        let (ps, ps0) = (s.pixel_spacing, first.pixel_spacing);
-        let ps_differ = match (ps, ps0) {
-            (Some(a), Some(b)) => a
-                .iter()
-                .zip(&b)
-                .any(|(x, y)| (x - y).abs() > 1e-4 * x.abs().max(y.abs())),
-            (None, None) => false,
-            _ => true,
-        };
-        if ps_differ {
-            return Err(differs(
-                "PixelSpacing",
-                format!("{ps0:?}"),
-                format!("{ps:?}"),
-            ));
-        }
-        if (s.bits_allocated, s.bits_stored, s.high_bit, s.signed)
-            != (
-                first.bits_allocated,
-                first.bits_stored,
-                first.high_bit,
-                first.signed,
-            )
-        {
-            return Err(differs(
-                "BitsAllocated/BitsStored/HighBit/PixelRepresentation",
-                format!(
-                    "{}/{}/{}/{}",
-                    first.bits_allocated, first.bits_stored, first.high_bit, first.signed as u8
-                ),
-                format!(
-                    "{}/{}/{}/{}",
-                    s.bits_allocated, s.bits_stored, s.high_bit, s.signed as u8
-                ),
-            ));
-        }
+            ),
+        )
+    };
+    if (s.rows, s.cols) != (first.rows, first.cols) {
+        return Err(differs(
+            "Rows x Columns",
+            format!("{} x {}", first.rows, first.cols),
+            format!("{} x {}", s.rows, s.cols),
+        ));
     }
+    let (o, o0) = (s.orientation.unwrap(), first.orientation.unwrap());
+    if o.iter().zip(&o0).any(|(a, b)| (a - b).abs() > 1e-4) {
+        return Err(differs(
+            "ImageOrientationPatient",
+            format!("{o0:?}"),
+            format!("{o:?}"),
+        ));
+    }
+    let (ps, ps0) = (s.pixel_spacing, first.pixel_spacing);
+    let ps_differ = match (ps, ps0) {
+        (Some(a), Some(b)) => a
+            .iter()
+            .zip(&b)
+            .any(|(x, y)| (x - y).abs() > 1e-4 * x.abs().max(y.abs())),
+        (None, None) => false,
+        _ => true,
+    };
+    if ps_differ {
+        return Err(differs(
+            "PixelSpacing",
+            format!("{ps0:?}"),
+            format!("{ps:?}"),
+        ));
+    }
+    let layout = |s: &Slice| (s.bits_allocated, s.bits_stored, s.high_bit, s.signed);
+    if layout(s) != layout(first) {
+        let text = |s: &Slice| {
+            format!(
+                "{}/{}/{}/{}",
+                s.bits_allocated, s.bits_stored, s.high_bit, s.signed as u8
+            )
+        };
+        return Err(differs(
+            "BitsAllocated/BitsStored/HighBit/PixelRepresentation",
+            text(first),
+            text(s),
+        ));
+    }
+    Ok(())
+}
+
+/// The in-plane geometry of the first slice: the row and column cosines (orthogonal unit
+/// vectors), the slice normal and the pixel spacing (1 mm, with a warning, when absent).
+fn in_plane(first: &Slice, warnings: &mut Vec<String>) -> Result<InPlane, DicomError> {
     let o = first.orientation.unwrap();
     let row = Vector3::new(o[0], o[1], o[2]);
     let col = Vector3::new(o[3], o[4], o[5]);
@@ -838,87 +917,96 @@ fn grid(dir: &Path, uid: &str, slices: &[Slice]) -> Result<Grid, DicomError> {
             [1.0, 1.0]
         }
     };
-
-    // --- order along the normal
-    let d: Vec<f64> = slices
-        .iter()
-        .map(|s| s.position.unwrap().dot(&normal))
-        .collect();
-    let mut order: Vec<usize> = (0..slices.len()).collect();
-    order.sort_by(|&a, &b| {
-        d[a].total_cmp(&d[b])
-            .then_with(|| slices[a].file.cmp(&slices[b].file))
-    });
-    let n = order.len();
-    let spacing_k = if n == 1 {
-        // As ITK (GDCM): SpacingBetweenSlices, else 1 mm; never SliceThickness.
-        let (v, what) = match first.spacing_between {
-            Some(v) if v > 0.0 => (v, format!("SpacingBetweenSlices, {v} mm")),
-            _ => (1.0, "1 mm (no SpacingBetweenSlices; as ITK)".to_string()),
-        };
-        warnings.push(format!(
-            "a single slice: its spacing along the normal is {what}{}",
-            first
-                .thickness
-                .map(|t| format!("; SliceThickness is {t} mm"))
-                .unwrap_or_default()
-        ));
-        v
-    } else {
-        let gaps: Vec<f64> = order.windows(2).map(|w| d[w[1]] - d[w[0]]).collect();
-        let name = |i: usize| name_of(&slices[order[i]].file);
-        if let Some(i) = gaps.iter().position(|&g| g < 1e-3) {
-            return Err(geo(format!(
-                "{} and {} are at the same position ({:.4} mm along the slice normal): several acquisitions, echoes or time points share this series; medsurf reads one 3D volume (split the series, e.g. with dcm2niix)",
-                name(i),
-                name(i + 1),
-                d[order[i]]
-            )));
-        }
-        let mut sorted = gaps.clone();
-        sorted.sort_by(f64::total_cmp);
-        let typical = sorted[sorted.len() / 2];
-        let tol = (0.01 * typical).max(0.01);
-        if let Some(i) = gaps.iter().position(|&g| (g - typical).abs() > tol) {
-            return Err(geo(format!(
-                "uneven slice spacing: {} and {} are {:.4} mm apart along the slice normal, the other slices {:.4} mm{}; medsurf reads equally spaced slices only",
-                name(i),
-                name(i + 1),
-                gaps[i],
-                typical,
-                if gaps[i] > typical {
-                    " (a missing slice?)"
-                } else {
-                    ""
-                }
-            )));
-        }
-        let spacing = (d[order[n - 1]] - d[order[0]]) / (n - 1) as f64;
-        let p0 = slices[order[0]].position.unwrap();
-        let tol = (0.01 * spacing).max(0.01);
-        for (i, &s) in order.iter().enumerate() {
-            let off = slices[s].position.unwrap() - p0;
-            let perp = off - normal * off.dot(&normal);
-            if perp.norm() > tol {
-                return Err(geo(format!(
-                    "the slice positions do not lie along the slice normal: {} is {:.4} mm beside the line through {} (gantry tilt or a sheared acquisition, slice {i} of {n}); medsurf does not resample tilted series: correct the tilt first (for example with dcm2niix)",
-                    name(i),
-                    perp.norm(),
-                    name(0)
-                )));
-            }
-        }
-        spacing
-    };
-    Ok(Grid {
-        order,
-        spacing_k,
-        normal,
+    Ok(InPlane {
         row,
         col,
+        normal,
         pixel_spacing,
-        warnings,
     })
+}
+
+/// The in-plane geometry of a series.
+struct InPlane {
+    row: Vector3<f64>,
+    col: Vector3<f64>,
+    normal: Vector3<f64>,
+    pixel_spacing: [f64; 2],
+}
+
+/// The spacing along the normal of a single slice, as ITK (GDCM): SpacingBetweenSlices, else
+/// 1 mm; never SliceThickness. With a warning saying which.
+fn single_slice_spacing(first: &Slice, warnings: &mut Vec<String>) -> f64 {
+    let (v, what) = match first.spacing_between {
+        Some(v) if v > 0.0 => (v, format!("SpacingBetweenSlices, {v} mm")),
+        _ => (1.0, "1 mm (no SpacingBetweenSlices; as ITK)".to_string()),
+    };
+    warnings.push(format!(
+        "a single slice: its spacing along the normal is {what}{}",
+        first
+            .thickness
+            .map(|t| format!("; SliceThickness is {t} mm"))
+            .unwrap_or_default()
+    ));
+    v
+}
+
+/// The spacing along the normal of several slices (`order`: sorted by `d`, their distances
+/// along `normal`): distinct positions, even gaps, and all on the line along the normal (no
+/// gantry tilt).
+fn slice_spacing(
+    dir: &Path,
+    uid: &str,
+    slices: &[Slice],
+    order: &[usize],
+    d: &[f64],
+    normal: Vector3<f64>,
+) -> Result<f64, DicomError> {
+    let n = order.len();
+    let geo = |reason: String| geometry_error(dir, uid, reason);
+    let gaps: Vec<f64> = order.windows(2).map(|w| d[w[1]] - d[w[0]]).collect();
+    let name = |i: usize| name_of(&slices[order[i]].file);
+    if let Some(i) = gaps.iter().position(|&g| g < 1e-3) {
+        return Err(geo(format!(
+            "{} and {} are at the same position ({:.4} mm along the slice normal): several acquisitions, echoes or time points share this series; medsurf reads one 3D volume (split the series, e.g. with dcm2niix)",
+            name(i),
+            name(i + 1),
+            d[order[i]]
+        )));
+    }
+    let mut sorted = gaps.clone();
+    sorted.sort_by(f64::total_cmp);
+    let typical = sorted[sorted.len() / 2];
+    let tol = (0.01 * typical).max(0.01);
+    if let Some(i) = gaps.iter().position(|&g| (g - typical).abs() > tol) {
+        return Err(geo(format!(
+            "uneven slice spacing: {} and {} are {:.4} mm apart along the slice normal, the other slices {:.4} mm{}; medsurf reads equally spaced slices only",
+            name(i),
+            name(i + 1),
+            gaps[i],
+            typical,
+            if gaps[i] > typical {
+                " (a missing slice?)"
+            } else {
+                ""
+            }
+        )));
+    }
+    let spacing = (d[order[n - 1]] - d[order[0]]) / (n - 1) as f64;
+    let p0 = slices[order[0]].position.unwrap();
+    let tol = (0.01 * spacing).max(0.01);
+    for (i, &s) in order.iter().enumerate() {
+        let off = slices[s].position.unwrap() - p0;
+        let perp = off - normal * off.dot(&normal);
+        if perp.norm() > tol {
+            return Err(geo(format!(
+                "the slice positions do not lie along the slice normal: {} is {:.4} mm beside the line through {} (gantry tilt or a sheared acquisition, slice {i} of {n}); medsurf does not resample tilted series: correct the tilt first (for example with dcm2niix)",
+                name(i),
+                perp.norm(),
+                name(0)
+            )));
+        }
+    }
+    Ok(spacing)
 }
 
 /// The stored integer values of one frame as `f64`: the `bits_stored` bits ending at
@@ -1117,10 +1205,89 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
             hint: "a DICOM series is one 3D volume here; use frame 0",
         });
     }
-    let (files, others) = dicom_files(&dir)?;
+    let (mut groups, skipped) = series_of_folder(&dir)?;
+    let wanted = params.series.as_deref().map(str::trim);
+    let uid = pick_series(&dir, &groups, wanted, given.as_deref())?;
+    let other_series: Vec<String> = groups.keys().filter(|k| **k != uid).cloned().collect();
+    let slices = groups.remove(&uid).unwrap_or_default();
+    check_transfer_syntaxes(&slices)?;
+    let g = grid(&dir, &uid, &slices)?;
+    let mut warnings = g.warnings.clone();
+    if skipped > 0 {
+        warnings.push(format!(
+            "{skipped} DICOM file(s) without Rows / Columns (not images) were skipped"
+        ));
+    }
+    if !other_series.is_empty() {
+        tracing::info!(
+            "{}: reading series {uid}; {} other series in the folder",
+            dir.display(),
+            other_series.len()
+        );
+    }
+    let first = &slices[0];
+    if slices.iter().any(|s| s.modality_lut) {
+        warnings.push(
+            "a ModalityLUTSequence is present but not applied (RescaleSlope / RescaleIntercept are)"
+                .into(),
+        );
+    }
+    if first.photometric == "MONOCHROME1" {
+        warnings.push(
+            "PhotometricInterpretation MONOCHROME1: values are kept as stored (viewers show low values bright); thresholds apply to the stored, rescaled values"
+                .into(),
+        );
+    }
+    let values = series_pixels(&dir, &uid, &slices, &g.order)?;
+
+    // --- placement
+    let (nx, ny, nz) = (first.cols as usize, first.rows as usize, slices.len());
+    let [ps_row, ps_col] = g.pixel_spacing;
+    let columns = Matrix3::from_columns(&[g.row * ps_col, g.col * ps_row, g.normal * g.spacing_k]);
+    let origin = slices[g.order[0]].position.unwrap();
+    let affine = ras_affine(columns, origin, World::Lps);
+    let volume = Volume::new([nx, ny, nz], values, affine).map_err(|_| DicomError::BadAffine {
+        dir: dir.clone(),
+        uid: uid.clone(),
+        matrix: super::affine_text(&affine),
+    })?;
+    for w in &warnings {
+        tracing::warn!("{}: {w}", dir.display());
+    }
+    let (ts_name, _) = syntax(&first.transfer_syntax);
+    let info = DicomSeriesInfo {
+        series_uid: uid.clone(),
+        description: first.description.clone(),
+        modality: first.modality.clone(),
+        slices: nz,
+        slice_spacing: g.spacing_k,
+        transfer_syntax: ts_name,
+        files: g.order.iter().map(|&i| name_of(&slices[i].file)).collect(),
+        other_series,
+    };
+    let nonfinite = volume.data().iter().filter(|v| !v.is_finite()).count();
+    Ok(LoadedVolume {
+        volume,
+        format: VolumeFormat::Dicom,
+        affine_fields: format!(
+            "dicom: series {uid} ({nz} slice{}): ImageOrientationPatient+ImagePositionPatient+PixelSpacing (LPS)",
+            if nz == 1 { "" } else { "s" }
+        ),
+        affine_source: AffineSource::Dicom,
+        header: header_summary(first, [nx, ny, nz], [ps_col, ps_row, g.spacing_k]),
+        warnings,
+        nonfinite_voxels: nonfinite,
+        dicom: Some(info),
+    })
+}
+
+/// The image slices of the DICOM files of `dir` (headers read in parallel), grouped by
+/// `SeriesInstanceUID`, and the number of DICOM files that are not images.
+fn series_of_folder(dir: &Path) -> Result<(BTreeMap<String, Vec<Slice>>, usize), DicomError> {
+    let (files, others) = dicom_files(dir)?;
     if files.is_empty() {
         return Err(DicomError::NoImages {
-            dir,
+            dir: dir.to_path_buf(),
             reason: format!(
                 "none of its {others} file(s) has the DICOM magic DICM at byte 128; sub-folders are not searched"
             ),
@@ -1138,21 +1305,30 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
     }
     if groups.is_empty() {
         return Err(DicomError::NoImages {
-            dir,
+            dir: dir.to_path_buf(),
             reason: format!(
                 "its {} DICOM file(s) have no Rows / Columns (not images: a DICOMDIR, reports, ...)",
                 files.len()
             ),
         });
     }
-    let wanted = params.series.as_deref().map(str::trim);
-    let uid = match (wanted, &given) {
+    Ok((groups, skipped))
+}
+
+/// The series to read: `wanted`, else the series of the file `given`, else the only one.
+fn pick_series(
+    dir: &Path,
+    groups: &BTreeMap<String, Vec<Slice>>,
+    wanted: Option<&str>,
+    given: Option<&Path>,
+) -> Result<String, DicomError> {
+    Ok(match (wanted, given) {
         (Some(uid), _) => {
             if !groups.contains_key(uid) {
                 return Err(DicomError::SeriesNotFound {
-                    dir,
+                    dir: dir.to_path_buf(),
                     uid: uid.to_string(),
-                    list: series_list(&groups),
+                    list: series_list(groups),
                 });
             }
             uid.to_string()
@@ -1165,7 +1341,7 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
                 Some((u, _)) => u.clone(),
                 None => {
                     return Err(DicomError::NoImages {
-                        dir,
+                        dir: dir.to_path_buf(),
                         reason: format!("{} is not a DICOM image", file.display()),
                     });
                 }
@@ -1175,15 +1351,17 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
         (None, None) => {
             return Err(DicomError::SeveralSeries {
                 count: groups.len(),
-                list: series_list(&groups),
-                dir,
+                list: series_list(groups),
+                dir: dir.to_path_buf(),
             });
         }
-    };
-    let other_series: Vec<String> = groups.keys().filter(|k| **k != uid).cloned().collect();
-    let slices = groups.remove(&uid).unwrap_or_default();
+    })
+}
+
+/// Every slice's transfer syntax must be one whose pixel data can be decoded here.
+fn check_transfer_syntaxes(slices: &[Slice]) -> Result<(), DicomError> {
     let first = &slices[0];
-    for s in &slices {
+    for s in slices {
         if s.transfer_syntax != first.transfer_syntax {
             tracing::debug!(
                 "{}: transfer syntax {} (the first slice has {})",
@@ -1201,49 +1379,33 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
             });
         }
     }
-    let g = grid(&dir, &uid, &slices)?;
-    let mut warnings = g.warnings.clone();
-    if skipped > 0 {
-        warnings.push(format!(
-            "{skipped} DICOM file(s) without Rows / Columns (not images) were skipped"
-        ));
-    }
-    if !other_series.is_empty() {
-        tracing::info!(
-            "{}: reading series {uid}; {} other series in the folder",
-            dir.display(),
-            other_series.len()
-        );
-    }
-    if slices.iter().any(|s| s.modality_lut) {
-        warnings.push(
-            "a ModalityLUTSequence is present but not applied (RescaleSlope / RescaleIntercept are)"
-                .into(),
-        );
-    }
-    if first.photometric == "MONOCHROME1" {
-        warnings.push(
-            "PhotometricInterpretation MONOCHROME1: values are kept as stored (viewers show low values bright); thresholds apply to the stored, rescaled values"
-                .into(),
-        );
-    }
+    Ok(())
+}
 
-    // --- pixels, slice by slice in k order (the first failing slice in k order is reported)
+/// The voxels, slice by slice in k `order` (decoded in parallel; the first failing slice in k
+/// order is reported), after checking the grid's size.
+fn series_pixels(
+    dir: &Path,
+    uid: &str,
+    slices: &[Slice],
+    order: &[usize],
+) -> Result<Vec<f32>, DicomError> {
+    let first = &slices[0];
     let (nx, ny, nz) = (first.cols as usize, first.rows as usize, slices.len());
     let total = (nx as u64) * (ny as u64) * (nz as u64);
     if total > MAX_VOXELS {
-        return Err(DicomError::Geometry {
+        return Err(geometry_error(
             dir,
             uid,
-            reason: format!(
+            format!(
                 "{nx} x {ny} x {nz} voxels exceed the limit of {MAX_VOXELS}; the series is too large"
             ),
-        });
+        ));
     }
     let mut values = vec![0f32; nx * ny * nz];
     let results: Vec<Result<(), DicomError>> = values
         .par_chunks_mut(nx * ny)
-        .zip(g.order.par_iter())
+        .zip(order.par_iter())
         .map(|(chunk, &i)| {
             chunk.copy_from_slice(&slice_pixels(&slices[i])?);
             Ok(())
@@ -1252,20 +1414,11 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
     for r in results {
         r?;
     }
+    Ok(values)
+}
 
-    // --- placement
-    let [ps_row, ps_col] = g.pixel_spacing;
-    let columns = Matrix3::from_columns(&[g.row * ps_col, g.col * ps_row, g.normal * g.spacing_k]);
-    let origin = slices[g.order[0]].position.unwrap();
-    let affine = ras_affine(columns, origin, World::Lps);
-    let volume = Volume::new([nx, ny, nz], values, affine).map_err(|_| DicomError::BadAffine {
-        dir: dir.clone(),
-        uid: uid.clone(),
-        matrix: super::affine_text(&affine),
-    })?;
-    for w in &warnings {
-        tracing::warn!("{}: {w}", dir.display());
-    }
+/// What `medsurf info` shows of the series, in NIfTI terms (`dims` and `spacing` of the grid).
+fn header_summary(first: &Slice, dims: [usize; 3], spacing: [f64; 3]) -> HeaderSummary {
     let scalar = match (first.bits_allocated, first.signed) {
         (8, false) => super::rawdata::Scalar::U8,
         (8, true) => super::rawdata::Scalar::I8,
@@ -1274,21 +1427,10 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
         (_, false) => super::rawdata::Scalar::U32,
         (_, true) => super::rawdata::Scalar::I32,
     };
-    let (ts_name, _) = syntax(&first.transfer_syntax);
-    let info = DicomSeriesInfo {
-        series_uid: uid.clone(),
-        description: first.description.clone(),
-        modality: first.modality.clone(),
-        slices: nz,
-        slice_spacing: g.spacing_k,
-        transfer_syntax: ts_name,
-        files: g.order.iter().map(|&i| name_of(&slices[i].file)).collect(),
-        other_series,
-    };
-    let header = HeaderSummary {
+    HeaderSummary {
         version: 0,
-        dims: vec![nx as i64, ny as i64, nz as i64],
-        pixdim: vec![ps_col, ps_row, g.spacing_k],
+        dims: dims.iter().map(|&d| d as i64).collect(),
+        pixdim: spacing.to_vec(),
         qfac: 1.0,
         datatype: scalar.nifti_code(),
         datatype_name: scalar.name().to_string(),
@@ -1306,21 +1448,7 @@ pub fn load_dicom(path: &Path, params: &LoadParams) -> Result<LoadedVolume, Dico
         sform: None,
         qform: None,
         sform_qform_difference_mm: None,
-    };
-    let nonfinite = volume.data().iter().filter(|v| !v.is_finite()).count();
-    Ok(LoadedVolume {
-        volume,
-        format: VolumeFormat::Dicom,
-        affine_fields: format!(
-            "dicom: series {uid} ({nz} slice{}): ImageOrientationPatient+ImagePositionPatient+PixelSpacing (LPS)",
-            if nz == 1 { "" } else { "s" }
-        ),
-        affine_source: AffineSource::Dicom,
-        header,
-        warnings,
-        nonfinite_voxels: nonfinite,
-        dicom: Some(info),
-    })
+    }
 }
 
 #[cfg(test)]
