@@ -750,7 +750,7 @@ fn auto_preset_adapts_to_the_noise_and_beats_taubin_on_an_organic_shape() {
         );
     }
 }
-const AUTO_TORUS_02: f64 = 1.585;
+const AUTO_TORUS_02: f64 = 1.495;
 const AUTO_TORUS_05: f64 = 3.384;
 
 /// Writes `$TMPDIR/medsurf_ico6_noisy.ply` (81,920 faces, noise 0.1) for the whole-process
