@@ -6,10 +6,10 @@ use super::ExitError;
 use anyhow::{Context, Result};
 use medsurf::mesh::io::{WriteOptions, write_mesh};
 use medsurf::mesh::{Topology, signed_volume, total_area};
-use medsurf::surface::{McParams, Space, SurfaceKind, marching_cubes};
+use medsurf::surface::{ExtractError, McParams, Space, SurfaceKind, extract};
 use medsurf::volume::nifti::{LoadParams, XformChoice};
 use medsurf::volume::read::read_volume;
-use medsurf::volume::threshold::{ThresholdParams, intensity_range, segment};
+use medsurf::volume::threshold::ThresholdParams;
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -196,40 +196,23 @@ pub fn run(args: Args) -> Result<()> {
     // (the reader has logged its warnings)
     let vol = &loaded.volume;
 
-    let t = Instant::now();
-    let seg =
-        segment(vol, &tp).with_context(|| format!("cannot segment {}", args.volume.display()))?;
-    timings.segment = ms(t);
-    if seg.voxels == 0 {
-        let range = match intensity_range(vol) {
-            Some((lo, hi)) => format!("the intensities range from {lo} to {hi}"),
-            None => "the volume has no finite intensity".into(),
-        };
-        let (lo, hi) = seg.threshold_used;
-        let bounds = match hi {
-            Some(hi) => format!("[{lo}, {hi}]"),
-            None => format!(">= {lo}"),
-        };
-        anyhow::bail!(
+    let ex = match extract(vol, &tp, &McParams { surface, space }) {
+        Ok(ex) => ex,
+        Err(ExtractError::EmptySegmentation { bounds, range }) => anyhow::bail!(
             "no voxel of {} passes the threshold {bounds}: {range}; choose another threshold \
              (nothing written)",
             args.volume.display()
-        );
-    }
-
-    let level = match surface {
-        SurfaceKind::Scalar => Some(seg.threshold_used.0 as f32),
-        SurfaceKind::Mask => None,
+        ),
+        Err(e @ ExtractError::Threshold(_)) => {
+            return Err(e).with_context(|| format!("cannot segment {}", args.volume.display()));
+        }
+        Err(e) => {
+            return Err(e).with_context(|| format!("marching cubes on {}", args.volume.display()));
+        }
     };
-    let t = Instant::now();
-    let mesh = marching_cubes(
-        vol,
-        &seg.mask,
-        level.unwrap_or(0.5),
-        &McParams { surface, space },
-    )
-    .with_context(|| format!("marching cubes on {}", args.volume.display()))?;
-    timings.marching_cubes = ms(t);
+    timings.segment = ex.segment_seconds * 1e3;
+    timings.marching_cubes = ex.surface_seconds * 1e3;
+    let (seg, level, mesh) = (ex.segmentation, ex.level, ex.mesh);
 
     let t = Instant::now();
     let val = Topology::build(&mesh).validate(&mesh);

@@ -9,6 +9,8 @@
 //!   support mask.
 //! - [`marching_cubes`]: either, chosen by [`McParams::surface`] (the YAML `marching_cubes`
 //!   stage).
+//! - [`extract`]: threshold, then [`marching_cubes`] (what `medsurf extract` and the Python
+//!   package's `extract` run).
 //!
 //! # Guarantees (for every input, including noise)
 //! - Inside is `value > level` (foreground). Faces are wound counter-clockwise seen from outside
@@ -61,6 +63,9 @@ pub(crate) mod marching_cubes;
 pub mod tables;
 
 use crate::mesh::TriMesh;
+use crate::volume::threshold::{
+    Segmentation, ThresholdError, ThresholdParams, intensity_range, segment,
+};
 use crate::volume::{Mask, Volume};
 use marching_cubes::{MaskField, ScalarField, march};
 use serde::{Deserialize, Serialize};
@@ -214,6 +219,89 @@ pub fn marching_cubes(
         SurfaceKind::Mask => marching_cubes_mask(mask, params),
         SurfaceKind::Scalar => marching_cubes_scalar(volume, level, Some(mask), params),
     }
+}
+
+/// A segmentation and the surface extracted from it: what `medsurf extract` computes.
+#[derive(Debug, Clone)]
+pub struct Extraction {
+    /// The mask and its counts.
+    pub segmentation: Segmentation,
+    /// Iso-level of the scalar surface (the lower threshold bound); `None` for the mask surface.
+    pub level: Option<f32>,
+    /// The closed, outward surface in world mm (or LPS).
+    pub mesh: TriMesh,
+    /// Wall time of the segmentation, seconds.
+    pub segment_seconds: f64,
+    /// Wall time of marching cubes, seconds.
+    pub surface_seconds: f64,
+}
+
+/// Errors of [`extract`].
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum ExtractError {
+    /// Invalid threshold parameters (or Otsu on a constant volume).
+    #[error(transparent)]
+    Threshold(#[from] ThresholdError),
+    /// A scalar surface of a label map.
+    #[error(
+        "a scalar surface needs an intensity threshold (`lower` or `otsu`); a label map has no \
+         intensity to interpolate, use the mask surface"
+    )]
+    ScalarOfLabel,
+    /// No voxel passes the threshold.
+    #[error("no voxel passes the threshold {bounds}: {range}; choose another threshold")]
+    EmptySegmentation {
+        /// The bounds applied, e.g. `>= 50` or `[49.5, 50.5]`.
+        bounds: String,
+        /// The intensity range, e.g. `the intensities range from 0 to 100`.
+        range: String,
+    },
+    /// Marching cubes failed.
+    #[error(transparent)]
+    Surface(#[from] SurfaceError),
+}
+
+/// Segments `volume` by `threshold` and extracts the surface `params` asks for; the scalar
+/// surface is the iso-surface at the lower threshold bound, restricted to the mask.
+///
+/// Errors: invalid threshold parameters, a scalar surface of a label, an empty segmentation
+/// (the message gives the intensity range), a marching cubes error.
+pub fn extract(
+    volume: &Volume<f32>,
+    threshold: &ThresholdParams,
+    params: &McParams,
+) -> Result<Extraction, ExtractError> {
+    threshold.validate()?;
+    if params.surface == SurfaceKind::Scalar && threshold.label.is_some() {
+        return Err(ExtractError::ScalarOfLabel);
+    }
+    let t = std::time::Instant::now();
+    let segmentation = segment(volume, threshold)?;
+    let segment_seconds = t.elapsed().as_secs_f64();
+    if segmentation.voxels == 0 {
+        let range = match intensity_range(volume) {
+            Some((lo, hi)) => format!("the intensities range from {lo} to {hi}"),
+            None => "the volume has no finite intensity".into(),
+        };
+        let bounds = match segmentation.threshold_used {
+            (lo, Some(hi)) => format!("[{lo}, {hi}]"),
+            (lo, None) => format!(">= {lo}"),
+        };
+        return Err(ExtractError::EmptySegmentation { bounds, range });
+    }
+    let level = match params.surface {
+        SurfaceKind::Scalar => Some(segmentation.threshold_used.0 as f32),
+        SurfaceKind::Mask => None,
+    };
+    let t = std::time::Instant::now();
+    let mesh = marching_cubes(volume, &segmentation.mask, level.unwrap_or(0.5), params)?;
+    Ok(Extraction {
+        segmentation,
+        level,
+        mesh,
+        segment_seconds,
+        surface_seconds: t.elapsed().as_secs_f64(),
+    })
 }
 
 #[cfg(test)]
