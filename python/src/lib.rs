@@ -9,9 +9,9 @@ use medsurf::denoise::{DenoiseOverrides, DenoiseParams, Preset};
 use medsurf::mesh::TriMesh;
 use medsurf::pipeline::{Overrides, Pipeline};
 use medsurf::surface::{McParams, Space, SurfaceKind};
+use medsurf::volume::Volume;
 use medsurf::volume::nifti::{LoadParams, XformChoice};
 use medsurf::volume::threshold::ThresholdParams;
-use medsurf::volume::Volume;
 use nalgebra::{Matrix4, Point3};
 use numpy::ndarray::{Array2, Array3, ShapeBuilder};
 use numpy::{
@@ -100,7 +100,10 @@ fn shape_text(shape: &[usize]) -> String {
 }
 
 /// An (n, 3) array as rows; any memory order.
-fn rows3<T: Copy + numpy::Element>(a: &PyArrayLikeDyn<'_, T, AllowTypeChange>, what: &str) -> PyResult<Vec<[T; 3]>> {
+fn rows3<T: Copy + numpy::Element>(
+    a: &PyArrayLikeDyn<'_, T, AllowTypeChange>,
+    what: &str,
+) -> PyResult<Vec<[T; 3]>> {
     let view = a.as_array();
     if view.ndim() != 2 || view.shape()[1] != 3 {
         return Err(PyValueError::new_err(format!(
@@ -125,7 +128,11 @@ fn affine4(a: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Matrix4<f64
         )));
     }
     let m = Matrix4::from_fn(|r, c| view[[r, c]]);
-    if m.row(3).iter().zip([0.0, 0.0, 0.0, 1.0]).any(|(a, b)| *a != b) {
+    if m.row(3)
+        .iter()
+        .zip([0.0, 0.0, 0.0, 1.0])
+        .any(|(a, b)| *a != b)
+    {
         return Err(PyValueError::new_err(format!(
             "affine's last row must be [0, 0, 0, 1], got {:?}",
             m.row(3).iter().collect::<Vec<_>>()
@@ -134,10 +141,10 @@ fn affine4(a: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Matrix4<f64
     Ok(m)
 }
 
-fn mesh_arrays<'py>(
-    py: Python<'py>,
-    mesh: TriMesh,
-) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>) {
+/// `(vertices (n, 3) float64, faces (m, 3) int64)`.
+type MeshArrays<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>);
+
+fn mesh_arrays<'py>(py: Python<'py>, mesh: TriMesh) -> MeshArrays<'py> {
     let (positions, faces) = mesh.into_parts();
     let (nv, nf) = (positions.len(), faces.len());
     let v: Vec<f64> = positions.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
@@ -254,7 +261,7 @@ fn extract<'py>(
     fill_holes: bool,
     surface: &str,
     space: &str,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>)> {
+) -> PyResult<MeshArrays<'py>> {
     let surface = match surface {
         "mask" => SurfaceKind::Mask,
         "scalar" => SurfaceKind::Scalar,
@@ -333,12 +340,19 @@ fn denoise<'py>(
     let preset: Preset = preset.parse().map_err(medsurf_err)?;
     let mut p = DenoiseParams::from_preset(preset);
     if let Some(d) = params {
-        let ov: DenoiseOverrides = pythonize::depythonize(d.as_any()).map_err(|e| {
-            MedsurfError::new_err(format!(
-                "denoise parameters: {e} (the keys are those of a pipeline's denoise stage; see \
-                 `medsurf stages`)"
-            ))
-        })?;
+        // One key at a time first, so that a bad value is named (serde's messages name an
+        // unknown key but not the key of a value of the wrong type).
+        for (key, value) in d.iter() {
+            let one = PyDict::new(py);
+            one.set_item(&key, value)?;
+            pythonize::depythonize::<DenoiseOverrides>(one.as_any()).map_err(|e| {
+                MedsurfError::new_err(format!(
+                    "denoise parameter `{key}`: {e} (the keys are those of a pipeline's denoise \
+                     stage; see `medsurf stages`)"
+                ))
+            })?;
+        }
+        let ov: DenoiseOverrides = pythonize::depythonize(d.as_any()).map_err(medsurf_err)?;
         ov.apply(&mut p);
     }
     p.validate().map_err(medsurf_err)?;
@@ -358,9 +372,9 @@ fn set_strings(set: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<String>> {
     if let Ok(d) = set.cast::<PyDict>() {
         let mut out = Vec::with_capacity(d.len());
         for (k, v) in d.iter() {
-            let key: String = k.extract().map_err(|_| {
-                PyTypeError::new_err("set: keys must be strings \"STAGE.PARAM\"")
-            })?;
+            let key: String = k
+                .extract()
+                .map_err(|_| PyTypeError::new_err("set: keys must be strings \"STAGE.PARAM\""))?;
             // YAML scalars: booleans in lower case, numbers and strings as Python prints them.
             let value = if let Ok(b) = v.cast::<pyo3::types::PyBool>() {
                 b.is_true().to_string()
@@ -415,8 +429,7 @@ fn run<'py>(
     let pipeline = py
         .detach(|| Pipeline::load(&pipeline_path, &ov))
         .map_err(medsurf_err)?;
-    let (run_report, result) =
-        py.detach(|| in_pool(pool.as_ref(), || pipeline.run_and_report()));
+    let (run_report, result) = py.detach(|| in_pool(pool.as_ref(), || pipeline.run_and_report()));
     let report_dict = pythonize::pythonize(py, &run_report)?;
     match result {
         Ok(()) => Ok(report_dict),
