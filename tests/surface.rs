@@ -2,8 +2,10 @@
 
 use medsurf::mesh::{Topology, TriMesh, bounding_box, signed_volume, total_area};
 use medsurf::surface::{
-    McParams, Space, SurfaceKind, marching_cubes, marching_cubes_mask, marching_cubes_scalar,
+    ExtractError, McParams, Space, SurfaceKind, extract, marching_cubes, marching_cubes_mask,
+    marching_cubes_scalar,
 };
+use medsurf::volume::threshold::{ThresholdError, ThresholdParams, segment};
 use medsurf::volume::{Mask, Volume};
 use nalgebra::{Matrix4, Point3, Vector3};
 use proptest::prelude::*;
@@ -365,6 +367,69 @@ fn scalar_mode_with_support_follows_the_support() {
     assert!((signed_volume(&m) - signed_volume(&alone)).abs() < 1e-9);
     let mask_mode = marching_cubes(&v, &support, 0.0, &McParams::default()).unwrap();
     assert_eq!(mask_mode.faces(), m.faces());
+}
+
+#[test]
+fn extract_is_segment_then_marching_cubes_at_the_lower_bound() {
+    // Two blobs of radius 5 and 3 (intensity = distance inside the surface).
+    let v = sample([30, 16, 16], scaling(0.5, 0.5, 1.0), |p| {
+        let a = 2.5 - (p - Point3::new(3.75, 3.75, 7.5)).norm();
+        let b = 1.5 - (p - Point3::new(10.75, 3.75, 7.5)).norm();
+        a.max(b) as f32
+    });
+    let tp = ThresholdParams {
+        lower: Some(0.2),
+        largest_component: true,
+        ..Default::default()
+    };
+    for surface in [SurfaceKind::Mask, SurfaceKind::Scalar] {
+        let params = McParams {
+            surface,
+            space: Space::Lps,
+        };
+        let ex = extract(&v, &tp, &params).unwrap();
+        let seg = segment(&v, &tp).unwrap();
+        assert_eq!(ex.segmentation, seg);
+        assert_eq!(ex.segmentation.components_removed, 1);
+        let level = (surface == SurfaceKind::Scalar).then_some(0.2f32);
+        assert_eq!(ex.level, level);
+        let direct = marching_cubes(&v, &seg.mask, level.unwrap_or(0.5), &params).unwrap();
+        assert_eq!(ex.mesh, direct);
+        assert_watertight(&ex.mesh, "extract");
+        assert_eq!(Topology::build(&ex.mesh).validate(&ex.mesh).components, 1);
+    }
+    // The errors: invalid thresholds, a scalar surface of a label, an empty segmentation.
+    let scalar = McParams {
+        surface: SurfaceKind::Scalar,
+        space: Space::Ras,
+    };
+    let none = ThresholdParams::default();
+    assert!(matches!(
+        extract(&v, &none, &ras()),
+        Err(ExtractError::Threshold(ThresholdError::Mode { .. }))
+    ));
+    let label = ThresholdParams {
+        label: Some(1.0),
+        ..Default::default()
+    };
+    assert_eq!(
+        extract(&v, &label, &scalar).unwrap_err(),
+        ExtractError::ScalarOfLabel
+    );
+    let high = ThresholdParams {
+        lower: Some(7.0),
+        upper: Some(9.0),
+        ..Default::default()
+    };
+    let e = extract(&v, &high, &ras()).unwrap_err();
+    let (lo, hi) = medsurf::volume::intensity_range(&v).unwrap();
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "no voxel passes the threshold [7, 9]: the intensities range from {lo} to {hi}; \
+             choose another threshold"
+        )
+    );
 }
 
 #[test]
