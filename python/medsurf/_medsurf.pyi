@@ -2,11 +2,12 @@
 
 import os
 from collections.abc import Mapping, Sequence
-from typing import Any, Literal
+from typing import Any, Literal, final
 
 import numpy as np
 import numpy.typing as npt
 
+__all__ = ["LoadedVolume", "MedsurfError", "__version__", "denoise", "extract", "load_volume", "run"]
 __version__: str
 
 _Path = str | os.PathLike[str]
@@ -20,6 +21,7 @@ class MedsurfError(Exception):
 
     report: dict[str, Any]
 
+@final
 class LoadedVolume:
     """A volume read by :func:`load_volume`."""
 
