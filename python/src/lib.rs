@@ -144,16 +144,23 @@ fn affine4(a: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Matrix4<f64
 /// `(vertices (n, 3) float64, faces (m, 3) int64)`.
 type MeshArrays<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<i64>>);
 
-fn mesh_arrays<'py>(py: Python<'py>, mesh: TriMesh) -> MeshArrays<'py> {
-    let (positions, faces) = mesh.into_parts();
-    let (nv, nf) = (positions.len(), faces.len());
+fn vertices_array<'py>(py: Python<'py>, positions: &[Point3<f64>]) -> Bound<'py, PyArray2<f64>> {
     let v: Vec<f64> = positions.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
-    let f: Vec<i64> = faces.iter().flatten().map(|&i| i64::from(i)).collect();
+    Array2::from_shape_vec((positions.len(), 3), v)
+        .expect("3 values per vertex")
+        .into_pyarray(py)
+}
+
+fn mesh_arrays<'py>(py: Python<'py>, mesh: &TriMesh) -> MeshArrays<'py> {
+    let f: Vec<i64> = mesh
+        .faces()
+        .iter()
+        .flatten()
+        .map(|&i| i64::from(i))
+        .collect();
     (
-        Array2::from_shape_vec((nv, 3), v)
-            .expect("3 values per vertex")
-            .into_pyarray(py),
-        Array2::from_shape_vec((nf, 3), f)
+        vertices_array(py, mesh.positions()),
+        Array2::from_shape_vec((mesh.n_faces(), 3), f)
             .expect("3 values per face")
             .into_pyarray(py),
     )
@@ -303,7 +310,7 @@ fn extract<'py>(
     let ex = py
         .detach(|| medsurf::surface::extract(&volume, &tp, &McParams { surface, space }))
         .map_err(medsurf_err)?;
-    Ok(mesh_arrays(py, ex.mesh))
+    Ok(mesh_arrays(py, &ex.mesh))
 }
 
 /// Hurtado's adaptive-patch denoising of a triangle mesh: `(vertices, report)`; the faces are
@@ -361,7 +368,7 @@ fn denoise<'py>(
         .detach(|| in_pool(pool.as_ref(), || medsurf::denoise::denoise(&mut mesh, &p)))
         .map_err(medsurf_err)?;
     let report = pythonize::pythonize(py, &report)?;
-    Ok((mesh_arrays(py, mesh).0, report))
+    Ok((vertices_array(py, mesh.positions()), report))
 }
 
 /// `STAGE.PARAM=VALUE` strings from a list of them or a mapping `{"STAGE.PARAM": value}`.
