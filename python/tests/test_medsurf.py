@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import inspect
 import json
+import re
 import threading
 import time
 from importlib import resources
@@ -149,7 +150,8 @@ def test_run_equals_the_cli(cli, tmp_path):
         report["params_sha256"]
     )
     assert report["params_sha256"] == expected["params_sha256"]
-    for mine, theirs in zip(report["stages"], expected["stages"], strict=True):
+    assert len(report["stages"]) == len(expected["stages"]) == 8
+    for mine, theirs in zip(report["stages"], expected["stages"]):
         assert mine["name"] == theirs["name"]
         for key in ("faces", "vertices", "volume_mm3", "watertight"):
             assert mine.get(key) == theirs.get(key), (mine["name"], key)
@@ -190,14 +192,14 @@ def test_bad_pipelines_name_the_file_and_line(tmp_path):
 
 def test_unreadable_volumes_raise_medsurf_error_naming_the_file(tmp_path):
     missing = tmp_path / "missing.nii.gz"
-    with pytest.raises(medsurf.MedsurfError, match=f"cannot read {missing}"):
+    with pytest.raises(medsurf.MedsurfError, match=re.escape(f"cannot read {missing}")):
         medsurf.load_volume(missing)
     junk = tmp_path / "junk.nii"
     junk.write_bytes(b"\x5c\x01\x00\x00" + bytes(100))
-    with pytest.raises(medsurf.MedsurfError, match=str(junk)):
+    with pytest.raises(medsurf.MedsurfError, match=re.escape(str(junk))):
         medsurf.load_volume(junk)
     for bad in ("bad_sizes.mhd", "bad_sizes.nhdr", "bad_direction.mha", "bad_bzip2.nrrd"):
-        with pytest.raises(medsurf.MedsurfError, match=bad.split(".")[0]):
+        with pytest.raises(medsurf.MedsurfError, match=re.escape(str(FORMATS / bad))):
             medsurf.load_volume(FORMATS / bad)
     with pytest.raises(medsurf.MedsurfError, match="series"):
         medsurf.load_volume(SAMPLES / "us_phantom.nii.gz", series="1.2.3")
