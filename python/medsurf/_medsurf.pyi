@@ -85,15 +85,16 @@ def extract(
 def denoise(
     vertices: npt.ArrayLike,
     faces: npt.ArrayLike,
-    preset: str = "noise",
+    preset: str = "auto",
     *,
     threads: int | None = None,
     **params: float | int | bool | str,
 ) -> tuple[npt.NDArray[np.float64], dict[str, Any]]:
     """Hurtado's adaptive-patch denoising, as ``medsurf denoise``; the faces are unchanged.
 
-    ``preset``: ``staircase``, ``noise`` or a thesis preset (``medsurf denoise --help``);
-    ``params`` override it with the keys of a pipeline's ``denoise`` stage (``medsurf
+    ``preset``: ``auto`` (the default, as in ``medsurf denoise``: the noise pass adapted to
+    the noise it measures), ``staircase``, ``noise`` or a thesis preset (``medsurf denoise
+    --help``); ``params`` override it with the keys of a pipeline's ``denoise`` stage (``medsurf
     stages``), e.g. ``delta=10, external_iterations=2, volume="off"``. ``threads``: worker
     threads (default: all cores; the result is the same for any number).
     Returns ``(vertices (n, 3) float64, report)``; the report is the CLI's ``--report`` JSON.

@@ -316,7 +316,7 @@ fn extract<'py>(
 /// Hurtado's adaptive-patch denoising of a triangle mesh: `(vertices, report)`; the faces are
 /// unchanged.
 #[pyfunction]
-#[pyo3(signature = (vertices, faces, preset = "noise", *, threads = None, **params))]
+#[pyo3(signature = (vertices, faces, preset = "auto", *, threads = None, **params))]
 fn denoise<'py>(
     py: Python<'py>,
     vertices: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
@@ -345,7 +345,8 @@ fn denoise<'py>(
     }
     let mut mesh = TriMesh::new(positions, face_list).map_err(medsurf_err)?;
     let preset: Preset = preset.parse().map_err(medsurf_err)?;
-    let mut p = DenoiseParams::from_preset(preset);
+    // `auto` measures the mesh first, as `medsurf denoise` does; the parameters given win.
+    let (mut p, auto) = preset.params_for(&mesh);
     if let Some(d) = params {
         // One key at a time first, so that a bad value is named (serde's messages name an
         // unknown key but not the key of a value of the wrong type).
@@ -364,9 +365,10 @@ fn denoise<'py>(
     }
     p.validate().map_err(medsurf_err)?;
     let pool = thread_pool(threads)?;
-    let report = py
+    let mut report = py
         .detach(|| in_pool(pool.as_ref(), || medsurf::denoise::denoise(&mut mesh, &p)))
         .map_err(medsurf_err)?;
+    report.auto = auto;
     let report = pythonize::pythonize(py, &report)?;
     Ok((vertices_array(py, mesh.positions()), report))
 }

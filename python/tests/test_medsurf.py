@@ -134,6 +134,20 @@ def test_denoise_equals_the_cli(cli, tmp_path):
     assert abs(v1 - v0) < 0.01 * v0
 
 
+def test_denoise_defaults_to_auto_as_the_cli(cli, tmp_path):
+    mesh, out, report = tmp_path / "mc.ply", tmp_path / "cli.ply", tmp_path / "cli.json"
+    cli("extract", SAMPLES / "us_phantom.nii.gz", "-o", mesh, "--lower", "50")
+    cli("denoise", mesh, "-o", out, "--report", report, "--external-iterations", "1")
+    expected = json.loads(report.read_text())
+    vertices, faces = read_ply(mesh)
+
+    denoised, rep = medsurf.denoise(vertices, faces, external_iterations=1)
+    np.testing.assert_array_equal(denoised, read_ply(out)[0])
+    assert rep["auto"] == expected["auto"]
+    assert rep["auto"]["noise_sigma"] > 0
+    assert rep["params"] == expected["params"]
+
+
 def test_run_equals_the_cli(cli, tmp_path):
     pipeline = REPO / "pipelines" / "ultrasound.yaml"
     sets = {"render.output": str(tmp_path / "sheet.png"), "noise.external_iterations": 1}
