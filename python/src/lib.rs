@@ -5,9 +5,9 @@
 //! with the CLI's message (the cause chain on one line); arrays of the wrong shape raise
 //! `ValueError`, of the wrong kind `TypeError`.
 
-use medsurf::denoise::{DenoiseOverrides, DenoiseParams, Preset};
+use medsurf::denoise::{DenoiseOverrides, Preset};
 use medsurf::mesh::TriMesh;
-use medsurf::pipeline::{Overrides, Pipeline};
+use medsurf::pipeline::{Pipeline, RunOverrides};
 use medsurf::surface::{McParams, Space, SurfaceKind};
 use medsurf::volume::Volume;
 use medsurf::volume::nifti::{LoadParams, XformChoice};
@@ -427,7 +427,7 @@ fn run<'py>(
     series: Option<String>,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let ov = Overrides {
+    let ov = RunOverrides {
         input,
         output,
         report,
