@@ -1,6 +1,7 @@
 //! medsurf's integration tests, built as one binary (as ripgrep does). Each module tests one
 //! stage or the CLI; `util` is the harness for running the `medsurf` binary.
 
+mod decimate;
 mod denoise;
 mod folds;
 mod fuzz_corpus;

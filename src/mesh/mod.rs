@@ -6,6 +6,7 @@
 //! (edges, neighbours, vertex rings) is computed on request by [`Topology::build`], and geometry
 //! (areas, normals, volume, curvature) by the free functions of [`geometry`].
 
+pub mod decimate;
 pub mod geometry;
 pub mod intersect;
 pub mod io;

@@ -1,0 +1,888 @@
+//! Decimation: quadric error metric edge collapse that keeps a closed surface closed, manifold
+//! and free of self-intersections.
+//!
+//! What it computes: [`decimate`] collapses edges of a closed, manifold, consistently oriented
+//! mesh, cheapest first, until the face count reaches the target ([`DecimateParams::ratio`] or
+//! [`DecimateParams::target_faces`]) or no edge can be collapsed within the error bound
+//! ([`DecimateParams::max_error_mm`]). The vertex and face arrays are compacted at the end
+//! (surviving vertices and faces keep their relative order).
+//!
+//! # Method
+//! - Cost and placement: Garland and Heckbert's quadric error metric (SIGGRAPH 1997) with
+//!   area-weighted face planes. The new vertex minimises the summed quadric of the edge's end
+//!   points; with volume preservation on (the default) the minimum is taken on the plane of
+//!   positions that keep the volume enclosed by the faces around the collapse unchanged
+//!   (Lindstrom and Turk, "Fast and memory efficient polygonal simplification", 1998): the
+//!   enclosed volume changes by a linear function of the new position, so the constrained
+//!   minimum solves a 4x4 KKT system. Singular systems are solved in the least-squares sense
+//!   closest to the edge midpoint (SVD); a solution further than two edge lengths from the
+//!   midpoint falls back to the best of the end points and the midpoint (projected onto the
+//!   volume plane).
+//! - Order: a binary heap of candidate collapses with lazy invalidation: every vertex has a
+//!   version stamp, bumped when its quadric, position or neighbourhood changes, and a candidate
+//!   whose stamps are stale is skipped. A popped candidate is re-evaluated; when its cost has
+//!   grown (its neighbourhood moved) it goes back into the heap. Ties are broken by the edge's
+//!   vertex indices, so the result does not depend on the thread count (only the initial costs
+//!   are computed in parallel) or on hash order.
+//! - Checks, per collapse: the link condition (the two end points share exactly the two
+//!   vertices opposite the edge, each of valence 4 or more), so the result stays a closed
+//!   2-manifold; no face around the collapse turns by more than 90 degrees or becomes
+//!   degenerate; no face around the collapse intersects another face (exact predicates of
+//!   [`crate::mesh::intersect::triangles_intersect`] against the faces of a dynamic uniform
+//!   grid); with `max_error_mm`, the new vertex and sample points of the new faces (centroids,
+//!   spoke midpoints) lie within `max_error_mm` of the input surface (an exact nearest-triangle
+//!   query on a BVH of the input).
+//!
+//! The Hausdorff and mean distances between the result and the input are measured by
+//! [`distance_to_input`] (the report of `medsurf decimate` and of the pipeline stage).
+
+use super::intersect::triangles_intersect;
+use super::{Topology, TriMesh, signed_volume, triangle_cross};
+use crate::metrics::NearestTriangle;
+use nalgebra::{Matrix3, Matrix4, Point3, Vector3, Vector4};
+use rayon::prelude::*;
+use std::cmp::Ordering;
+use std::collections::{BinaryHeap, HashMap};
+
+/// Errors of [`decimate`]: inputs and parameters it cannot work with.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum DecimateError {
+    /// The input has boundary edges (holes).
+    #[error(
+        "the mesh is not closed ({0} boundary edges); decimation needs a closed surface \
+         (fill the holes first, e.g. extract the surface from a volume with medsurf extract)"
+    )]
+    NotClosed(usize),
+    /// The input has non-manifold edges or vertices.
+    #[error(
+        "the mesh is not manifold ({edges} non-manifold edges, {vertices} non-manifold \
+         vertices); decimation needs a 2-manifold surface"
+    )]
+    NotManifold { edges: usize, vertices: usize },
+    /// Neighbouring faces are wound in opposite directions.
+    #[error(
+        "the mesh is not consistently oriented ({0} edges traversed the same way by both \
+         faces); decimation needs outward-wound faces"
+    )]
+    NotOriented(usize),
+    /// `ratio` outside (0, 1].
+    #[error("ratio must be in (0, 1] (the fraction of faces to keep, 0.1 keeps 10 %), not {0}")]
+    BadRatio(f64),
+    /// `target_faces` is 0.
+    #[error("target_faces must be at least 1 (the number of faces to keep)")]
+    ZeroTarget,
+    /// Both `ratio` and `target_faces`.
+    #[error("give either ratio or target_faces, not both")]
+    TwoTargets,
+    /// Neither a target nor an error bound.
+    #[error(
+        "give ratio, target_faces or max_error_mm: decimation needs a target or an error bound"
+    )]
+    NoTarget,
+    /// `max_error_mm` not a positive finite number.
+    #[error("max_error_mm must be a finite number > 0 (a distance in mm), not {0}")]
+    BadMaxError(f64),
+}
+
+/// Parameters of [`decimate`]. At least one of `ratio`, `target_faces`, `max_error_mm`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct DecimateParams {
+    /// Fraction of the faces to keep, in (0, 1]: 0.1 keeps 10 %.
+    pub ratio: Option<f64>,
+    /// Number of faces to keep (instead of `ratio`).
+    pub target_faces: Option<usize>,
+    /// Largest allowed distance, in mm, from the new vertices and new faces (sampled at their
+    /// centroids and spoke midpoints) to the input surface; collapses beyond it are refused.
+    /// Alone (no ratio or target), decimation goes on while collapses stay within the bound.
+    pub max_error_mm: Option<f64>,
+    /// Keep the enclosed volume: place each new vertex on the plane of positions that leave the
+    /// volume around the collapse unchanged (default true).
+    pub preserve_volume: bool,
+}
+
+impl Default for DecimateParams {
+    fn default() -> Self {
+        DecimateParams {
+            ratio: None,
+            target_faces: None,
+            max_error_mm: None,
+            preserve_volume: true,
+        }
+    }
+}
+
+impl DecimateParams {
+    /// Checks the parameters (not the mesh).
+    pub fn validate(&self) -> Result<(), DecimateError> {
+        if self.ratio.is_some() && self.target_faces.is_some() {
+            return Err(DecimateError::TwoTargets);
+        }
+        if let Some(r) = self.ratio
+            && !(r.is_finite() && r > 0.0 && r <= 1.0)
+        {
+            return Err(DecimateError::BadRatio(r));
+        }
+        if self.target_faces == Some(0) {
+            return Err(DecimateError::ZeroTarget);
+        }
+        if let Some(e) = self.max_error_mm
+            && !(e.is_finite() && e > 0.0)
+        {
+            return Err(DecimateError::BadMaxError(e));
+        }
+        if self.ratio.is_none() && self.target_faces.is_none() && self.max_error_mm.is_none() {
+            return Err(DecimateError::NoTarget);
+        }
+        Ok(())
+    }
+
+    /// The face count to stop at for an input of `n_faces` faces (0: only the error bound).
+    pub fn target_for(&self, n_faces: usize) -> usize {
+        match (self.ratio, self.target_faces) {
+            (Some(r), _) => ((n_faces as f64 * r).round() as usize).max(1),
+            (_, Some(t)) => t,
+            _ => 0,
+        }
+    }
+}
+
+/// What [`decimate`] did.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DecimateReport {
+    pub faces_before: usize,
+    pub faces_after: usize,
+    pub vertices_before: usize,
+    pub vertices_after: usize,
+    /// The face count decimation aimed at (0: only the error bound).
+    pub target_faces: usize,
+    pub collapses: usize,
+    /// Candidates refused by the link condition (the result would not be a manifold).
+    pub refused_link: usize,
+    /// Candidates refused because a face would flip or degenerate.
+    pub refused_flip: usize,
+    /// Candidates refused because a face would intersect another.
+    pub refused_intersection: usize,
+    /// Candidates refused by `max_error_mm`.
+    pub refused_error: usize,
+    pub volume_before: f64,
+    pub volume_after: f64,
+    /// `(volume_after - volume_before) / |volume_before|`.
+    pub volume_change: f64,
+}
+
+/// A symmetric quadric `x^T A x + 2 b.x + c`, stored as the 10 distinct entries.
+#[derive(Debug, Clone, Copy, Default)]
+struct Quadric {
+    a: [f64; 6], // xx, xy, xz, yy, yz, zz
+    b: [f64; 3],
+    c: f64,
+}
+
+impl Quadric {
+    /// `w (n.x + d)^2`.
+    fn plane(n: &Vector3<f64>, d: f64, w: f64) -> Quadric {
+        Quadric {
+            a: [
+                w * n.x * n.x,
+                w * n.x * n.y,
+                w * n.x * n.z,
+                w * n.y * n.y,
+                w * n.y * n.z,
+                w * n.z * n.z,
+            ],
+            b: [w * d * n.x, w * d * n.y, w * d * n.z],
+            c: w * d * d,
+        }
+    }
+
+    fn add(&self, o: &Quadric) -> Quadric {
+        let mut r = *self;
+        for i in 0..6 {
+            r.a[i] += o.a[i];
+        }
+        for i in 0..3 {
+            r.b[i] += o.b[i];
+        }
+        r.c += o.c;
+        r
+    }
+
+    fn matrix(&self) -> Matrix3<f64> {
+        let a = &self.a;
+        Matrix3::new(a[0], a[1], a[2], a[1], a[3], a[4], a[2], a[4], a[5])
+    }
+
+    fn eval(&self, p: &Point3<f64>) -> f64 {
+        let v = p.coords;
+        let av = self.matrix() * v;
+        (v.dot(&av) + 2.0 * Vector3::from(self.b).dot(&v) + self.c).max(0.0)
+    }
+}
+
+/// A candidate collapse in the heap: cheapest first, ties by vertex indices.
+#[derive(Debug, Clone, Copy)]
+struct Cand {
+    cost: f64,
+    a: u32,
+    b: u32,
+    sa: u32,
+    sb: u32,
+}
+
+impl PartialEq for Cand {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o) == Ordering::Equal
+    }
+}
+impl Eq for Cand {}
+impl PartialOrd for Cand {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Cand {
+    fn cmp(&self, o: &Self) -> Ordering {
+        // Reversed: BinaryHeap is a max-heap.
+        o.cost
+            .total_cmp(&self.cost)
+            .then(o.a.cmp(&self.a))
+            .then(o.b.cmp(&self.b))
+            .then(o.sa.cmp(&self.sa))
+            .then(o.sb.cmp(&self.sb))
+    }
+}
+
+/// A dynamic uniform grid of face bounding boxes (cells listed in a hash map; only looked up,
+/// never iterated, so hash order cannot reach the result).
+struct DynGrid {
+    lo: Point3<f64>,
+    cell: f64,
+    cells: HashMap<[i64; 3], Vec<u32>>,
+}
+
+type Aabb = (Point3<f64>, Point3<f64>);
+
+impl DynGrid {
+    fn key(&self, p: &Point3<f64>) -> [i64; 3] {
+        let r = (p - self.lo) / self.cell;
+        [r.x.floor() as i64, r.y.floor() as i64, r.z.floor() as i64]
+    }
+
+    fn for_cells(&self, b: &Aabb, mut f: impl FnMut([i64; 3])) {
+        let (ka, kb) = (self.key(&b.0), self.key(&b.1));
+        for x in ka[0]..=kb[0] {
+            for y in ka[1]..=kb[1] {
+                for z in ka[2]..=kb[2] {
+                    f([x, y, z]);
+                }
+            }
+        }
+    }
+
+    fn insert(&mut self, face: u32, b: &Aabb) {
+        let mut keys = Vec::new();
+        self.for_cells(b, |k| keys.push(k));
+        for k in keys {
+            self.cells.entry(k).or_default().push(face);
+        }
+    }
+
+    fn remove(&mut self, face: u32, b: &Aabb) {
+        let mut keys = Vec::new();
+        self.for_cells(b, |k| keys.push(k));
+        for k in keys {
+            if let Some(list) = self.cells.get_mut(&k)
+                && let Some(i) = list.iter().position(|&g| g == face)
+            {
+                list.swap_remove(i);
+            }
+        }
+    }
+}
+
+#[inline]
+fn tri_box(p: &[Point3<f64>; 3]) -> Aabb {
+    (p[0].inf(&p[1]).inf(&p[2]), p[0].sup(&p[1]).sup(&p[2]))
+}
+
+#[inline]
+fn boxes_overlap(a: &Aabb, b: &Aabb) -> bool {
+    a.0.x <= b.1.x
+        && b.0.x <= a.1.x
+        && a.0.y <= b.1.y
+        && b.0.y <= a.1.y
+        && a.0.z <= b.1.z
+        && b.0.z <= a.1.z
+}
+
+/// A face around a collapse: its id, its corners' ids and positions after the collapse.
+type MovedFace = (u32, [u32; 3], [Point3<f64>; 3]);
+
+/// Why a candidate was refused.
+enum Refusal {
+    Link,
+    Flip,
+    Intersection,
+    Error,
+}
+
+/// A planned collapse of edge (a, b) into a at `pos`.
+struct Plan {
+    pos: Point3<f64>,
+    cost: f64,
+}
+
+/// The working state of a decimation.
+struct State<'a> {
+    pos: Vec<Point3<f64>>,
+    faces: Vec<[u32; 3]>,
+    face_alive: Vec<bool>,
+    vert_alive: Vec<bool>,
+    vf: Vec<Vec<u32>>,
+    quadric: Vec<Quadric>,
+    stamp: Vec<u32>,
+    boxes: Vec<Aabb>,
+    grid: DynGrid,
+    /// Per face: the collapse (counter) that last marked it as being around the collapse.
+    mark: Vec<u32>,
+    round: u32,
+    params: &'a DecimateParams,
+    input: Option<NearestTriangle>,
+    scratch: Vec<u32>,
+}
+
+impl<'a> State<'a> {
+    fn new(mesh: &TriMesh, params: &'a DecimateParams, cell: f64) -> Result<Self, DecimateError> {
+        let pos = mesh.positions().to_vec();
+        let faces = mesh.faces().to_vec();
+        let nv = pos.len();
+        let mut vf = vec![Vec::new(); nv];
+        for (f, t) in faces.iter().enumerate() {
+            for &v in t {
+                vf[v as usize].push(f as u32);
+            }
+        }
+        let face_q: Vec<Quadric> = faces
+            .par_iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| pos[i as usize]);
+                let cr = triangle_cross(&a, &b, &c);
+                let l = cr.norm();
+                if l > 0.0 && l.is_finite() {
+                    let n = cr / l;
+                    Quadric::plane(&n, -n.dot(&a.coords), 0.5 * l)
+                } else {
+                    Quadric::default()
+                }
+            })
+            .collect();
+        let quadric: Vec<Quadric> = vf
+            .par_iter()
+            .map(|fs| {
+                fs.iter()
+                    .fold(Quadric::default(), |q, &f| q.add(&face_q[f as usize]))
+            })
+            .collect();
+        let boxes: Vec<Aabb> = faces
+            .iter()
+            .map(|t| tri_box(&t.map(|i| pos[i as usize])))
+            .collect();
+        let lo = boxes.iter().fold(pos[0], |l, b| l.inf(&b.0));
+        let mut grid = DynGrid {
+            lo,
+            cell,
+            cells: HashMap::new(),
+        };
+        for (f, b) in boxes.iter().enumerate() {
+            grid.insert(f as u32, b);
+        }
+        let input = match params.max_error_mm {
+            Some(_) => Some(NearestTriangle::new(mesh).map_err(|_| DecimateError::NoTarget)?),
+            None => None,
+        };
+        Ok(State {
+            face_alive: vec![true; faces.len()],
+            vert_alive: vec![true; nv],
+            mark: vec![0; faces.len()],
+            stamp: vec![0; nv],
+            pos,
+            faces,
+            vf,
+            quadric,
+            boxes,
+            grid,
+            round: 0,
+            params,
+            input,
+            scratch: Vec::new(),
+        })
+    }
+
+    /// The volume plane `n.x = d` of the collapse of (a, b): positions `x` of the new vertex
+    /// that keep the volume enclosed by the faces around a and b (`n` is zero when the
+    /// faces give no direction). Computed relative to `o`.
+    fn volume_plane(&self, a: u32, b: u32, o: &Point3<f64>) -> (Vector3<f64>, f64) {
+        let mut n = Vector3::zeros();
+        let mut six_v = 0.0;
+        let mut visit = |f: u32, moving: bool| {
+            let t = self.faces[f as usize];
+            let p = t.map(|i| self.pos[i as usize] - o);
+            six_v += p[0].dot(&p[1].cross(&p[2]));
+            if moving {
+                // The face after the collapse: its a/b corner k at x contributes x.(p1 x p2).
+                let k = t.iter().position(|&i| i == a || i == b).unwrap_or(0);
+                n += p[(k + 1) % 3].cross(&p[(k + 2) % 3]);
+            }
+        };
+        for &f in &self.vf[a as usize] {
+            let t = self.faces[f as usize];
+            visit(f, !t.contains(&b));
+        }
+        for &f in &self.vf[b as usize] {
+            let t = self.faces[f as usize];
+            if t.contains(&a) {
+                continue; // already counted (it disappears)
+            }
+            visit(f, true);
+        }
+        (n, six_v)
+    }
+
+    /// Where the collapse of (a, b) puts the new vertex, and its quadric cost.
+    fn plan(&self, a: u32, b: u32) -> Plan {
+        let (pa, pb) = (self.pos[a as usize], self.pos[b as usize]);
+        let q = self.quadric[a as usize].add(&self.quadric[b as usize]);
+        let o = Point3::from((pa.coords + pb.coords) * 0.5);
+        let len = (pb - pa).norm();
+        let m = q.matrix();
+        // Quadric about o: x^T A x + 2 g.x + q(o).
+        let g = m * o.coords + Vector3::from(q.b);
+        let plane = if self.params.preserve_volume {
+            let (n, d) = self.volume_plane(a, b, &o);
+            (n.norm() > 1e-12 * len * len).then_some((n, d))
+        } else {
+            None
+        };
+        let x = match plane {
+            Some((n, d)) => {
+                let mut k = Matrix4::zeros();
+                k.fixed_view_mut::<3, 3>(0, 0).copy_from(&m);
+                k.fixed_view_mut::<3, 1>(0, 3).copy_from(&n);
+                k.fixed_view_mut::<1, 3>(3, 0).copy_from(&n.transpose());
+                let rhs = Vector4::new(-g.x, -g.y, -g.z, d);
+                let svd = k.svd(true, true);
+                let eps = 1e-9 * svd.singular_values.max();
+                svd.solve(&rhs, eps)
+                    .ok()
+                    .map(|s| Vector3::new(s.x, s.y, s.z))
+            }
+            None => {
+                let svd = m.svd(true, true);
+                let eps = 1e-9 * svd.singular_values.max();
+                svd.solve(&(-g), eps).ok()
+            }
+        };
+        let ok = |x: &Vector3<f64>| x.iter().all(|c| c.is_finite()) && x.norm() <= 2.0 * len;
+        let pos = match x {
+            Some(x) if ok(&x) => o + x,
+            _ => {
+                // End points and midpoint, on the volume plane when there is one.
+                let onto = |p: Point3<f64>| match plane {
+                    Some((n, d)) => {
+                        let x = p - o;
+                        o + x - n * ((n.dot(&x) - d) / n.norm_squared())
+                    }
+                    None => p,
+                };
+                [onto(pa), onto(pb), onto(o)]
+                    .into_iter()
+                    .min_by(|p, r| q.eval(p).total_cmp(&q.eval(r)))
+                    .unwrap_or(o)
+            }
+        };
+        Plan {
+            cost: q.eval(&pos),
+            pos,
+        }
+    }
+
+    /// The sorted neighbour vertices of `v` into `out`.
+    fn ring(&self, v: u32, out: &mut Vec<u32>) {
+        out.clear();
+        for &f in &self.vf[v as usize] {
+            out.extend(self.faces[f as usize].iter().copied().filter(|&i| i != v));
+        }
+        out.sort_unstable();
+        out.dedup();
+    }
+
+    /// The link condition and the valence of the two opposite vertices.
+    fn link_ok(&self, a: u32, b: u32) -> bool {
+        let (mut ra, mut rb) = (Vec::new(), Vec::new());
+        self.ring(a, &mut ra);
+        self.ring(b, &mut rb);
+        let common: Vec<u32> = ra
+            .iter()
+            .copied()
+            .filter(|v| rb.binary_search(v).is_ok())
+            .collect();
+        let shared_faces = self.vf[a as usize]
+            .iter()
+            .filter(|&&f| self.faces[f as usize].contains(&b))
+            .count();
+        common.len() == 2
+            && shared_faces == 2
+            && common.iter().all(|&c| self.vf[c as usize].len() >= 4)
+    }
+
+    /// The faces that survive around the collapse, with their corners after it.
+    fn moved_faces(&self, a: u32, b: u32, pos: &Point3<f64>) -> Vec<MovedFace> {
+        let mut out = Vec::with_capacity(self.vf[a as usize].len() + self.vf[b as usize].len());
+        for v in [a, b] {
+            for &f in &self.vf[v as usize] {
+                let t = self.faces[f as usize];
+                if t.contains(&a) && t.contains(&b) {
+                    continue;
+                }
+                let nt = t.map(|i| if i == b { a } else { i });
+                let p = nt.map(|i| if i == a { *pos } else { self.pos[i as usize] });
+                out.push((f, nt, p));
+            }
+        }
+        out
+    }
+
+    /// No face around the collapse flips (turns by more than 90 degrees) or degenerates.
+    fn no_flip(&self, moved: &[MovedFace]) -> bool {
+        moved.iter().all(|(f, _, p)| {
+            let old = self.faces[*f as usize].map(|i| self.pos[i as usize]);
+            let n0 = triangle_cross(&old[0], &old[1], &old[2]);
+            let n1 = triangle_cross(&p[0], &p[1], &p[2]);
+            let longest = (p[1] - p[0])
+                .norm_squared()
+                .max((p[2] - p[1]).norm_squared())
+                .max((p[0] - p[2]).norm_squared());
+            n1.norm() > 1e-10 * longest && n0.dot(&n1) >= 0.0
+        })
+    }
+
+    /// No face around the collapse intersects another face (or each other).
+    fn no_intersection(&mut self, a: u32, b: u32, moved: &[MovedFace]) -> bool {
+        self.round += 1;
+        let round = self.round;
+        for v in [a, b] {
+            for &f in &self.vf[v as usize] {
+                self.mark[f as usize] = round;
+            }
+        }
+        for (i, (_, tf, pf)) in moved.iter().enumerate() {
+            let bf = tri_box(pf);
+            self.scratch.clear();
+            let mut cands = std::mem::take(&mut self.scratch);
+            self.grid.for_cells(&bf, |k| {
+                if let Some(list) = self.grid.cells.get(&k) {
+                    cands.extend_from_slice(list);
+                }
+            });
+            cands.sort_unstable();
+            cands.dedup();
+            let hit = cands.iter().any(|&g| {
+                let gi = g as usize;
+                self.face_alive[gi]
+                    && self.mark[gi] != round
+                    && boxes_overlap(&bf, &self.boxes[gi])
+                    && triangles_intersect(
+                        *tf,
+                        pf,
+                        self.faces[gi],
+                        &self.faces[gi].map(|j| self.pos[j as usize]),
+                    )
+            });
+            self.scratch = cands;
+            if hit {
+                return false;
+            }
+            for (_, tg, pg) in &moved[i + 1..] {
+                if boxes_overlap(&bf, &tri_box(pg)) && triangles_intersect(*tf, pf, *tg, pg) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// The new vertex and the new faces' centroids and spoke midpoints lie within the bound.
+    fn within_error(&self, pos: &Point3<f64>, moved: &[MovedFace]) -> bool {
+        let (Some(bvh), Some(bound)) = (&self.input, self.params.max_error_mm) else {
+            return true;
+        };
+        let near = |p: &Point3<f64>| bvh.nearest_within(p, bound).1 <= bound;
+        near(pos)
+            && moved.iter().all(|(_, _, p)| {
+                let c = Point3::from((p[0].coords + p[1].coords + p[2].coords) / 3.0);
+                near(&c)
+                    && (0..3).all(|j| {
+                        p[j] == *pos || near(&Point3::from((p[j].coords + pos.coords) * 0.5))
+                    })
+            })
+    }
+
+    /// Checks the collapse of (a, b) to `plan`; `Ok` with the moved faces when it may be done.
+    fn check(&mut self, a: u32, b: u32, plan: &Plan) -> Result<Vec<MovedFace>, Refusal> {
+        if !self.link_ok(a, b) {
+            return Err(Refusal::Link);
+        }
+        let moved = self.moved_faces(a, b, &plan.pos);
+        if !self.no_flip(&moved) {
+            return Err(Refusal::Flip);
+        }
+        if !self.within_error(&plan.pos, &moved) {
+            return Err(Refusal::Error);
+        }
+        if !self.no_intersection(a, b, &moved) {
+            return Err(Refusal::Intersection);
+        }
+        Ok(moved)
+    }
+
+    /// Collapses b into a at `plan.pos`; returns the number of faces removed (2).
+    fn apply(&mut self, a: u32, b: u32, plan: &Plan, moved: &[MovedFace]) -> usize {
+        let (ai, bi) = (a as usize, b as usize);
+        let dying: Vec<u32> = self.vf[ai]
+            .iter()
+            .copied()
+            .filter(|&f| self.faces[f as usize].contains(&b))
+            .collect();
+        for &f in &dying {
+            let fi = f as usize;
+            self.face_alive[fi] = false;
+            let bx = self.boxes[fi];
+            self.grid.remove(f, &bx);
+            for v in self.faces[fi] {
+                self.vf[v as usize].retain(|&g| g != f);
+            }
+        }
+        for (f, nt, p) in moved {
+            let fi = *f as usize;
+            let bx = self.boxes[fi];
+            self.grid.remove(*f, &bx);
+            self.faces[fi] = *nt;
+            self.boxes[fi] = tri_box(p);
+            let nb = self.boxes[fi];
+            self.grid.insert(*f, &nb);
+        }
+        let from_b = std::mem::take(&mut self.vf[bi]);
+        self.vf[ai].extend(from_b);
+        self.pos[ai] = plan.pos;
+        self.quadric[ai] = self.quadric[ai].add(&self.quadric[bi]);
+        self.vert_alive[bi] = false;
+        self.stamp[ai] += 1;
+        self.stamp[bi] += 1;
+        dying.len()
+    }
+
+    /// A heap candidate for the edge (a, b) at the current stamps.
+    fn candidate(&self, a: u32, b: u32) -> Cand {
+        let (a, b) = (a.min(b), a.max(b));
+        Cand {
+            cost: self.plan(a, b).cost,
+            a,
+            b,
+            sa: self.stamp[a as usize],
+            sb: self.stamp[b as usize],
+        }
+    }
+}
+
+/// Decimates `mesh` (closed, manifold, consistently oriented) per `params`.
+///
+/// Errors: bad parameters; an open, non-manifold or inconsistently oriented input.
+pub fn decimate(
+    mesh: &TriMesh,
+    params: &DecimateParams,
+) -> Result<(TriMesh, DecimateReport), DecimateError> {
+    params.validate()?;
+    let topo = Topology::build(mesh);
+    let val = topo.validate(mesh);
+    if !val.is_closed() {
+        return Err(DecimateError::NotClosed(val.boundary_edges));
+    }
+    if !val.is_manifold() {
+        return Err(DecimateError::NotManifold {
+            edges: val.non_manifold_edges,
+            vertices: val.non_manifold_vertices,
+        });
+    }
+    if !val.is_oriented() {
+        return Err(DecimateError::NotOriented(val.inconsistent_edges));
+    }
+    let n0 = mesh.n_faces();
+    let target = params.target_for(n0);
+    let keep = if target > 0 {
+        target as f64 / n0 as f64
+    } else {
+        0.1
+    };
+    // Grid cells of about twice the final mean edge length.
+    let cell = 2.0 * super::mean_edge_length(mesh) / keep.clamp(0.01, 1.0).sqrt();
+    let mut st = State::new(mesh, params, cell.max(f64::MIN_POSITIVE))?;
+    let mut heap: BinaryHeap<Cand> = topo
+        .edges
+        .par_iter()
+        .map(|&[a, b]| st.candidate(a, b))
+        .collect::<Vec<_>>()
+        .into();
+    let mut report = DecimateReport {
+        faces_before: n0,
+        faces_after: n0,
+        vertices_before: mesh.n_vertices(),
+        vertices_after: 0,
+        target_faces: target,
+        collapses: 0,
+        refused_link: 0,
+        refused_flip: 0,
+        refused_intersection: 0,
+        refused_error: 0,
+        volume_before: signed_volume(mesh),
+        volume_after: 0.0,
+        volume_change: 0.0,
+    };
+    let mut ring = Vec::new();
+    let mut n_faces = n0;
+    while n_faces > target {
+        let Some(c) = heap.pop() else { break };
+        let (a, b) = (c.a, c.b);
+        if !st.vert_alive[a as usize]
+            || !st.vert_alive[b as usize]
+            || st.stamp[a as usize] != c.sa
+            || st.stamp[b as usize] != c.sb
+        {
+            continue;
+        }
+        let plan = st.plan(a, b);
+        if plan.cost > c.cost {
+            heap.push(Cand {
+                cost: plan.cost,
+                ..c
+            });
+            continue;
+        }
+        match st.check(a, b, &plan) {
+            Ok(moved) => {
+                n_faces -= st.apply(a, b, &plan, &moved);
+                report.collapses += 1;
+                st.ring(a, &mut ring);
+                for &x in &ring {
+                    heap.push(st.candidate(a, x));
+                }
+            }
+            Err(Refusal::Link) => report.refused_link += 1,
+            Err(Refusal::Flip) => report.refused_flip += 1,
+            Err(Refusal::Intersection) => report.refused_intersection += 1,
+            Err(Refusal::Error) => report.refused_error += 1,
+        }
+    }
+    let out = compact(&st);
+    report.faces_after = out.n_faces();
+    report.vertices_after = out.n_vertices();
+    report.volume_after = signed_volume(&out);
+    report.volume_change = (report.volume_after - report.volume_before)
+        / report.volume_before.abs().max(f64::MIN_POSITIVE);
+    Ok((out, report))
+}
+
+/// The surviving vertices and faces, renumbered in their original order.
+fn compact(st: &State) -> TriMesh {
+    let mut new_id = vec![u32::MAX; st.pos.len()];
+    let mut pos = Vec::new();
+    for (v, &alive) in st.vert_alive.iter().enumerate() {
+        if alive && !st.vf[v].is_empty() {
+            new_id[v] = pos.len() as u32;
+            pos.push(st.pos[v]);
+        }
+    }
+    let faces: Vec<[u32; 3]> = st
+        .faces
+        .iter()
+        .zip(&st.face_alive)
+        .filter(|(_, alive)| **alive)
+        .map(|(t, _)| t.map(|i| new_id[i as usize]))
+        .collect();
+    TriMesh::from_parts_unchecked(pos, faces)
+}
+
+/// Distances between a decimated surface and its input, in mm.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct InputDistance {
+    /// Symmetric Hausdorff distance: the larger of the two one-sided maxima.
+    pub hausdorff: f64,
+    /// Mean of the two one-sided area-weighted mean distances.
+    pub mean: f64,
+    /// Largest distance from the result (vertices and 10 points per face) to the input.
+    pub result_to_input_max: f64,
+    /// Area-weighted mean distance from the result to the input.
+    pub result_to_input_mean: f64,
+    /// Largest distance from the input's vertices to the result.
+    pub input_to_result_max: f64,
+    /// Vertex-area-weighted mean distance from the input's vertices to the result.
+    pub input_to_result_mean: f64,
+}
+
+/// Barycentric sample points per face of [`distance_to_input`] (a level-3 grid: 10 points).
+const SAMPLES: [[f64; 3]; 10] = {
+    let mut s = [[0.0; 3]; 10];
+    let mut n = 0;
+    let mut i = 0;
+    while i <= 3 {
+        let mut j = 0;
+        while i + j <= 3 {
+            s[n] = [i as f64 / 3.0, j as f64 / 3.0, (3 - i - j) as f64 / 3.0];
+            n += 1;
+            j += 1;
+        }
+        i += 1;
+    }
+    s
+};
+
+/// Hausdorff and mean distances between `result` and `input` (exact point-to-triangle
+/// distances; the result is sampled at 10 barycentric points per face, the input at its
+/// vertices). Deterministic for any thread count.
+pub fn distance_to_input(
+    result: &TriMesh,
+    input: &TriMesh,
+) -> Result<InputDistance, crate::metrics::MetricsError> {
+    let to_input = NearestTriangle::new(input)?;
+    let to_result = NearestTriangle::new(result)?;
+    let per_face: Vec<(f64, f64, f64)> = (0..result.n_faces())
+        .into_par_iter()
+        .map(|f| {
+            let [a, b, c] = result.triangle(f);
+            let area = 0.5 * triangle_cross(&a, &b, &c).norm();
+            let (mut max, mut sum) = (0.0f64, 0.0);
+            for w in SAMPLES {
+                let p = Point3::from(a.coords * w[0] + b.coords * w[1] + c.coords * w[2]);
+                let d = to_input.nearest(&p).1;
+                max = max.max(d);
+                sum += d;
+            }
+            (max, sum / SAMPLES.len() as f64 * area, area)
+        })
+        .collect();
+    let fwd_max = per_face.iter().fold(0.0f64, |m, x| m.max(x.0));
+    let fwd_area: f64 = per_face.iter().map(|x| x.2).sum();
+    let fwd_mean = per_face.iter().map(|x| x.1).sum::<f64>() / fwd_area.max(f64::MIN_POSITIVE);
+    let back = to_result.nearest_many(input.positions());
+    let areas = super::vertex_areas(input);
+    let back_d: Vec<f64> = back.iter().map(|x| x.1).collect();
+    let stats = crate::metrics::DistanceStats::weighted(&back_d, &areas);
+    Ok(InputDistance {
+        hausdorff: fwd_max.max(stats.max),
+        mean: 0.5 * (fwd_mean + stats.mean),
+        result_to_input_max: fwd_max,
+        result_to_input_mean: fwd_mean,
+        input_to_result_max: stats.max,
+        input_to_result_mean: stats.mean,
+    })
+}

@@ -1,0 +1,203 @@
+//! Decimation (issue 16): closed, manifold, intersection-free results within a distance bound,
+//! volume kept, deterministic, clear errors on bad input.
+
+use medsurf::mesh::decimate::{DecimateError, DecimateParams, decimate, distance_to_input};
+use medsurf::mesh::intersect::self_intersections;
+use medsurf::mesh::noise::{NoiseParams, add_noise};
+use medsurf::mesh::{Topology, TriMesh, shapes, signed_volume};
+use medsurf::surface::{McParams, marching_cubes_mask};
+use medsurf::volume::{Mask, Volume};
+use nalgebra::Matrix4;
+
+/// A voxelised ball (radius 9 voxels of 1 mm) through mask marching cubes, with normal noise of
+/// 0.1 mean edge lengths: a staircase surface with many coplanar faces, noise on top.
+fn noisy_mc_sphere() -> TriMesh {
+    let n = 24;
+    let c = (n as f64 - 1.0) / 2.0;
+    let mut d = Vec::with_capacity(n * n * n);
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let r2 = (i as f64 - c).powi(2) + (j as f64 - c).powi(2) + (k as f64 - c).powi(2);
+                d.push((r2 <= 81.0) as u8);
+            }
+        }
+    }
+    let mask: Mask = Volume::new([n, n, n], d, Matrix4::identity()).unwrap();
+    let mc = marching_cubes_mask(&mask, &McParams::default()).unwrap();
+    add_noise(
+        &mc,
+        &NoiseParams {
+            sigma: 0.1,
+            seed: 7,
+            ..NoiseParams::default()
+        },
+    )
+    .unwrap()
+}
+
+fn ratio(r: f64) -> DecimateParams {
+    DecimateParams {
+        ratio: Some(r),
+        ..DecimateParams::default()
+    }
+}
+
+/// Asserts the guarantees: closed, manifold, oriented, no self-intersection, the face target
+/// met, the volume within `vol_tol`, the Hausdorff distance within `hausdorff`.
+fn assert_good(input: &TriMesh, out: &TriMesh, target: usize, vol_tol: f64, hausdorff: f64) {
+    let v = Topology::build(out).validate(out);
+    assert!(v.is_watertight(), "{v:?}");
+    let vin = Topology::build(input).validate(input);
+    assert_eq!(v.genus(), vin.genus(), "topology changed: {v:?}");
+    assert_eq!(self_intersections(out).pairs, 0);
+    assert!(out.n_faces() <= target + 1, "{} > {target}", out.n_faces());
+    let dv = (signed_volume(out) - signed_volume(input)) / signed_volume(input);
+    assert!(dv.abs() <= vol_tol, "volume change {dv}");
+    let d = distance_to_input(out, input).unwrap();
+    assert!(d.hausdorff <= hausdorff, "{d:?}");
+    assert!(d.mean > 0.0 && d.mean <= d.hausdorff, "{d:?}");
+}
+
+#[test]
+fn icosphere_to_ten_percent_keeps_the_guarantees() {
+    let m = shapes::icosphere(4, 10.0); // 5120 faces, edges ~0.75
+    let (out, rep) = decimate(&m, &ratio(0.1)).unwrap();
+    assert_eq!(rep.faces_before, 5120);
+    assert_eq!(rep.faces_after, out.n_faces());
+    assert_eq!(rep.target_faces, 512);
+    assert_good(&m, &out, 512, 0.005, 0.5);
+}
+
+#[test]
+fn torus_to_five_percent_keeps_genus_one() {
+    let m = shapes::torus(10.0, 3.0, 96, 48); // 9216 faces
+    let (out, _) = decimate(&m, &ratio(0.05)).unwrap();
+    assert_good(&m, &out, (9216.0f64 * 0.05).round() as usize, 0.005, 1.0);
+}
+
+#[test]
+fn noisy_marching_cubes_sphere_keeps_the_guarantees() {
+    let m = noisy_mc_sphere();
+    let target = (m.n_faces() as f64 * 0.1).round() as usize;
+    let (out, rep) = decimate(&m, &ratio(0.1)).unwrap();
+    assert_eq!(rep.faces_after, out.n_faces());
+    assert_good(&m, &out, target, 0.005, 1.0);
+    // Without volume preservation the same run is still valid, but the volume drifts more.
+    let p = DecimateParams {
+        preserve_volume: false,
+        ..ratio(0.1)
+    };
+    let (free, _) = decimate(&m, &p).unwrap();
+    assert_good(&m, &free, target, 0.05, 1.5);
+    let v0 = signed_volume(&m);
+    assert!(
+        ((signed_volume(&out) - v0) / v0).abs() < ((signed_volume(&free) - v0) / v0).abs(),
+        "volume preservation did not help"
+    );
+}
+
+#[test]
+fn max_error_bounds_the_distance_and_stops_on_its_own() {
+    let m = noisy_mc_sphere();
+    let bound = 0.3;
+    let p = DecimateParams {
+        max_error_mm: Some(bound),
+        ..DecimateParams::default()
+    };
+    let (out, rep) = decimate(&m, &p).unwrap();
+    assert!(rep.refused_error > 0, "{rep:?}");
+    assert!(out.n_faces() < m.n_faces() / 2, "{rep:?}");
+    let v = Topology::build(&out).validate(&out);
+    assert!(v.is_watertight(), "{v:?}");
+    let d = distance_to_input(&out, &m).unwrap();
+    // The bound is checked at the new vertices and face samples; between samples and from the
+    // input's side the distance may exceed it a little.
+    assert!(d.result_to_input_max <= 1.5 * bound, "{d:?}");
+    // A tighter bound keeps more faces.
+    let tight = DecimateParams {
+        max_error_mm: Some(0.1),
+        ..DecimateParams::default()
+    };
+    let (out2, _) = decimate(&m, &tight).unwrap();
+    assert!(out2.n_faces() > out.n_faces());
+}
+
+#[test]
+fn target_faces_and_ratio_one() {
+    let m = shapes::icosphere(3, 5.0); // 1280 faces
+    let p = DecimateParams {
+        target_faces: Some(300),
+        ..DecimateParams::default()
+    };
+    let (out, _) = decimate(&m, &p).unwrap();
+    assert!(
+        out.n_faces() == 300 || out.n_faces() == 299,
+        "{}",
+        out.n_faces()
+    );
+    let (same, rep) = decimate(&m, &ratio(1.0)).unwrap();
+    assert_eq!(rep.collapses, 0);
+    assert_eq!(same, m);
+}
+
+#[test]
+fn output_is_identical_for_one_and_two_threads() {
+    let m = noisy_mc_sphere();
+    let run = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| decimate(&m, &ratio(0.2)).unwrap().0)
+    };
+    let (a, b) = (run(1), run(2));
+    assert_eq!(a.faces(), b.faces());
+    let bits = |m: &TriMesh| -> Vec<u64> {
+        m.positions()
+            .iter()
+            .flat_map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
+            .collect()
+    };
+    assert_eq!(bits(&a), bits(&b));
+}
+
+#[test]
+fn bad_input_and_parameters_are_refused() {
+    // An open mesh: an icosphere with one face removed.
+    let m = shapes::icosphere(2, 1.0);
+    let (p, mut f) = m.clone().into_parts();
+    f.pop();
+    let open = TriMesh::new(p, f).unwrap();
+    let e = decimate(&open, &ratio(0.5)).unwrap_err();
+    assert_eq!(e, DecimateError::NotClosed(3));
+    assert!(e.to_string().contains("not closed"), "{e}");
+    for r in [0.0, -0.1, 1.5, f64::NAN] {
+        assert!(matches!(
+            decimate(&m, &ratio(r)),
+            Err(DecimateError::BadRatio(_))
+        ));
+    }
+    let zero = DecimateParams {
+        target_faces: Some(0),
+        ..DecimateParams::default()
+    };
+    assert_eq!(decimate(&m, &zero).unwrap_err(), DecimateError::ZeroTarget);
+    assert_eq!(
+        decimate(&m, &DecimateParams::default()).unwrap_err(),
+        DecimateError::NoTarget
+    );
+    let both = DecimateParams {
+        target_faces: Some(10),
+        ..ratio(0.5)
+    };
+    assert_eq!(decimate(&m, &both).unwrap_err(), DecimateError::TwoTargets);
+    // Flipped winding on one face.
+    let (p, mut f) = m.clone().into_parts();
+    f[0].swap(1, 2);
+    let bad = TriMesh::new(p, f).unwrap();
+    assert!(matches!(
+        decimate(&bad, &ratio(0.5)),
+        Err(DecimateError::NotOriented(_))
+    ));
+}
