@@ -46,6 +46,8 @@ enum Command {
     Extract(cli::extract::Args),
     /// Denoise a mesh: Hurtado's adaptive patches (presets + overrides), or a peer method (--method).
     Denoise(Box<cli::denoise::Args>),
+    /// Reduce a closed mesh's face count (quadric edge collapse) keeping it closed, manifold and free of self-intersections.
+    Decimate(cli::decimate::Args),
     /// Headless PNG pictures (flat, curvature, normals) of meshes, or a comparison sheet.
     Render(cli::render::Args),
     /// Write a PLY with per-vertex colours (curvature or normals) for mesh viewers.
@@ -74,6 +76,7 @@ fn main() -> ExitCode {
         Command::Phantom(a) => cli::phantom::run(a),
         Command::Extract(a) => cli::extract::run(a),
         Command::Denoise(a) => cli::denoise::run(*a),
+        Command::Decimate(a) => cli::decimate::run(a),
         Command::Render(a) => cli::render::run(a),
         Command::Colorize(a) => cli::colorize::run(a),
     };

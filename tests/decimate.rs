@@ -1,8 +1,10 @@
 //! Decimation (issue 16): closed, manifold, intersection-free results within a distance bound,
 //! volume kept, deterministic, clear errors on bad input.
 
+use crate::util::{Dir, assert_exit, medsurf, stderr};
 use medsurf::mesh::decimate::{DecimateError, DecimateParams, decimate, distance_to_input};
 use medsurf::mesh::intersect::self_intersections;
+use medsurf::mesh::io::{WriteOptions, read_mesh, write_mesh};
 use medsurf::mesh::noise::{NoiseParams, add_noise};
 use medsurf::mesh::{Topology, TriMesh, shapes, signed_volume};
 use medsurf::surface::{McParams, marching_cubes_mask};
@@ -200,4 +202,176 @@ fn bad_input_and_parameters_are_refused() {
         decimate(&bad, &ratio(0.5)),
         Err(DecimateError::NotOriented(_))
     ));
+}
+
+#[test]
+fn cli_decimates_writes_a_report_and_refuses_bad_arguments() {
+    let dir = Dir::new("decimate-cli");
+    let input = dir.join("in.ply");
+    let m = noisy_mc_sphere();
+    write_mesh(&input, &m, &WriteOptions::default()).unwrap();
+    let (out, rep) = (dir.join("out.ply"), dir.join("r.json"));
+    let o = medsurf([
+        "decimate",
+        input.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--ratio",
+        "0.2",
+        "--report",
+        rep.to_str().unwrap(),
+    ]);
+    assert_exit(&o, 0);
+    let d = read_mesh(&out).unwrap();
+    let (lib, _) = decimate(&m, &ratio(0.2)).unwrap();
+    assert_eq!(
+        d.faces(),
+        lib.faces(),
+        "the CLI runs the library's decimation"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&rep).unwrap()).unwrap();
+    assert_eq!(r["faces_before"].as_u64(), Some(m.n_faces() as u64));
+    assert_eq!(r["faces_after"].as_u64(), Some(d.n_faces() as u64));
+    let h = r["distance_to_input"]["hausdorff"].as_f64().unwrap();
+    let mean = r["distance_to_input"]["mean"].as_f64().unwrap();
+    assert!(h > 0.0 && h < 1.0 && mean > 0.0 && mean < h, "{r}");
+    // Bad arguments: clear errors, exit code 1 or 2, nothing written.
+    let bad = dir.join("bad.ply");
+    let run = |extra: &[&str]| {
+        let mut a = vec![
+            "decimate",
+            input.to_str().unwrap(),
+            "-o",
+            bad.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        medsurf(a)
+    };
+    let o = run(&["--ratio", "1.5"]);
+    assert_exit(&o, 1);
+    assert!(
+        stderr(&o).contains("ratio must be in (0, 1]"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(&["--target-faces", "0"]);
+    assert_exit(&o, 1);
+    assert!(stderr(&o).contains("target_faces must be at least 1"));
+    let o = run(&[]);
+    assert_exit(&o, 1);
+    assert!(stderr(&o).contains("--ratio, --target-faces or --max-error"));
+    let o = run(&["--ratio", "0.5", "--target-faces", "10"]);
+    assert_exit(&o, 2);
+    // An open mesh names the problem and the file.
+    let (p, mut f) = m.into_parts();
+    f.truncate(f.len() - 1);
+    let open = dir.join("open.ply");
+    write_mesh(
+        &open,
+        &TriMesh::new(p, f).unwrap(),
+        &WriteOptions::default(),
+    )
+    .unwrap();
+    let o = medsurf([
+        "decimate",
+        open.to_str().unwrap(),
+        "-o",
+        bad.to_str().unwrap(),
+        "--ratio",
+        "0.5",
+    ]);
+    assert_exit(&o, 1);
+    let e = stderr(&o);
+    assert!(e.contains("open.ply") && e.contains("not closed"), "{e}");
+    // A missing output folder is found before any work.
+    let o = medsurf([
+        "decimate",
+        input.to_str().unwrap(),
+        "-o",
+        dir.join("nope/x.ply").to_str().unwrap(),
+        "--ratio",
+        "0.5",
+    ]);
+    assert_exit(&o, 1);
+    assert!(stderr(&o).contains("does not exist"));
+    assert!(!bad.exists());
+}
+
+const PIPELINE: &str = "\
+name: dec
+input: vol.nii.gz
+output: out/surface.ply
+stages:
+  - load: {}
+  - threshold: { lower: 50, largest_component: true, fill_holes: true }
+  - marching_cubes: { surface: mask }
+  - decimate: { ratio: 0.25 }
+  - volume_check: { reference: marching_cubes, tolerance: 0.01 }
+  - write_ply: {}
+";
+
+#[test]
+fn pipeline_stage_decimates_and_reports() {
+    use medsurf::volume::nifti_write::{WriteOptions as NiftiOptions, write_nifti};
+    use medsurf::volume::phantom::{PhantomParams, PhantomShape, phantom};
+    let dir = Dir::new("decimate-pipe");
+    let p = phantom(&PhantomParams {
+        shape: PhantomShape::Sphere,
+        dims: [24, 24, 24],
+        spacing: [1.0, 1.0, 1.0],
+        ..Default::default()
+    })
+    .unwrap();
+    write_nifti(&dir.join("vol.nii.gz"), &p.volume, &NiftiOptions::default()).unwrap();
+    std::fs::write(dir.join("p.yaml"), PIPELINE).unwrap();
+    let o = medsurf(["run", dir.join("p.yaml").to_str().unwrap()]);
+    assert_exit(&o, 0);
+    let r: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("out/surface.report.json")).unwrap(),
+    )
+    .unwrap();
+    let st = r["stages"].as_array().unwrap();
+    let mc = &st[2];
+    let dec = &st[3];
+    assert_eq!(dec["kind"], "decimate");
+    let before = mc["faces"].as_u64().unwrap();
+    let after = dec["faces"].as_u64().unwrap();
+    assert_eq!(dec["decimate"]["faces_before"].as_u64(), Some(before));
+    assert!(after <= (before as f64 * 0.25).round() as u64 + 1, "{dec}");
+    assert_eq!(dec["watertight"], true);
+    assert_eq!(dec["self_intersections"].as_u64(), Some(0));
+    assert!(
+        dec["decimate"]["distance_to_input_mm"]["hausdorff"]
+            .as_f64()
+            .unwrap()
+            < 1.0
+    );
+    let out = read_mesh(&dir.join("out/surface.ply")).unwrap();
+    assert_eq!(out.n_faces() as u64, after);
+    // Order and parameters are checked before any voxel is read.
+    let bad = PIPELINE.replace(
+        "  - volume_check",
+        "  - denoise: { preset: noise }\n  - volume_check",
+    );
+    std::fs::write(dir.join("bad.yaml"), bad).unwrap();
+    let o = medsurf(["validate", dir.join("bad.yaml").to_str().unwrap()]);
+    assert_exit(&o, 2);
+    assert!(
+        stderr(&o).contains("after the decimation"),
+        "{}",
+        stderr(&o)
+    );
+    std::fs::write(
+        dir.join("bad2.yaml"),
+        PIPELINE.replace("ratio: 0.25", "ratio: 2"),
+    )
+    .unwrap();
+    let o = medsurf(["validate", dir.join("bad2.yaml").to_str().unwrap()]);
+    assert_exit(&o, 2);
+    let e = stderr(&o);
+    assert!(
+        e.contains("bad2.yaml") && e.contains("ratio must be in (0, 1]"),
+        "{e}"
+    );
 }

@@ -4,6 +4,7 @@ pub mod batch;
 pub mod bench;
 pub mod colorize;
 pub mod compare;
+pub mod decimate;
 pub mod denoise;
 pub mod extract;
 pub mod info;

@@ -14,13 +14,14 @@
 //!   positions that keep the volume enclosed by the faces around the collapse unchanged
 //!   (Lindstrom and Turk, "Fast and memory efficient polygonal simplification", 1998): the
 //!   enclosed volume changes by a linear function of the new position, so the constrained
-//!   minimum solves a 4x4 KKT system. Singular systems are solved in the least-squares sense
-//!   closest to the edge midpoint (SVD); a solution further than two edge lengths from the
-//!   midpoint falls back to the best of the end points and the midpoint (projected onto the
+//!   minimum solves the 2x2 normal equations on that plane. The solves are regularised towards
+//!   the edge midpoint (weight 1e-7 of the quadric's trace), so flat directions get the
+//!   position nearest to it; a solution further than two edge lengths from the midpoint falls
+//!   back to the best of the end points and the midpoint (projected onto the
 //!   volume plane).
-//! - Order: a binary heap of candidate collapses with lazy invalidation: every vertex has a
+//! - Order: a 4-ary heap (`dary_heap`: four children share a cache line) of candidate collapses with lazy invalidation: every vertex has a
 //!   version stamp, bumped when its quadric, position or neighbourhood changes, and a candidate
-//!   whose stamps are stale is skipped. A popped candidate is re-evaluated; when its cost has
+//!   whose stamps are stale is skipped (an edge's stamp is the sum of its end points'). A popped candidate is re-evaluated; when its cost has
 //!   grown (its neighbourhood moved) it goes back into the heap. Ties are broken by the edge's
 //!   vertex indices, so the result does not depend on the thread count (only the initial costs
 //!   are computed in parallel) or on hash order.
@@ -39,10 +40,46 @@
 use super::intersect::triangles_intersect;
 use super::{Topology, TriMesh, signed_volume, triangle_cross};
 use crate::metrics::NearestTriangle;
-use nalgebra::{Matrix3, Matrix4, Point3, Vector3, Vector4};
+use dary_heap::QuaternaryHeap;
+use nalgebra::{Matrix3, Point3, Vector3};
 use rayon::prelude::*;
 use std::cmp::Ordering;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::HashMap;
+
+/// The grid's cell map: a fixed-seed fast hash (only looked up, never iterated).
+type CellMap = HashMap<[i64; 3], Vec<Entry>, foldhash::fast::FixedState>;
+
+/// A face listed in a grid cell, with its bounding box rounded outward to `f32` (a prefilter
+/// read from the cell's own memory; the exact box and test follow).
+#[derive(Debug, Clone, Copy)]
+struct Entry {
+    face: u32,
+    lo: [f32; 3],
+    hi: [f32; 3],
+}
+
+impl Entry {
+    fn new(face: u32, b: &Aabb) -> Entry {
+        let down = |x: f64| (x - (x.abs() * 1e-6 + 1e-30)) as f32;
+        let up = |x: f64| (x + (x.abs() * 1e-6 + 1e-30)) as f32;
+        Entry {
+            face,
+            lo: [down(b.0.x), down(b.0.y), down(b.0.z)],
+            hi: [up(b.1.x), up(b.1.y), up(b.1.z)],
+        }
+    }
+
+    /// False only when the boxes are certainly apart.
+    #[inline]
+    fn may_overlap(&self, b: &Aabb) -> bool {
+        (self.lo[0] as f64) <= b.1.x
+            && b.0.x <= self.hi[0] as f64
+            && (self.lo[1] as f64) <= b.1.y
+            && b.0.y <= self.hi[1] as f64
+            && (self.lo[2] as f64) <= b.1.z
+            && b.0.z <= self.hi[2] as f64
+    }
+}
 
 /// Errors of [`decimate`]: inputs and parameters it cannot work with.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
@@ -220,14 +257,22 @@ impl Quadric {
     }
 }
 
-/// A candidate collapse in the heap: cheapest first, ties by vertex indices.
+/// A candidate collapse in the heap: cheapest first, ties by vertex indices. 16 bytes, so
+/// that the heap's sift stays within fewer cache lines: the cost is kept as `f32` (rounded
+/// up), and one stamp, `stamp[a] + stamp[b]`, stands for both (stamps only grow, so the sum is
+/// unchanged exactly when both are).
 #[derive(Debug, Clone, Copy)]
 struct Cand {
-    cost: f64,
+    cost: f32,
+    stamps: u32,
     a: u32,
     b: u32,
-    sa: u32,
-    sb: u32,
+}
+
+/// `x` as `f32`, rounded up (costs are >= 0).
+fn cost32(x: f64) -> f32 {
+    let c = x as f32;
+    if (c as f64) < x { c.next_up() } else { c }
 }
 
 impl PartialEq for Cand {
@@ -243,13 +288,12 @@ impl PartialOrd for Cand {
 }
 impl Ord for Cand {
     fn cmp(&self, o: &Self) -> Ordering {
-        // Reversed: BinaryHeap is a max-heap.
+        // Reversed: the heap is a max-heap.
         o.cost
             .total_cmp(&self.cost)
             .then(o.a.cmp(&self.a))
             .then(o.b.cmp(&self.b))
-            .then(o.sa.cmp(&self.sa))
-            .then(o.sb.cmp(&self.sb))
+            .then(o.stamps.cmp(&self.stamps))
     }
 }
 
@@ -258,12 +302,34 @@ impl Ord for Cand {
 struct DynGrid {
     lo: Point3<f64>,
     cell: f64,
-    cells: HashMap<[i64; 3], Vec<u32>>,
+    cells: CellMap,
 }
 
 type Aabb = (Point3<f64>, Point3<f64>);
 
 impl DynGrid {
+    /// The grid of the live faces `boxes[f]` (`alive[f]`), cells of size `cell`.
+    fn build(boxes: &[Aabb], alive: &[bool], cell: f64) -> DynGrid {
+        let lo = boxes
+            .iter()
+            .zip(alive)
+            .filter(|(_, a)| **a)
+            .fold(Point3::new(f64::MAX, f64::MAX, f64::MAX), |l, (b, _)| {
+                l.inf(&b.0)
+            });
+        let mut grid = DynGrid {
+            lo,
+            cell,
+            cells: CellMap::default(),
+        };
+        for (f, b) in boxes.iter().enumerate() {
+            if alive[f] {
+                grid.insert(f as u32, b);
+            }
+        }
+        grid
+    }
+
     fn key(&self, p: &Point3<f64>) -> [i64; 3] {
         let r = (p - self.lo) / self.cell;
         [r.x.floor() as i64, r.y.floor() as i64, r.z.floor() as i64]
@@ -283,8 +349,9 @@ impl DynGrid {
     fn insert(&mut self, face: u32, b: &Aabb) {
         let mut keys = Vec::new();
         self.for_cells(b, |k| keys.push(k));
+        let e = Entry::new(face, b);
         for k in keys {
-            self.cells.entry(k).or_default().push(face);
+            self.cells.entry(k).or_default().push(e);
         }
     }
 
@@ -293,7 +360,7 @@ impl DynGrid {
         self.for_cells(b, |k| keys.push(k));
         for k in keys {
             if let Some(list) = self.cells.get_mut(&k)
-                && let Some(i) = list.iter().position(|&g| g == face)
+                && let Some(i) = list.iter().position(|e| e.face == face)
             {
                 list.swap_remove(i);
             }
@@ -327,6 +394,56 @@ enum Refusal {
     Error,
 }
 
+/// Grid cell size in (current) mean edge lengths.
+const CELL: f64 = 2.0;
+
+/// Tikhonov weight of the placement solves, relative to the trace of the quadric: directions
+/// in which the quadric is (nearly) flat get the solution closest to the edge midpoint.
+const REGULARISATION: f64 = 1e-7;
+
+/// The minimiser of `x^T A x + 2 g.x`, regularised towards `x = 0` (the edge midpoint).
+fn solve_regularised(a: &Matrix3<f64>, g: &Vector3<f64>) -> Option<Vector3<f64>> {
+    let lambda = REGULARISATION * a.trace() + f64::MIN_POSITIVE;
+    (a + Matrix3::identity() * lambda)
+        .try_inverse()
+        .map(|inv| -(inv * g))
+}
+
+/// The minimiser of `x^T A x + 2 g.x` on the plane `n.x = d`: `x = x0 + T y` with `x0` the
+/// plane's point nearest to 0 and `T` an orthonormal basis of the plane, `y` from the 2x2
+/// normal equations (regularised as in [`solve_regularised`]).
+fn solve_on_plane(
+    a: &Matrix3<f64>,
+    g: &Vector3<f64>,
+    n: &Vector3<f64>,
+    d: f64,
+) -> Option<Vector3<f64>> {
+    let nn = n.norm_squared();
+    let x0 = n * (d / nn);
+    let u = n / nn.sqrt();
+    let helper = if u.x.abs() < 0.6 {
+        Vector3::x()
+    } else if u.y.abs() < 0.6 {
+        Vector3::y()
+    } else {
+        Vector3::z()
+    };
+    let t1 = u.cross(&helper).normalize();
+    let t2 = u.cross(&t1);
+    let (at1, at2) = (a * t1, a * t2);
+    let lambda = REGULARISATION * a.trace() + f64::MIN_POSITIVE;
+    let (m11, m12, m22) = (t1.dot(&at1) + lambda, t1.dot(&at2), t2.dot(&at2) + lambda);
+    let r = a * x0 + g;
+    let (r1, r2) = (-t1.dot(&r), -t2.dot(&r));
+    let det = m11 * m22 - m12 * m12;
+    if !(det.is_finite() && det > 0.0) {
+        return None;
+    }
+    let y1 = (m22 * r1 - m12 * r2) / det;
+    let y2 = (m11 * r2 - m12 * r1) / det;
+    Some(x0 + t1 * y1 + t2 * y2)
+}
+
 /// A planned collapse of edge (a, b) into a at `pos`.
 struct Plan {
     pos: Point3<f64>,
@@ -347,9 +464,14 @@ struct State<'a> {
     /// Per face: the collapse (counter) that last marked it as being around the collapse.
     mark: Vec<u32>,
     round: u32,
+    /// Per face: the grid query that last visited it.
+    seen: Vec<u32>,
+    query: u32,
     params: &'a DecimateParams,
     input: Option<NearestTriangle>,
-    scratch: Vec<u32>,
+    ring_a: Vec<u32>,
+    ring_b: Vec<u32>,
+    near: Vec<Entry>,
 }
 
 impl<'a> State<'a> {
@@ -388,15 +510,7 @@ impl<'a> State<'a> {
             .iter()
             .map(|t| tri_box(&t.map(|i| pos[i as usize])))
             .collect();
-        let lo = boxes.iter().fold(pos[0], |l, b| l.inf(&b.0));
-        let mut grid = DynGrid {
-            lo,
-            cell,
-            cells: HashMap::new(),
-        };
-        for (f, b) in boxes.iter().enumerate() {
-            grid.insert(f as u32, b);
-        }
+        let grid = DynGrid::build(&boxes, &vec![true; faces.len()], cell);
         let input = match params.max_error_mm {
             Some(_) => Some(NearestTriangle::new(mesh).map_err(|_| DecimateError::NoTarget)?),
             None => None,
@@ -405,6 +519,8 @@ impl<'a> State<'a> {
             face_alive: vec![true; faces.len()],
             vert_alive: vec![true; nv],
             mark: vec![0; faces.len()],
+            seen: vec![0; faces.len()],
+            query: 0,
             stamp: vec![0; nv],
             pos,
             faces,
@@ -415,7 +531,9 @@ impl<'a> State<'a> {
             round: 0,
             params,
             input,
-            scratch: Vec::new(),
+            ring_a: Vec::new(),
+            ring_b: Vec::new(),
+            near: Vec::new(),
         })
     }
 
@@ -465,23 +583,8 @@ impl<'a> State<'a> {
             None
         };
         let x = match plane {
-            Some((n, d)) => {
-                let mut k = Matrix4::zeros();
-                k.fixed_view_mut::<3, 3>(0, 0).copy_from(&m);
-                k.fixed_view_mut::<3, 1>(0, 3).copy_from(&n);
-                k.fixed_view_mut::<1, 3>(3, 0).copy_from(&n.transpose());
-                let rhs = Vector4::new(-g.x, -g.y, -g.z, d);
-                let svd = k.svd(true, true);
-                let eps = 1e-9 * svd.singular_values.max();
-                svd.solve(&rhs, eps)
-                    .ok()
-                    .map(|s| Vector3::new(s.x, s.y, s.z))
-            }
-            None => {
-                let svd = m.svd(true, true);
-                let eps = 1e-9 * svd.singular_values.max();
-                svd.solve(&(-g), eps).ok()
-            }
+            Some((n, d)) => solve_on_plane(&m, &g, &n, d),
+            None => solve_regularised(&m, &g),
         };
         let ok = |x: &Vector3<f64>| x.iter().all(|c| c.is_finite()) && x.norm() <= 2.0 * len;
         let pos = match x {
@@ -518,22 +621,27 @@ impl<'a> State<'a> {
     }
 
     /// The link condition and the valence of the two opposite vertices.
-    fn link_ok(&self, a: u32, b: u32) -> bool {
-        let (mut ra, mut rb) = (Vec::new(), Vec::new());
+    fn link_ok(&mut self, a: u32, b: u32) -> bool {
+        let (mut ra, mut rb) = (
+            std::mem::take(&mut self.ring_a),
+            std::mem::take(&mut self.ring_b),
+        );
         self.ring(a, &mut ra);
         self.ring(b, &mut rb);
-        let common: Vec<u32> = ra
-            .iter()
-            .copied()
-            .filter(|v| rb.binary_search(v).is_ok())
-            .collect();
+        let mut common = 0;
+        let mut valence_ok = true;
+        for v in &ra {
+            if rb.binary_search(v).is_ok() {
+                common += 1;
+                valence_ok &= self.vf[*v as usize].len() >= 4;
+            }
+        }
         let shared_faces = self.vf[a as usize]
             .iter()
             .filter(|&&f| self.faces[f as usize].contains(&b))
             .count();
-        common.len() == 2
-            && shared_faces == 2
-            && common.iter().all(|&c| self.vf[c as usize].len() >= 4)
+        (self.ring_a, self.ring_b) = (ra, rb);
+        common == 2 && shared_faces == 2 && valence_ok
     }
 
     /// The faces that survive around the collapse, with their corners after it.
@@ -576,40 +684,64 @@ impl<'a> State<'a> {
                 self.mark[f as usize] = round;
             }
         }
-        for (i, (_, tf, pf)) in moved.iter().enumerate() {
-            let bf = tri_box(pf);
-            self.scratch.clear();
-            let mut cands = std::mem::take(&mut self.scratch);
-            self.grid.for_cells(&bf, |k| {
-                if let Some(list) = self.grid.cells.get(&k) {
-                    cands.extend_from_slice(list);
+        // One grid query with the union of the moved faces' boxes gathers the nearby faces.
+        let fboxes: Vec<Aabb> = moved.iter().map(|(_, _, p)| tri_box(p)).collect();
+        let union = fboxes
+            .iter()
+            .skip(1)
+            .fold(fboxes[0], |u, b| (u.0.inf(&b.0), u.1.sup(&b.1)));
+        self.query += 1;
+        let q = self.query;
+        let mut near = std::mem::take(&mut self.near);
+        near.clear();
+        let (ka, kb) = (self.grid.key(&union.0), self.grid.key(&union.1));
+        for x in ka[0]..=kb[0] {
+            for y in ka[1]..=kb[1] {
+                for z in ka[2]..=kb[2] {
+                    let Some(list) = self.grid.cells.get(&[x, y, z]) else {
+                        continue;
+                    };
+                    for e in list {
+                        let gi = e.face as usize;
+                        if e.may_overlap(&union)
+                            && self.seen[gi] != q
+                            && self.mark[gi] != round
+                            && self.face_alive[gi]
+                        {
+                            self.seen[gi] = q;
+                            near.push(*e);
+                        }
+                    }
                 }
-            });
-            cands.sort_unstable();
-            cands.dedup();
-            let hit = cands.iter().any(|&g| {
-                let gi = g as usize;
-                self.face_alive[gi]
-                    && self.mark[gi] != round
-                    && boxes_overlap(&bf, &self.boxes[gi])
+            }
+        }
+        let mut ok = true;
+        'faces: for (i, (_, tf, pf)) in moved.iter().enumerate() {
+            let bf = &fboxes[i];
+            for e in &near {
+                let gi = e.face as usize;
+                if e.may_overlap(bf)
+                    && boxes_overlap(bf, &self.boxes[gi])
                     && triangles_intersect(
                         *tf,
                         pf,
                         self.faces[gi],
                         &self.faces[gi].map(|j| self.pos[j as usize]),
                     )
-            });
-            self.scratch = cands;
-            if hit {
-                return false;
+                {
+                    ok = false;
+                    break 'faces;
+                }
             }
-            for (_, tg, pg) in &moved[i + 1..] {
-                if boxes_overlap(&bf, &tri_box(pg)) && triangles_intersect(*tf, pf, *tg, pg) {
-                    return false;
+            for (j, (_, tg, pg)) in moved.iter().enumerate().skip(i + 1) {
+                if boxes_overlap(bf, &fboxes[j]) && triangles_intersect(*tf, pf, *tg, pg) {
+                    ok = false;
+                    break 'faces;
                 }
             }
         }
-        true
+        self.near = near;
+        ok
     }
 
     /// The new vertex and the new faces' centroids and spoke midpoints lie within the bound.
@@ -686,11 +818,10 @@ impl<'a> State<'a> {
     fn candidate(&self, a: u32, b: u32) -> Cand {
         let (a, b) = (a.min(b), a.max(b));
         Cand {
-            cost: self.plan(a, b).cost,
+            cost: cost32(self.plan(a, b).cost),
+            stamps: self.stamp[a as usize].wrapping_add(self.stamp[b as usize]),
             a,
             b,
-            sa: self.stamp[a as usize],
-            sb: self.stamp[b as usize],
         }
     }
 }
@@ -727,7 +858,7 @@ pub fn decimate(
     // Grid cells of about twice the final mean edge length.
     let cell = 2.0 * super::mean_edge_length(mesh) / keep.clamp(0.01, 1.0).sqrt();
     let mut st = State::new(mesh, params, cell.max(f64::MIN_POSITIVE))?;
-    let mut heap: BinaryHeap<Cand> = topo
+    let mut heap: QuaternaryHeap<Cand> = topo
         .edges
         .par_iter()
         .map(|&[a, b]| st.candidate(a, b))
@@ -750,22 +881,27 @@ pub fn decimate(
     };
     let mut ring = Vec::new();
     let mut n_faces = n0;
+    let mean_edge = super::mean_edge_length(mesh);
+    let mut next_rebuild = n0 / 2;
     while n_faces > target {
+        if n_faces <= next_rebuild {
+            // Faces grow as they merge: keep cells at about twice the mean edge length.
+            let cell = CELL * mean_edge * (n0 as f64 / n_faces as f64).sqrt();
+            st.grid = DynGrid::build(&st.boxes, &st.face_alive, cell);
+            next_rebuild = n_faces / 2;
+        }
         let Some(c) = heap.pop() else { break };
         let (a, b) = (c.a, c.b);
         if !st.vert_alive[a as usize]
             || !st.vert_alive[b as usize]
-            || st.stamp[a as usize] != c.sa
-            || st.stamp[b as usize] != c.sb
+            || st.stamp[a as usize].wrapping_add(st.stamp[b as usize]) != c.stamps
         {
             continue;
         }
         let plan = st.plan(a, b);
-        if plan.cost > c.cost {
-            heap.push(Cand {
-                cost: plan.cost,
-                ..c
-            });
+        let cost = cost32(plan.cost);
+        if cost > c.cost {
+            heap.push(Cand { cost, ..c });
             continue;
         }
         match st.check(a, b, &plan) {

@@ -34,6 +34,9 @@ pub enum StageSpec {
     MarchingCubes(Named<crate::surface::McParams>),
     /// An adaptive-patch denoising pass.
     Denoise(Named<stages::DenoiseStageParams>),
+    /// Reduce the face count (quadric edge collapse), keeping the surface closed, manifold and
+    /// free of self-intersections.
+    Decimate(Named<crate::mesh::decimate::DecimateParams>),
     /// Compare the current surface's volume with a reference.
     VolumeCheck(Named<stages::VolumeCheckParams>),
     /// Write the current surface as PLY.
@@ -59,6 +62,7 @@ impl StageSpec {
             StageSpec::Threshold(_) => "threshold",
             StageSpec::MarchingCubes(_) => "marching_cubes",
             StageSpec::Denoise(_) => "denoise",
+            StageSpec::Decimate(_) => "decimate",
             StageSpec::VolumeCheck(_) => "volume_check",
             StageSpec::WritePly(_) => "write_ply",
             StageSpec::Render(_) => "render",
@@ -72,6 +76,7 @@ impl StageSpec {
             StageSpec::Threshold(s) => &s.name,
             StageSpec::MarchingCubes(s) => &s.name,
             StageSpec::Denoise(s) => &s.name,
+            StageSpec::Decimate(s) => &s.name,
             StageSpec::VolumeCheck(s) => &s.name,
             StageSpec::WritePly(s) => &s.name,
             StageSpec::Render(s) => &s.name,
@@ -95,6 +100,7 @@ impl StageSpec {
             StageSpec::Threshold(s) => s.params.check_key(),
             StageSpec::MarchingCubes(s) => s.params.check_key(),
             StageSpec::Denoise(s) => s.params.check_key(),
+            StageSpec::Decimate(s) => s.params.check_key(),
             StageSpec::VolumeCheck(s) => s.params.check_key(),
             StageSpec::WritePly(s) => s.params.check_key(),
             StageSpec::Render(s) => s.params.check_key(),
@@ -107,6 +113,7 @@ impl StageSpec {
             StageSpec::Threshold(s) => s.params.check(),
             StageSpec::MarchingCubes(s) => s.params.check(),
             StageSpec::Denoise(s) => s.params.check(),
+            StageSpec::Decimate(s) => s.params.check(),
             StageSpec::VolumeCheck(s) => s.params.check(),
             StageSpec::WritePly(s) => s.params.check(),
             StageSpec::Render(s) => s.params.check(),
@@ -119,6 +126,7 @@ impl StageSpec {
             "threshold" => spec::known_keys::<crate::volume::threshold::ThresholdParams>(),
             "marching_cubes" => spec::known_keys::<crate::surface::McParams>(),
             "denoise" => spec::known_keys::<stages::DenoiseStageParams>(),
+            "decimate" => spec::known_keys::<crate::mesh::decimate::DecimateParams>(),
             "volume_check" => spec::known_keys::<stages::VolumeCheckParams>(),
             "write_ply" => spec::known_keys::<stages::WritePlyParams>(),
             "render" => spec::known_keys::<stages::RenderStageParams>(),
@@ -132,6 +140,7 @@ impl StageSpec {
             StageSpec::Threshold(s) => spec::set_param(s, key, value),
             StageSpec::MarchingCubes(s) => spec::set_param(s, key, value),
             StageSpec::Denoise(s) => spec::set_param(s, key, value),
+            StageSpec::Decimate(s) => spec::set_param(s, key, value),
             StageSpec::VolumeCheck(s) => spec::set_param(s, key, value),
             StageSpec::WritePly(s) => spec::set_param(s, key, value),
             StageSpec::Render(s) => spec::set_param(s, key, value),
@@ -161,6 +170,11 @@ pub fn stage_catalog() -> Vec<(&'static str, &'static str, Vec<spec::ParamDoc>)>
             "denoise",
             "An adaptive-patch denoising pass (Hurtado 2018): a preset plus overrides; staircase (delta 0) then noise (delta > 0, bilateral) is the thesis' medical recipe.",
             spec::param_docs::<stages::DenoiseStageParams>(),
+        ),
+        (
+            "decimate",
+            "Reduce the face count by quadric edge collapse (Garland-Heckbert, volume-preserving placement): the surface stays closed, manifold and free of self-intersections; give ratio, target_faces and/or max_error_mm. After the denoise passes, before write_ply.",
+            spec::param_docs::<crate::mesh::decimate::DecimateParams>(),
         ),
         (
             "volume_check",
@@ -547,6 +561,21 @@ fn check_stages(path: &Path, spec: &PipelineSpec, raw: &[RawStage]) -> Result<()
             ));
         }
         data = gives;
+        if let StageSpec::Denoise(_) = s
+            && let Some(d) = spec.stages[..i]
+                .iter()
+                .find(|t| matches!(t, StageSpec::Decimate(_)))
+        {
+            return Err(at(
+                i,
+                format!(
+                    "stage `{}` (denoise) comes after the decimation `{}`",
+                    s.name(),
+                    d.name()
+                ),
+                "; denoise first, then decimate (the denoiser wants the dense surface)",
+            ));
+        }
         if let Err(m) = s.check() {
             let mut e = at(i, format!("stage `{}` ({}): {m}", s.name(), s.kind()), "");
             // Point at the offending key when the file has it.

@@ -109,6 +109,9 @@ pub struct StageReport {
     pub denoise: Option<DenoiseSummary>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub volume_check: Option<VolumeCheckReport>,
+    /// What a decimate stage did, and the distance of its result to its input surface.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub decimate: Option<DecimateSummary>,
     /// File this stage wrote (committed only if the run succeeded).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub path: Option<String>,
@@ -136,6 +139,7 @@ impl StageReport {
             restore_volume_offset_mm: None,
             denoise: None,
             volume_check: None,
+            decimate: None,
             path: None,
         }
     }
@@ -213,4 +217,13 @@ pub fn peak_memory_mib() -> Option<f64> {
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb / 1024.0)
+}
+
+/// A decimate stage's counts and its distance to the surface it decimated.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DecimateSummary {
+    #[serde(flatten)]
+    pub counts: crate::mesh::decimate::DecimateReport,
+    /// Hausdorff and mean distances (mm) between the result and the stage's input surface.
+    pub distance_to_input_mm: crate::mesh::decimate::InputDistance,
 }

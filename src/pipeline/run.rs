@@ -63,6 +63,11 @@ pub enum RunError {
         stage: String,
         source: crate::denoise::DenoiseError,
     },
+    #[error("stage `{stage}` (decimate): {source}")]
+    Decimate {
+        stage: String,
+        source: crate::mesh::decimate::DecimateError,
+    },
     #[error("stage `{stage}` (denoise): restore_volume could not restore {target_mm3:.3} mm^3")]
     RestoreVolume { stage: String, target_mm3: f64 },
     #[error("stage `{stage}` ({kind}): {message}")]
@@ -340,6 +345,7 @@ impl Pipeline {
             StageSpec::Threshold(s) => self.run_threshold(s, name, st, sr, report),
             StageSpec::MarchingCubes(s) => self.run_marching_cubes(s, name, st, sr),
             StageSpec::Denoise(s) => self.run_denoise(s, name, st, sr, report),
+            StageSpec::Decimate(s) => self.run_decimate(s, name, st, sr),
             StageSpec::VolumeCheck(s) => self.run_volume_check(s, name, st, sr, report),
             StageSpec::WritePly(s) => self.run_write_ply(s, name, st, sr),
             StageSpec::Render(s) => self.run_render(s, name, st, sr),
@@ -547,6 +553,37 @@ impl Pipeline {
         let prev = Some(v_in);
         st.snapshots.push((name.clone(), m.clone()));
         self.describe_mesh(st, sr, prev);
+        Ok(())
+    }
+
+    /// Decimates the surface; records the counts and the distance to the stage's input.
+    fn run_decimate(
+        &self,
+        s: &Named<crate::mesh::decimate::DecimateParams>,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+    ) -> Result<(), RunError> {
+        use crate::mesh::decimate::{decimate, distance_to_input};
+        let m = st.mesh.as_mut().expect("checked order");
+        let v_in = mesh::signed_volume(m);
+        let (out, counts) = decimate(m, &s.params).map_err(|source| RunError::Decimate {
+            stage: name.clone(),
+            source,
+        })?;
+        let d = distance_to_input(&out, m).map_err(|e| RunError::Measure {
+            stage: name.clone(),
+            kind: "decimate".into(),
+            message: e.to_string(),
+        })?;
+        sr.decimate = Some(super::report::DecimateSummary {
+            counts,
+            distance_to_input_mm: d,
+        });
+        sr.self_intersections = Some(mesh::intersect::self_intersections(&out).pairs);
+        *m = out;
+        st.snapshots.push((name, m.clone()));
+        self.describe_mesh(st, sr, Some(v_in));
         Ok(())
     }
 

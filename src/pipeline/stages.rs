@@ -179,3 +179,9 @@ impl StageParams for RenderStageParams {
         crate::render::validate(&self.options, 1).map_err(|e| e.to_string())
     }
 }
+
+impl StageParams for crate::mesh::decimate::DecimateParams {
+    fn check(&self) -> Result<(), String> {
+        self.validate().map_err(|e| e.to_string())
+    }
+}

@@ -1,0 +1,157 @@
+#!/usr/bin/env python3
+"""`medsurf decimate` against VTK's vtkQuadricDecimation and PyMeshLab's quadric edge collapse.
+
+What it measures, on one closed surface (default: out/brain.ply, the MNI main job's output of
+`medsurf run pipelines/mri_brain.yaml`, run first when missing) at one ratio (default 0.1):
+  - faces after decimation;
+  - symmetric Hausdorff distance and mean distance to the input, in mm, all three results
+    measured the same way: PyMeshLab's get_hausdorff_distance (Metro) in both directions,
+    sampling vertices and faces; the mean is the average of the two one-sided means;
+  - volume change against the input (PyMeshLab's mesh_volume);
+  - closed / manifold (PyMeshLab's topological measures) and self-intersecting faces
+    (PyMeshLab's compute_selection_by_self_intersections_per_face);
+  - wall time of the decimation alone: medsurf's own `seconds` from its report (reading and
+    writing excluded), vtkQuadricDecimation.Update() (VolumePreservationOn), and the PyMeshLab
+    filter call (preservetopology and preservenormal on, optimal placement).
+Runs each method RUNS times and keeps the median time (the results are deterministic).
+
+Usage: pip install vtk pymeshlab; python3 benches/decimate_vs_vtk.py [--input M.ply]
+       [--ratio 0.1] [--runs 3]
+"""
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import pymeshlab
+import vtk
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BIN = os.environ.get("MEDSURF_BIN", os.path.join(ROOT, "target", "release", "medsurf"))
+
+
+def run_medsurf(inp, out, ratio, runs):
+    times = []
+    rep = None
+    with tempfile.TemporaryDirectory() as d:
+        rpath = os.path.join(d, "report.json")
+        for _ in range(runs):
+            subprocess.run([BIN, "-q", "decimate", inp, "-o", out, "--ratio", str(ratio),
+                            "--report", rpath], check=True)
+            rep = json.load(open(rpath))
+            times.append(rep["seconds"])
+    return statistics.median(times), rep
+
+
+def run_vtk(inp, out, ratio, runs):
+    r = vtk.vtkPLYReader()
+    r.SetFileName(inp)
+    r.Update()
+    times = []
+    for _ in range(runs):
+        q = vtk.vtkQuadricDecimation()
+        q.SetInputData(r.GetOutput())
+        q.SetTargetReduction(1.0 - ratio)
+        q.VolumePreservationOn()
+        t = time.perf_counter()
+        q.Update()
+        times.append(time.perf_counter() - t)
+    w = vtk.vtkPLYWriter()
+    w.SetFileName(out)
+    w.SetInputData(q.GetOutput())
+    w.SetFileTypeToBinary()
+    w.Write()
+    return statistics.median(times)
+
+
+def run_pymeshlab(inp, out, ratio, runs):
+    times = []
+    for _ in range(runs):
+        ms = pymeshlab.MeshSet()
+        ms.load_new_mesh(inp)
+        n = ms.current_mesh().face_number()
+        t = time.perf_counter()
+        ms.meshing_decimation_quadric_edge_collapse(
+            targetfacenum=int(round(n * ratio)), preservetopology=True, preservenormal=True,
+            optimalplacement=True)
+        times.append(time.perf_counter() - t)
+    ms.save_current_mesh(out)
+    return statistics.median(times)
+
+
+def measure(inp, result):
+    """Faces, distances, volume change, topology and self-intersections, all by PyMeshLab."""
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(inp)
+    ms.load_new_mesh(result)
+    n_in = ms.mesh(0).vertex_number()
+    n_out = ms.mesh(1).vertex_number()
+    big = pymeshlab.PercentageValue(50)
+    fwd = ms.get_hausdorff_distance(sampledmesh=1, targetmesh=0, samplevert=True, sampleface=True,
+                                    samplenum=10 * max(n_in, n_out), maxdist=big)
+    bwd = ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True, sampleface=True,
+                                    samplenum=10 * max(n_in, n_out), maxdist=big)
+    ms.set_current_mesh(0)
+    v_in = ms.get_geometric_measures()["mesh_volume"]
+    ms.set_current_mesh(1)
+    geo = ms.get_geometric_measures()
+    topo = ms.get_topological_measures()
+    ms.compute_selection_by_self_intersections_per_face()
+    return {
+        "faces": ms.current_mesh().face_number(),
+        "hausdorff": max(fwd["max"], bwd["max"]),
+        "mean": 0.5 * (fwd["mean"] + bwd["mean"]),
+        "volume_change": (geo["mesh_volume"] - v_in) / v_in,
+        "closed": topo["boundary_edges"] == 0,
+        "manifold": topo["non_two_manifold_edges"] == 0 and topo["non_two_manifold_vertices"] == 0,
+        "self_intersecting_faces": ms.current_mesh().selected_face_number(),
+    }
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--input", default=os.path.join(ROOT, "out", "brain.ply"))
+    ap.add_argument("--ratio", type=float, default=0.1)
+    ap.add_argument("--runs", type=int, default=3)
+    args = ap.parse_args()
+    if not os.path.exists(BIN):
+        subprocess.run(["cargo", "build", "--release"], cwd=ROOT, check=True)
+    if not os.path.exists(args.input):
+        subprocess.run([BIN, "-q", "run", os.path.join(ROOT, "pipelines", "mri_brain.yaml")],
+                       check=True)
+    cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo")
+                if l.startswith("model name")), platform.processor())
+    print(f"machine: {cpu}, {os.cpu_count()} cores; vtk {vtk.vtkVersion.GetVTKVersion()}")
+    print(f"input: {args.input}, ratio {args.ratio}, median of {args.runs} runs")
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        ours = os.path.join(d, "medsurf.ply")
+        t, rep = run_medsurf(args.input, ours, args.ratio, args.runs)
+        rows.append(("medsurf decimate", t, measure(args.input, ours)))
+        v = os.path.join(d, "vtk.ply")
+        rows.append(("vtkQuadricDecimation (volume preservation)",
+                     run_vtk(args.input, v, args.ratio, args.runs), measure(args.input, v)))
+        p = os.path.join(d, "pymeshlab.ply")
+        rows.append(("PyMeshLab quadric edge collapse (topology, normals)",
+                     run_pymeshlab(args.input, p, args.ratio, args.runs), measure(args.input, p)))
+    print("| method | faces | Hausdorff (mm) | mean (mm) | volume change | closed, manifold "
+          "| self-intersecting faces | time (s) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, t, m in rows:
+        cm = "yes" if m["closed"] and m["manifold"] else \
+            f"closed {m['closed']}, manifold {m['manifold']}"
+        print(f"| {name} | {m['faces']} | {m['hausdorff']:.3f} | {m['mean']:.4f} | "
+              f"{100 * m['volume_change']:+.3f} % | {cm} | {m['self_intersecting_faces']} | "
+              f"{t:.2f} |")
+    print(f"medsurf's own report: {json.dumps(rep['distance_to_input'])}")
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()
