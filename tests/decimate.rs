@@ -236,6 +236,18 @@ fn cli_decimates_writes_a_report_and_refuses_bad_arguments() {
     let h = r["distance_to_input"]["hausdorff"].as_f64().unwrap();
     let mean = r["distance_to_input"]["mean"].as_f64().unwrap();
     assert!(h > 0.0 && h < 1.0 && mean > 0.0 && mean < h, "{r}");
+    // `medsurf info --distance-to` measures the same distances.
+    let o = medsurf([
+        "info",
+        out.to_str().unwrap(),
+        "--distance-to",
+        input.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_exit(&o, 0);
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(info["distance_to"]["hausdorff"].as_f64(), Some(h));
+    assert_eq!(info["distance_to"]["mean"].as_f64(), Some(mean));
     // Bad arguments: clear errors, exit code 1 or 2, nothing written.
     let bad = dir.join("bad.ply");
     let run = |extra: &[&str]| {
@@ -347,7 +359,7 @@ fn pipeline_stage_decimates_and_reports() {
             .unwrap()
             < 1.0
     );
-    let out = read_mesh(&dir.join("out/surface.ply")).unwrap();
+    let out = read_mesh(dir.join("out/surface.ply")).unwrap();
     assert_eq!(out.n_faces() as u64, after);
     // Order and parameters are checked before any voxel is read.
     let bad = PIPELINE.replace(

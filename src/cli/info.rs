@@ -5,6 +5,7 @@
 //! the series read (UID, modality, description, slices, transfer syntax).
 
 use anyhow::{Context, Result};
+use medsurf::mesh::decimate::{InputDistance, distance_to_input};
 use medsurf::mesh::intersect::{SelfIntersections, self_intersections};
 use medsurf::mesh::io::read_mesh;
 use medsurf::mesh::{
@@ -32,6 +33,10 @@ pub struct Args {
     /// Also count self-intersections (exact predicates; faces that only touch do not count).
     #[arg(long)]
     pub self_intersections: bool,
+    /// Also measure the symmetric Hausdorff and mean distances (mm) to another mesh, e.g. the
+    /// input of `medsurf decimate`.
+    #[arg(long, value_name = "MESH")]
+    pub distance_to: Option<PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -51,7 +56,18 @@ struct Info {
     genus: Option<i64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     self_intersections: Option<SelfIntersections>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    distance_to: Option<DistanceTo>,
     validation: ValidationReport,
+}
+
+/// `--distance-to`: the other mesh and the distances to it.
+#[derive(Serialize)]
+struct DistanceTo {
+    file: String,
+    faces: usize,
+    #[serde(flatten)]
+    distance: InputDistance,
 }
 
 /// What `info` says of a volume.
@@ -210,6 +226,12 @@ fn volume_info(args: &Args) -> Result<()> {
 
 pub fn run(args: Args) -> Result<()> {
     if is_volume(&args.mesh) {
+        if args.distance_to.is_some() {
+            anyhow::bail!(
+                "--distance-to compares two meshes, but {} is a volume",
+                args.mesh.display()
+            );
+        }
         return volume_info(&args);
     }
     if args.series.is_some() {
@@ -219,6 +241,20 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     let mesh = read_mesh(&args.mesh).context("cannot read the mesh")?;
+    let distance_to = match &args.distance_to {
+        Some(p) => {
+            let other = read_mesh(p)
+                .with_context(|| format!("cannot read the mesh {} (--distance-to)", p.display()))?;
+            let distance = distance_to_input(&mesh, &other)
+                .with_context(|| format!("cannot measure the distance to {}", p.display()))?;
+            Some(DistanceTo {
+                file: p.display().to_string(),
+                faces: other.n_faces(),
+                distance,
+            })
+        }
+        None => None,
+    };
     let report = Topology::build(&mesh).validate(&mesh);
     let bbox = bounding_box(&mesh);
     let info = Info {
@@ -236,6 +272,7 @@ pub fn run(args: Args) -> Result<()> {
         watertight: report.is_watertight(),
         genus: report.genus(),
         self_intersections: args.self_intersections.then(|| self_intersections(&mesh)),
+        distance_to,
         validation: report,
     };
     if args.json {
@@ -286,5 +323,16 @@ pub fn run(args: Args) -> Result<()> {
     }
     println!("zero-area faces   {}", r.zero_area_faces);
     println!("unreferenced v.   {}", r.unreferenced_vertices);
+    if let Some(d) = &info.distance_to {
+        println!("distance to       {} ({} faces)", d.file, d.faces);
+        println!(
+            "  Hausdorff       {:.6} mm (this -> it {:.6}, it -> this {:.6})",
+            d.distance.hausdorff, d.distance.result_to_input_max, d.distance.input_to_result_max
+        );
+        println!(
+            "  mean            {:.6} mm (this -> it {:.6}, it -> this {:.6})",
+            d.distance.mean, d.distance.result_to_input_mean, d.distance.input_to_result_mean
+        );
+    }
     Ok(())
 }
