@@ -17,14 +17,14 @@
 //!   minimum solves the 2x2 normal equations on that plane. The solves are regularised towards
 //!   the edge midpoint (weight 1e-7 of the quadric's trace), so flat directions get the
 //!   position nearest to it; a solution further than two edge lengths from the midpoint falls
-//!   back to the best of the end points and the midpoint (projected onto the
-//!   volume plane).
-//! - Order: a 4-ary heap (`dary_heap`: four children share a cache line) of candidate collapses with lazy invalidation: every vertex has a
-//!   version stamp, bumped when its quadric, position or neighbourhood changes, and a candidate
-//!   whose stamps are stale is skipped (an edge's stamp is the sum of its end points'). A popped candidate is re-evaluated; when its cost has
-//!   grown (its neighbourhood moved) it goes back into the heap. Ties are broken by the edge's
-//!   vertex indices, so the result does not depend on the thread count (only the initial costs
-//!   are computed in parallel) or on hash order.
+//!   back to the best of the end points and the midpoint (projected onto the volume plane).
+//! - Order: a 4-ary heap (`dary_heap`: four children share a cache line) of candidate
+//!   collapses with lazy invalidation: every vertex has a version stamp, bumped when its
+//!   quadric, position or neighbourhood changes, and a candidate whose stamp (the sum of its
+//!   end points') is stale is skipped. A popped candidate is re-evaluated; when its cost has
+//!   grown (its neighbourhood moved) it goes back into the heap. Costs are ordered as `f32`
+//!   (rounded up), ties broken by the edge's vertex indices, so the result does not depend on
+//!   the thread count (only the initial costs are computed in parallel) or on hash order.
 //! - Checks, per collapse: the link condition (the two end points share exactly the two
 //!   vertices opposite the edge, each of valence 4 or more), so the result stays a closed
 //!   2-manifold; no face around the collapse turns by more than 90 degrees or becomes
