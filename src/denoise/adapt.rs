@@ -51,7 +51,7 @@ pub struct AutoChoice {
 /// 0 for a mesh without faces or edges.
 pub fn estimate_noise(mesh: &TriMesh) -> f64 {
     let l = crate::mesh::mean_edge_length(mesh);
-    if mesh.n_faces() == 0 || l.is_nan() || l <= 0.0 || !l.is_finite() {
+    if mesh.n_faces() == 0 || !l.is_finite() || l <= 0.0 {
         return 0.0;
     }
     let topo = Topology::build(mesh);

@@ -37,7 +37,7 @@
 //! The Hausdorff and mean distances between the result and the input are measured by
 //! [`distance_to_input`] (the report of `medsurf decimate` and of the pipeline stage).
 
-use super::intersect::triangles_intersect;
+use super::intersect::{boxes_overlap, tri_box, triangles_intersect};
 use super::{Topology, TriMesh, signed_volume, triangle_cross};
 use crate::metrics::NearestTriangle;
 use dary_heap::QuaternaryHeap;
@@ -366,21 +366,6 @@ impl DynGrid {
             }
         }
     }
-}
-
-#[inline]
-fn tri_box(p: &[Point3<f64>; 3]) -> Aabb {
-    (p[0].inf(&p[1]).inf(&p[2]), p[0].sup(&p[1]).sup(&p[2]))
-}
-
-#[inline]
-fn boxes_overlap(a: &Aabb, b: &Aabb) -> bool {
-    a.0.x <= b.1.x
-        && b.0.x <= a.1.x
-        && a.0.y <= b.1.y
-        && b.0.y <= a.1.y
-        && a.0.z <= b.1.z
-        && b.0.z <= a.1.z
 }
 
 /// A face around a collapse: its id, its corners' ids and positions after the collapse.

@@ -265,7 +265,10 @@ pub(crate) fn tri_box(p: &[Point3<f64>; 3]) -> (Point3<f64>, Point3<f64>) {
 }
 
 #[inline]
-fn boxes_overlap(a: &(Point3<f64>, Point3<f64>), b: &(Point3<f64>, Point3<f64>)) -> bool {
+pub(crate) fn boxes_overlap(
+    a: &(Point3<f64>, Point3<f64>),
+    b: &(Point3<f64>, Point3<f64>),
+) -> bool {
     a.0.x <= b.1.x
         && b.0.x <= a.1.x
         && a.0.y <= b.1.y
