@@ -83,7 +83,7 @@ impl Default for SolverParams {
             tolerance: 1e-6,
             max_iterations: 2000,
             newton: true,
-            newton_threshold: 0.05,
+            newton_threshold: 0.5,
             memory: 10,
         }
     }
@@ -233,18 +233,7 @@ fn project_with(wt: &Weights, v: &[f64], a0: f64, out: &mut [f64], hint: f64) ->
             hi = hi.max(v[i] * inv[i]);
         }
     }
-    let eval = |lambda: f64, out: &mut [f64]| -> (f64, f64) {
-        let mut phi = 0.0;
-        let mut slope = 0.0;
-        for i in 0..n {
-            let w = v[i] - lambda * a[i];
-            let u = w.clamp(0.0, 1.0);
-            out[i] = u;
-            phi += a[i] * u;
-            slope += if u == w { a2[i] } else { 0.0 };
-        }
-        (phi, slope)
-    };
+    let eval = |lambda: f64, out: &mut [f64]| phi_and_slope(lambda, &v[..n], a, a2, &mut out[..n]);
     if total <= 0.0 {
         eval(0.0, out);
         return 0.0;
@@ -327,11 +316,52 @@ fn project_with(wt: &Weights, v: &[f64], a0: f64, out: &mut [f64], hint: f64) ->
     lambda
 }
 
+/// `phi(lambda) = sum a_i u_i(lambda)` and its slope `sum a_i^2` over the unclipped `i`, with
+/// `u_i = clip(v_i - lambda a_i, 0, 1)` written to `out` (four lanes, fixed summation order).
+#[inline]
+fn phi_and_slope(lambda: f64, v: &[f64], a: &[f64], a2: &[f64], out: &mut [f64]) -> (f64, f64) {
+    let n = v.len();
+    let (a, a2, out) = (&a[..n], &a2[..n], &mut out[..n]);
+    let mut phi = [0.0f64; 4];
+    let mut slope = [0.0f64; 4];
+    let head = n - n % 4;
+    let lane = |i: usize, out: &mut [f64]| -> (f64, f64) {
+        let w = v[i] - lambda * a[i];
+        let u = w.max(0.0).min(1.0);
+        out[i] = u;
+        (a[i] * u, if u == w { a2[i] } else { 0.0 })
+    };
+    for c in (0..head).step_by(4) {
+        for l in 0..4 {
+            let (p, q) = lane(c + l, out);
+            phi[l] += p;
+            slope[l] += q;
+        }
+    }
+    let mut p_sum = (phi[0] + phi[1]) + (phi[2] + phi[3]);
+    let mut s_sum = (slope[0] + slope[1]) + (slope[2] + slope[3]);
+    for i in head..n {
+        let (p, q) = lane(i, out);
+        p_sum += p;
+        s_sum += q;
+    }
+    (p_sum, s_sum)
+}
+
+/// `out = H x` for symmetric `H`, as the sum of the rows `x_j H_j` over the non-zero `x_j`
+/// (in increasing `j`): the iterates and steps of these QPs are mostly zero (variables at the
+/// lower bound), so this touches a fraction of `H`.
 #[inline]
 fn matvec(h: &[f64], x: &[f64], out: &mut [f64]) {
     let n = x.len();
-    for (o, row) in out.iter_mut().zip(h.chunks_exact(n)) {
-        *o = dot4(row, x);
+    let out = &mut out[..n];
+    out.iter_mut().for_each(|o| *o = 0.0);
+    for (row, &xj) in h.chunks_exact(n).zip(x) {
+        if xj != 0.0 {
+            for (o, &hjk) in out.iter_mut().zip(row) {
+                *o += xj * hjk;
+            }
+        }
     }
 }
 
@@ -437,17 +467,13 @@ pub fn solve_qp(
     let mut k = 0usize;
     while it.r > params.tolerance && k < params.max_iterations {
         k += 1;
-        match spg_step(p, &wt, u, ws, &mut it, memory) {
-            SpgStep::Stalled => break,
+        match spg_step(p, &wt, u, ws, &mut it, memory, params.tolerance) {
+            SpgStep::Stalled | SpgStep::Converged => break,
             SpgStep::Retry => continue,
             SpgStep::Moved => {}
         }
         if k.is_multiple_of(32) {
             it.f = refresh(p, u, &mut ws.g);
-        }
-        it.r = residual(&wt, p.a0, u, ws, &mut it.lambda_r);
-        if it.r <= params.tolerance {
-            break;
         }
         if params.newton {
             set_state(u, &mut ws.state);
@@ -544,6 +570,9 @@ enum SpgStep {
     Retry,
     /// No descent with a unit step: the residual is rounding noise.
     Stalled,
+    /// The bound on the KKT residual from this step's direction is below the tolerance;
+    /// `u` did not move.
+    Converged,
 }
 
 /// One spectral projected gradient step: the direction `P(u - alpha g) - u`, a non-monotone
@@ -556,6 +585,7 @@ fn spg_step(
     ws: &mut QpWorkspace,
     it: &mut Iterate,
     memory: usize,
+    tolerance: f64,
 ) -> SpgStep {
     let n = p.n;
     for i in 0..n {
@@ -564,6 +594,14 @@ fn spg_step(
     it.lambda = project_with(wt, &ws.v, p.a0, &mut ws.t, it.lambda);
     for i in 0..n {
         ws.d[i] = ws.t[i] - u[i];
+    }
+    // The step's length bounds the KKT residual: |P(u - t g) - u|_2 grows with t and shrinks
+    // divided by t (Calamai & More 1987, Lemma 2.2), so r(u) <= |d|_2 / min(alpha, 1). This
+    // replaces a second projection per iteration.
+    let dd = dot(&ws.d, &ws.d);
+    it.r = dd.sqrt() / it.alpha.min(1.0);
+    if it.r <= tolerance {
+        return SpgStep::Converged;
     }
     let gd = dot(&ws.g, &ws.d);
     if gd >= 0.0 {
@@ -594,7 +632,6 @@ fn spg_step(
         ws.g[i] += step * ws.hd[i];
     }
     it.f += step * gd + 0.5 * step * step * q;
-    let dd = dot(&ws.d, &ws.d);
     it.alpha = if q > 0.0 {
         (dd / q).clamp(ALPHA_MIN, ALPHA_MAX)
     } else {
@@ -748,7 +785,7 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
     if !(gd < 0.0) {
         return NewtonStep::Failed;
     }
-    // H d (d is zero off the free set; the dense product vectorises better than a gather).
+    // H d (d is zero off the free set, which the product skips).
     matvec(h, &ws.d, &mut ws.hd);
     let t = tmax.max(0.0);
     for &i in free.iter() {
