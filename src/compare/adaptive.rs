@@ -14,7 +14,7 @@
 
 use super::common::check_mesh;
 use super::{CompareError, Method, ParamSpec, Params};
-use crate::denoise::{DenoiseParams, Preset, denoise};
+use crate::denoise::{Preset, denoise};
 use crate::mesh::TriMesh;
 
 pub struct Adaptive;

@@ -53,7 +53,6 @@ struct Scratch {
     wstamp: Vec<u32>,
     wval: Vec<f64>,
     wgen: u32,
-    queue: Vec<u32>,
     cand: Vec<(f64, u32)>,
     h: Vec<f64>,
     b: Vec<f64>,
@@ -128,40 +127,40 @@ pub fn build_neighborhoods(
                 s.next_generation(nf);
                 let generation = s.generation;
                 let ck = centroids[k];
-                s.queue.clear();
-                s.queue.push(k as u32);
+                // Breadth-first search; `cand` holds the admitted faces with their distances
+                // (face `k` first, at -1 so that it sorts first).
+                s.cand.clear();
+                s.cand.push((-1.0, k as u32));
                 s.stamp[k] = generation;
                 let mut head = 0;
-                while head < s.queue.len() {
-                    let fc = s.queue[head] as usize;
+                while head < s.cand.len() {
+                    let fc = s.cand[head].1 as usize;
                     head += 1;
                     for &fj in ring(fc) {
                         let j = fj as usize;
                         if s.stamp[j] != generation {
                             s.stamp[j] = generation;
-                            if (centroids[j] - ck).norm() <= max_distance {
-                                s.queue.push(fj);
+                            let d = (centroids[j] - ck).norm();
+                            if d <= max_distance {
+                                s.cand.push((d, fj));
                             }
                         }
                     }
                 }
-                if s.queue.len() < min_faces {
-                    s.queue.clear();
-                    s.queue.push(k as u32);
-                    s.queue.extend_from_slice(ring(k));
+                if s.cand.len() < min_faces {
+                    s.cand.truncate(1);
+                    for &f in ring(k) {
+                        s.cand.push(((centroids[f as usize] - ck).norm(), f));
+                    }
                 }
-                s.cand.clear();
-                for &f in &s.queue {
-                    let d = if f as usize == k {
-                        -1.0
-                    } else {
-                        (centroids[f as usize] - ck).norm()
-                    };
-                    s.cand.push((d, f));
+                // The `max_vars` nearest (ties by index), in order: select, then sort those.
+                let by = |x: &(f64, u32), y: &(f64, u32)| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1));
+                let keep = max_vars.max(1);
+                if s.cand.len() > keep {
+                    s.cand.select_nth_unstable_by(keep - 1, by);
+                    s.cand.truncate(keep);
                 }
-                s.cand
-                    .sort_unstable_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
-                s.cand.truncate(max_vars.max(1));
+                s.cand.sort_unstable_by(by);
                 lens.push(s.cand.len() as u32);
                 list.extend(s.cand.iter().map(|x| x.1));
             }
