@@ -5,6 +5,7 @@ mod decimate;
 mod denoise;
 mod folds;
 mod fuzz_corpus;
+mod labels;
 mod render;
 mod surface;
 mod util;

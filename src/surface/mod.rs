@@ -59,6 +59,7 @@
 //!   cubes", IEEE Visualization 1991 (why face ambiguities must be resolved consistently).
 //! - Hurtado (2018), thesis chapter 3: marching cubes as the first stage before denoising.
 
+pub mod labels;
 pub(crate) mod marching_cubes;
 pub mod tables;
 

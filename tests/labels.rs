@@ -1,0 +1,320 @@
+//! Label maps (issue 15): one closed surface per label, shared interfaces.
+
+use medsurf::mesh::intersect::intersecting_pairs;
+use medsurf::mesh::{Topology, TriMesh, signed_volume_of};
+use medsurf::surface::labels::{
+    LabelError, LabelSurfaces, LabelVolume, label_counts, label_surfaces, label_volume,
+};
+use medsurf::surface::{McParams, Space, marching_cubes_mask};
+use medsurf::volume::Volume;
+use nalgebra::Matrix4;
+
+/// A label volume from `f(i, j, k)` with the given affine.
+pub fn labels(
+    dims: [usize; 3],
+    m: Matrix4<f64>,
+    mut f: impl FnMut(usize, usize, usize) -> u32,
+) -> LabelVolume {
+    let mut d = Vec::with_capacity(dims.iter().product());
+    for k in 0..dims[2] {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                d.push(f(i, j, k));
+            }
+        }
+    }
+    Volume::new(dims, d, m).unwrap()
+}
+
+fn sq(x: f64) -> f64 {
+    x * x
+}
+
+/// A ball of radius `r` voxels around the grid centre, cut by the planes x = c and y = c into
+/// label 1 (x < c), 2 (x >= c, y < c) and 3 (x >= c, y >= c): three labels and the background
+/// meeting along lines and at points.
+pub fn three_sectors(n: usize, r: f64, m: Matrix4<f64>) -> LabelVolume {
+    let c = (n as f64 - 1.0) / 2.0;
+    labels([n, n, n], m, |i, j, k| {
+        let (x, y, z) = (i as f64, j as f64, k as f64);
+        if sq(x - c) + sq(y - c) + sq(z - c) > r * r {
+            0
+        } else if x < c {
+            1
+        } else if y < c {
+            2
+        } else {
+            3
+        }
+    })
+}
+
+/// Voronoi cells of `seeds` pseudo-random points inside a ball of radius `r`: dozens of small
+/// labels with many triple lines and quadruple points.
+pub fn voronoi_ball(n: usize, r: f64, seeds: usize) -> LabelVolume {
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let c = (n as f64 - 1.0) / 2.0;
+    let pts: Vec<[f64; 3]> = (0..seeds)
+        .map(|_| {
+            [
+                c + r * (2.0 * next() - 1.0),
+                c + r * (2.0 * next() - 1.0),
+                c + r * (2.0 * next() - 1.0),
+            ]
+        })
+        .collect();
+    labels([n, n, n], Matrix4::identity(), |i, j, k| {
+        let p = [i as f64, j as f64, k as f64];
+        if sq(p[0] - c) + sq(p[1] - c) + sq(p[2] - c) > r * r {
+            return 0;
+        }
+        let mut best = (f64::INFINITY, 0);
+        for (s, q) in pts.iter().enumerate() {
+            let d = sq(p[0] - q[0]) + sq(p[1] - q[1]) + sq(p[2] - q[2]);
+            if d < best.0 {
+                best = (d, s as u32 + 1);
+            }
+        }
+        best.1
+    })
+}
+
+/// Per-label checks: closed, manifold, oriented, no zero-area face, no self-intersection.
+/// Returns each label's enclosed volume.
+pub fn check_labels(s: &LabelSurfaces) -> Vec<(u32, f64)> {
+    let mut out = Vec::new();
+    for l in s.labels() {
+        let faces = s.label_faces(l);
+        let mesh = s.label_mesh(l);
+        let r = Topology::build(&mesh).validate(&mesh);
+        assert!(r.is_watertight(), "label {l}: {r:?}");
+        assert_eq!(r.zero_area_faces, 0, "label {l}");
+        let hits = intersecting_pairs(&s.positions, &faces);
+        assert!(
+            hits.is_empty(),
+            "label {l}: {} intersecting pairs",
+            hits.len()
+        );
+        out.push((l, signed_volume_of(&s.positions, &faces)));
+    }
+    out
+}
+
+/// Every face of the complex belongs to exactly two labels (counting the background), and the
+/// faces two labels have in common (as vertex triples) are exactly their interface, reversed on
+/// one side: no patch is triangulated twice or differently.
+pub fn check_shared(s: &LabelSurfaces) {
+    use std::collections::{BTreeMap, BTreeSet};
+    let key = |t: &[u32; 3]| {
+        let mut k = *t;
+        k.sort_unstable();
+        k
+    };
+    let mut owners: BTreeMap<[u32; 3], Vec<u32>> = BTreeMap::new();
+    for l in s.labels() {
+        let faces = s.label_faces(l);
+        let set: BTreeSet<[u32; 3]> = faces.iter().map(key).collect();
+        assert_eq!(set.len(), faces.len(), "label {l} uses a triangle twice");
+        for k in set {
+            owners.entry(k).or_default().push(l);
+        }
+    }
+    for i in &s.interfaces {
+        assert!(i.a < i.b && !i.faces.is_empty());
+        for t in &i.faces {
+            let mut expect = vec![i.a, i.b];
+            expect.retain(|&l| l != 0);
+            assert_eq!(
+                owners[&key(t)],
+                expect,
+                "face {t:?} of interface {}|{}",
+                i.a,
+                i.b
+            );
+        }
+    }
+    let total: usize = s.interfaces.iter().map(|i| i.faces.len()).sum();
+    assert_eq!(owners.len(), total);
+}
+
+fn voxel_volume(v: &LabelVolume) -> f64 {
+    v.voxel_volume()
+}
+
+#[test]
+fn three_labels_meeting_along_lines_are_closed_manifold_and_keep_volume() {
+    let v = three_sectors(24, 9.5, Matrix4::identity());
+    let s = label_surfaces(&v, Space::Ras).unwrap();
+    assert_eq!(s.labels(), vec![1, 2, 3]);
+    let pairs: Vec<(u32, u32)> = s.interfaces.iter().map(|i| (i.a, i.b)).collect();
+    assert_eq!(pairs, vec![(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]);
+    let counts = label_counts(&v);
+    check_shared(&s);
+    for (l, vol) in check_labels(&s) {
+        let vox = counts[&l] as f64 * voxel_volume(&v);
+        let rel = (vol - vox) / vox;
+        assert!(
+            rel.abs() < 0.02,
+            "label {l}: mesh {vol}, voxels {vox}, {rel:+.4}"
+        );
+    }
+}
+
+#[test]
+fn dozens_of_voronoi_labels() {
+    let v = voronoi_ball(26, 11.5, 36);
+    let s = label_surfaces(&v, Space::Ras).unwrap();
+    let counts = label_counts(&v);
+    assert!(counts.len() >= 30, "{} labels", counts.len());
+    assert_eq!(s.labels(), counts.keys().copied().collect::<Vec<_>>());
+    check_shared(&s);
+    for (l, vol) in check_labels(&s) {
+        let vox = counts[&l] as f64;
+        let rel = (vol - vox) / vox;
+        let mc = (mc_volume(&v, l) - vox) / vox;
+        // No further from the voxel volume than the single-label marching cubes of the label.
+        assert!(
+            rel.abs() <= mc.abs(),
+            "label {l} ({vox} voxels): {rel:+.4} vs mc {mc:+.4}"
+        );
+        if vox >= 100.0 {
+            assert!(rel.abs() < 0.02, "label {l} ({vox} voxels): {rel:+.4}");
+        }
+    }
+}
+
+#[test]
+fn thin_labels_are_no_worse_than_single_label_marching_cubes() {
+    // Label 2: a plate 1 voxel thick between labels 1 and 3; label 4: a tilted slab about 1.7
+    // voxels thick through a ball of label 5.
+    let v = labels([20, 20, 30], Matrix4::identity(), |i, j, k| {
+        let inside = (2..18).contains(&i) && (2..18).contains(&j);
+        let (x, y, z) = (i as f64, j as f64, k as f64);
+        if inside && (2..8).contains(&k) {
+            1
+        } else if inside && k == 8 {
+            2
+        } else if inside && (9..14).contains(&k) {
+            3
+        } else if sq(x - 9.5) + sq(y - 9.5) + sq(z - 21.0) <= 64.0 {
+            if (x + y - 19.0).abs() < 1.2 { 4 } else { 5 }
+        } else {
+            0
+        }
+    });
+    let s = label_surfaces(&v, Space::Ras).unwrap();
+    let counts = label_counts(&v);
+    check_shared(&s);
+    for (l, vol) in check_labels(&s) {
+        let vox = counts[&l] as f64;
+        let rel = (vol - vox) / vox;
+        let mc = (mc_volume(&v, l) - vox) / vox;
+        assert!(
+            rel.abs() <= mc.abs() + 1e-12,
+            "label {l}: {rel:+.4} vs mc {mc:+.4}"
+        );
+    }
+}
+
+#[test]
+fn anisotropic_and_mirrored_spacing() {
+    // 1 x 1 x 1.5 mm, x mirrored (LAS storage) and shifted: volumes stay positive and within 2 %.
+    let m = Matrix4::new(
+        -1.0, 0.0, 0.0, 40.0, //
+        0.0, 1.0, 0.0, -7.0, //
+        0.0, 0.0, 1.5, 3.0, //
+        0.0, 0.0, 0.0, 1.0,
+    );
+    let v = three_sectors(24, 9.5, m);
+    let counts = label_counts(&v);
+    for space in [Space::Ras, Space::Lps] {
+        let s = label_surfaces(&v, space).unwrap();
+        check_shared(&s);
+        for (l, vol) in check_labels(&s) {
+            let vox = counts[&l] as f64 * 1.5;
+            assert!(
+                ((vol - vox) / vox).abs() < 0.02,
+                "label {l}: {vol} vs {vox}"
+            );
+        }
+    }
+    let s = label_surfaces(&v, Space::Ras).unwrap();
+    let lo = s
+        .positions
+        .iter()
+        .map(|p| p.z)
+        .fold(f64::INFINITY, f64::min);
+    // Half a voxel outside the first voxel centre (z = 3 mm at k = 0, minus 0.75 mm) at most.
+    assert!(lo >= 3.0 - 0.75 - 1e-9, "{lo}");
+}
+
+#[test]
+fn empty_and_single_label_volumes() {
+    let v = labels([4, 4, 4], Matrix4::identity(), |_, _, _| 0);
+    let s = label_surfaces(&v, Space::Ras).unwrap();
+    assert!(s.interfaces.is_empty() && s.positions.is_empty());
+    // One voxel: an octahedron-like closed surface of the right orientation.
+    let v = labels([3, 3, 3], Matrix4::identity(), |i, j, k| {
+        (i == 1 && j == 1 && k == 1) as u32 * 9
+    });
+    let s = label_surfaces(&v, Space::Ras).unwrap();
+    assert_eq!(s.labels(), vec![9]);
+    let vols = check_labels(&s);
+    assert!(vols[0].1 > 0.0 && vols[0].1 < 1.0, "{vols:?}");
+}
+
+#[test]
+fn random_labels_per_voxel_are_still_closed_manifold() {
+    let mut state = 12345u64;
+    let v = labels([9, 8, 7], Matrix4::identity(), |_, _, _| {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 33) % 5) as u32
+    });
+    let s = label_surfaces(&v, Space::Ras).unwrap();
+    assert_eq!(s.labels(), vec![1, 2, 3, 4]);
+    check_shared(&s);
+    check_labels(&s);
+}
+
+#[test]
+fn non_integer_and_negative_values_are_rejected() {
+    let m = Matrix4::identity();
+    let v = Volume::new([2, 2, 1], vec![0.0f32, 1.0, 2.5, 3.0], m).unwrap();
+    let e = label_volume(&v).unwrap_err();
+    assert_eq!(
+        e,
+        LabelError::NotALabel {
+            voxel: [0, 1, 0],
+            value: 2.5
+        }
+    );
+    assert!(e.to_string().contains("(0, 1, 0)"), "{e}");
+    let v = Volume::new([2, 1, 1], vec![0.0f32, -1.0], m).unwrap();
+    assert!(matches!(
+        label_volume(&v),
+        Err(LabelError::NotALabel {
+            voxel: [1, 0, 0],
+            ..
+        })
+    ));
+    let v = Volume::new([2, 1, 1], vec![f32::NAN, 1.0], m).unwrap();
+    assert!(label_volume(&v).is_err());
+    let v = Volume::new([2, 1, 1], vec![7.0f32, 1.0], m).unwrap();
+    assert_eq!(label_volume(&v).unwrap().data(), &[7, 1]);
+}
+
+fn mc_volume(v: &LabelVolume, l: u32) -> f64 {
+    let mask = v
+        .with_data(v.data().iter().map(|&x| (x == l) as u8).collect())
+        .unwrap();
+    let m: TriMesh = marching_cubes_mask(&mask, &McParams::default()).unwrap();
+    medsurf::mesh::signed_volume(&m)
+}
