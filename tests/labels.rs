@@ -318,3 +318,196 @@ fn mc_volume(v: &LabelVolume, l: u32) -> f64 {
     let m: TriMesh = marching_cubes_mask(&mask, &McParams::default()).unwrap();
     medsurf::mesh::signed_volume(&m)
 }
+
+mod cli {
+    use super::three_sectors;
+    use crate::util::{Dir, assert_exit, medsurf, stderr};
+    use medsurf::volume::Volume;
+    use medsurf::volume::nifti_write::{WriteOptions, write_nifti};
+    use nalgebra::Matrix4;
+
+    fn write_sectors(dir: &Dir) -> std::path::PathBuf {
+        let v = three_sectors(
+            16,
+            6.5,
+            Matrix4::new_nonuniform_scaling(&[1.0, 1.0, 1.5].into()),
+        );
+        let f = v
+            .with_data(v.data().iter().map(|&l| l as f32).collect())
+            .unwrap();
+        let p = dir.join("labels.nii.gz");
+        write_nifti(&p, &f, &WriteOptions::default()).unwrap();
+        p
+    }
+
+    #[test]
+    fn extract_labels_writes_one_closed_surface_per_label_and_a_report() {
+        let dir = Dir::new("labels-cli");
+        let input = write_sectors(&dir);
+        let out = dir.join("out");
+        std::fs::create_dir(&out).unwrap();
+        let report = dir.join("r.json");
+        let o = medsurf([
+            "extract".as_ref(),
+            input.as_os_str(),
+            "--labels".as_ref(),
+            "all".as_ref(),
+            "-o".as_ref(),
+            out.as_os_str(),
+            "--report".as_ref(),
+            report.as_os_str(),
+        ]);
+        assert_exit(&o, 0);
+        let mut files: Vec<String> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        files.sort();
+        assert_eq!(files, ["label_1.ply", "label_2.ply", "label_3.ply"]);
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+        let labels = r["labels"].as_array().unwrap();
+        assert_eq!(labels.len(), 3);
+        for l in labels {
+            assert_eq!(l["closed"], true, "{l}");
+            assert_eq!(l["manifold"], true, "{l}");
+            assert_eq!(l["self_intersections"], 0, "{l}");
+            let (vox, mesh) = (
+                l["voxel_volume_mm3"].as_f64().unwrap(),
+                l["mesh_volume_mm3"].as_f64().unwrap(),
+            );
+            assert!(vox > 0.0 && ((mesh - vox) / vox).abs() < 0.05, "{l}");
+        }
+        // The written mesh is the reported one.
+        let m = medsurf::mesh::io::read_mesh(out.join("label_2.ply")).unwrap();
+        assert_eq!(m.n_faces() as u64, labels[1]["faces"].as_u64().unwrap());
+        assert_eq!(r["voxel_volume_mm3"], 1.5);
+    }
+
+    #[test]
+    fn extract_labels_pattern_and_missing_label_warning() {
+        let dir = Dir::new("labels-cli-pattern");
+        let input = write_sectors(&dir);
+        let pattern = dir.join("s_{label}.obj");
+        let report = dir.join("r.json");
+        let o = medsurf([
+            "extract".as_ref(),
+            input.as_os_str(),
+            "--labels".as_ref(),
+            "3,9".as_ref(),
+            "-o".as_ref(),
+            pattern.as_os_str(),
+            "--report".as_ref(),
+            report.as_os_str(),
+        ]);
+        assert_exit(&o, 0);
+        assert!(
+            stderr(&o).contains("label 9 has no voxel"),
+            "{}",
+            stderr(&o)
+        );
+        assert!(dir.join("s_3.obj").is_file());
+        assert!(!dir.join("s_9.obj").exists() && !dir.join("s_1.obj").exists());
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+        assert_eq!(r["labels"].as_array().unwrap().len(), 1);
+        assert!(
+            r["warnings"][0].as_str().unwrap().contains("label 9"),
+            "{r}"
+        );
+    }
+
+    #[test]
+    fn extract_labels_bad_input_gives_clear_errors() {
+        let dir = Dir::new("labels-cli-bad");
+        let input = write_sectors(&dir);
+        let run = |args: &[&std::ffi::OsStr]| {
+            let mut a: Vec<&std::ffi::OsStr> = vec!["extract".as_ref()];
+            a.extend_from_slice(args);
+            medsurf(a)
+        };
+        let d = dir.path.as_os_str();
+        // Malformed list, background, conflicting threshold: usage errors before reading.
+        let o = run(&[
+            input.as_os_str(),
+            "--labels".as_ref(),
+            "2,x".as_ref(),
+            "-o".as_ref(),
+            d,
+        ]);
+        assert_exit(&o, 2);
+        assert!(stderr(&o).contains("`x` is not a label"), "{}", stderr(&o));
+        let o = run(&[
+            input.as_os_str(),
+            "--labels".as_ref(),
+            "0".as_ref(),
+            "-o".as_ref(),
+            d,
+        ]);
+        assert_exit(&o, 2);
+        assert!(stderr(&o).contains("background"), "{}", stderr(&o));
+        let o = run(&[
+            input.as_os_str(),
+            "--labels".as_ref(),
+            "all".as_ref(),
+            "--lower".as_ref(),
+            "1".as_ref(),
+            "-o".as_ref(),
+            d,
+        ]);
+        assert_exit(&o, 2);
+        assert!(stderr(&o).contains("--lower"), "{}", stderr(&o));
+        // -o neither a folder nor a pattern.
+        let missing = dir.join("nope");
+        let o = run(&[
+            input.as_os_str(),
+            "--labels".as_ref(),
+            "all".as_ref(),
+            "-o".as_ref(),
+            missing.as_os_str(),
+        ]);
+        assert_exit(&o, 2);
+        assert!(stderr(&o).contains("{label}"), "{}", stderr(&o));
+        // Only absent labels: an error naming the labels present.
+        let o = run(&[
+            input.as_os_str(),
+            "--labels".as_ref(),
+            "7".as_ref(),
+            "-o".as_ref(),
+            d,
+        ]);
+        assert_exit(&o, 1);
+        assert!(
+            stderr(&o).contains("its labels are 1, 2, 3"),
+            "{}",
+            stderr(&o)
+        );
+        // An intensity image is not a label map: the file and the voxel are named.
+        let v = Volume::new(
+            [2, 2, 2],
+            vec![0.0f32, 1.0, 2.0, 0.5, 0.0, 0.0, 0.0, 0.0],
+            Matrix4::identity(),
+        )
+        .unwrap();
+        let bad = dir.join("t1.nii");
+        write_nifti(&bad, &v, &WriteOptions::default()).unwrap();
+        let o = run(&[
+            bad.as_os_str(),
+            "--labels".as_ref(),
+            "all".as_ref(),
+            "-o".as_ref(),
+            d,
+        ]);
+        assert_exit(&o, 1);
+        let e = stderr(&o);
+        assert!(
+            e.contains("t1.nii is not a label map") && e.contains("(1, 1, 0)"),
+            "{e}"
+        );
+        assert!(
+            dir.listing().iter().all(|f| !f.ends_with(".ply")),
+            "{:?}",
+            dir.listing()
+        );
+    }
+}

@@ -45,9 +45,14 @@ pub struct Args {
     /// Input volume (.nii, .nii.gz, .mha, .mhd, .nrrd, .nhdr; detected from the content), or a
     /// folder of DICOM files (or one file in it).
     pub volume: PathBuf,
-    /// Output mesh (.ply, .obj, .off, .stl; PLY gets `comment SPACE=...`).
+    /// Output mesh (.ply, .obj, .off, .stl; PLY gets `comment SPACE=...`). With --labels: an
+    /// existing folder (label_<N>.ply in it) or a path holding `{label}`.
     #[arg(short, long)]
     pub output: PathBuf,
+    /// Label map mode: one closed surface per label, `all` or a list like `2,17,41`; touching
+    /// labels share their interface (same vertices and triangles).
+    #[arg(long, value_name = "all|N,M,...")]
+    pub labels: Option<String>,
     /// Foreground is `value >= LOWER` (scaled intensity units; may be negative, e.g. CT HU).
     #[arg(long, allow_negative_numbers = true)]
     pub lower: Option<f64>,
@@ -149,6 +154,9 @@ fn bad_args(message: String) -> anyhow::Error {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    if let Some(sel) = args.labels.clone() {
+        return super::labels::run(args, &sel);
+    }
     let t_total = Instant::now();
     let (tp, surface, space, lp) = parameters(&args)?;
     let mut timings = Timings::default();

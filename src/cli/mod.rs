@@ -8,6 +8,7 @@ pub mod decimate;
 pub mod denoise;
 pub mod extract;
 pub mod info;
+pub mod labels;
 pub mod noise;
 pub mod phantom;
 pub mod render;

@@ -489,3 +489,160 @@ pub fn label_surfaces(labels: &LabelVolume, space: Space) -> Result<LabelSurface
         interfaces,
     })
 }
+
+/// Which labels to extract: `all` (every non-zero label present) or a list.
+///
+/// CLI: `all` or `N,M,...`; YAML: `all` or `[N, M, ...]`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, serde::Serialize, schemars::JsonSchema)]
+#[serde(untagged)]
+pub enum LabelSelection {
+    /// Every non-zero label present in the volume.
+    #[default]
+    All,
+    /// These labels (non-zero, increasing, no repeats).
+    List(Vec<u32>),
+}
+
+impl LabelSelection {
+    /// Parses `all` or a comma-separated list of positive integer labels.
+    pub fn parse(s: &str) -> Result<LabelSelection, String> {
+        let s = s.trim();
+        if s.eq_ignore_ascii_case("all") {
+            return Ok(LabelSelection::All);
+        }
+        let list = s
+            .split(',')
+            .map(|p| {
+                let p = p.trim();
+                p.parse::<u32>().map_err(|_| {
+                    format!("`{p}` is not a label: give `all` or a comma list like 2,17,41")
+                })
+            })
+            .collect::<Result<Vec<u32>, String>>()?;
+        LabelSelection::from_list(list)
+    }
+
+    /// Checks a list: labels are positive (0 is the background), sorted and deduplicated.
+    pub fn from_list(mut list: Vec<u32>) -> Result<LabelSelection, String> {
+        if list.is_empty() {
+            return Err("the label list is empty: give `all` or labels like 2,17,41".into());
+        }
+        if list.contains(&0) {
+            return Err(
+                "label 0 is the background and has no surface; list non-zero labels".into(),
+            );
+        }
+        list.sort_unstable();
+        list.dedup();
+        Ok(LabelSelection::List(list))
+    }
+
+    /// The labels asked for, given the labels present with their voxel counts: `(wanted,
+    /// missing)`, both increasing; `missing` are listed labels with no voxel.
+    pub fn resolve(&self, counts: &BTreeMap<u32, usize>) -> (Vec<u32>, Vec<u32>) {
+        match self {
+            LabelSelection::All => (counts.keys().copied().collect(), Vec::new()),
+            LabelSelection::List(l) => l.iter().partition(|x| counts.contains_key(x)),
+        }
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for LabelSelection {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(serde::Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Word(String),
+            List(Vec<u32>),
+        }
+        match Raw::deserialize(d)? {
+            Raw::Word(w) => LabelSelection::parse(&w).map_err(serde::de::Error::custom),
+            Raw::List(l) => LabelSelection::from_list(l).map_err(serde::de::Error::custom),
+        }
+    }
+}
+
+/// The output path of `label`: `spec` with `{label}` replaced by the number if it holds it,
+/// else `spec/label_<N>.ply` (`spec` a folder).
+pub fn label_output_path(spec: &std::path::Path, label: u32) -> std::path::PathBuf {
+    let s = spec.to_string_lossy();
+    if s.contains("{label}") {
+        std::path::PathBuf::from(s.replace("{label}", &label.to_string()))
+    } else {
+        spec.join(format!("label_{label}.ply"))
+    }
+}
+
+/// Per-label numbers of a label surface set (the CLI and pipeline reports).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LabelStats {
+    /// The label.
+    pub label: u32,
+    /// Voxels with this label.
+    pub voxels: usize,
+    /// `voxels` times the voxel volume, mm^3.
+    pub voxel_volume_mm3: f64,
+    /// Volume enclosed by the label's surface, mm^3.
+    pub mesh_volume_mm3: f64,
+    /// `mesh_volume / voxel_volume - 1`.
+    pub volume_change: f64,
+    /// Faces and vertices of the label's surface.
+    pub faces: usize,
+    pub vertices: usize,
+    /// Connected components of the surface.
+    pub components: usize,
+    /// No boundary edge.
+    pub closed: bool,
+    /// Edge- and vertex-manifold.
+    pub manifold: bool,
+    /// Consistently oriented.
+    pub oriented: bool,
+    /// Intersecting face pairs within the label's surface (exact test).
+    pub self_intersections: usize,
+    /// The labels it touches (0 = background).
+    pub neighbours: Vec<u32>,
+}
+
+/// [`LabelStats`] of `labels` (each with a surface in `s`), `counts` from [`label_counts`],
+/// `voxel_mm3` the volume of one voxel.
+pub fn label_stats(
+    s: &LabelSurfaces,
+    labels: &[u32],
+    counts: &BTreeMap<u32, usize>,
+    voxel_mm3: f64,
+) -> Vec<LabelStats> {
+    use rayon::prelude::*;
+    labels
+        .par_iter()
+        .map(|&l| {
+            let faces = s.label_faces(l);
+            let mesh = compact(&s.positions, &faces);
+            let v = crate::mesh::Topology::build(&mesh).validate(&mesh);
+            let voxels = counts.get(&l).copied().unwrap_or(0);
+            let vox = voxels as f64 * voxel_mm3;
+            let vol = crate::mesh::signed_volume(&mesh);
+            LabelStats {
+                label: l,
+                voxels,
+                voxel_volume_mm3: vox,
+                mesh_volume_mm3: vol,
+                volume_change: if vox > 0.0 { vol / vox - 1.0 } else { 0.0 },
+                faces: mesh.n_faces(),
+                vertices: mesh.n_vertices(),
+                components: v.components,
+                closed: v.is_closed(),
+                manifold: v.is_manifold(),
+                oriented: v.is_oriented(),
+                self_intersections: crate::mesh::intersect::intersecting_pairs(
+                    mesh.positions(),
+                    mesh.faces(),
+                )
+                .len(),
+                neighbours: s
+                    .interfaces_of(l)
+                    .map(|i| if i.a == l { i.b } else { i.a })
+                    .collect(),
+            }
+        })
+        .collect()
+}

@@ -1,0 +1,223 @@
+//! `medsurf extract LABELS --labels all|N,M,... -o DIR`: one closed surface per label of a label
+//! map, with the interfaces between touching labels shared (see [`medsurf::surface::labels`]).
+//! Writes `DIR/label_<N>.ply`, or the path `-o` gives with `{label}` replaced.
+
+use super::ExitError;
+use super::extract::{Args, SpaceArg};
+use anyhow::{Context, Result};
+use medsurf::mesh::io::{MeshFormat, WriteOptions, write_mesh};
+use medsurf::surface::Space;
+use medsurf::surface::labels::{
+    LabelSelection, LabelStats, label_counts, label_output_path, label_stats, label_surfaces,
+    label_volume,
+};
+use medsurf::volume::nifti::LoadParams;
+use medsurf::volume::read::read_volume;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The JSON report of a label extraction.
+#[derive(Debug, Serialize)]
+struct Report {
+    input: String,
+    /// The `-o` argument (a folder or a `{label}` pattern).
+    output: String,
+    format: &'static str,
+    dims: [usize; 3],
+    /// Voxel -> world (RAS mm) affine, row-major 4x4.
+    affine: [[f64; 4]; 4],
+    space: &'static str,
+    voxel_volume_mm3: f64,
+    /// The `--labels` argument as given.
+    labels_requested: String,
+    /// Non-zero labels present in the volume.
+    labels_present: usize,
+    /// Interfaces (pairs of touching labels, background included) and vertices of the whole
+    /// surface set.
+    interfaces: usize,
+    vertices: usize,
+    /// One entry per label written, increasing.
+    labels: Vec<LabelEntry>,
+    warnings: Vec<String>,
+    timings_ms: Timings,
+}
+
+#[derive(Debug, Serialize)]
+struct LabelEntry {
+    file: String,
+    #[serde(flatten)]
+    stats: LabelStats,
+}
+
+#[derive(Debug, Serialize, Default)]
+struct Timings {
+    load: f64,
+    marching: f64,
+    validate: f64,
+    write: f64,
+    total: f64,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+fn bad_args(message: String) -> anyhow::Error {
+    ExitError { code: 2, message }.into()
+}
+
+/// Checks the `-o` of label mode before any work: a `{label}` pattern with a mesh extension in
+/// an existing folder, or an existing folder.
+fn check_output(output: &Path) -> Result<()> {
+    if output.to_string_lossy().contains("{label}") {
+        let probe = label_output_path(output, 1);
+        MeshFormat::from_path(&probe)?;
+        super::check_output_path(&probe, "output mesh")?;
+    } else if !output.is_dir() {
+        return Err(bad_args(format!(
+            "with --labels, -o is a folder (surfaces written as label_<N>.ply in it) or a path \
+             holding {{label}} (e.g. out/label_{{label}}.ply); {} is neither an existing folder \
+             nor a pattern: create the folder first",
+            output.display()
+        )));
+    }
+    Ok(())
+}
+
+/// Label mode of `medsurf extract` (`--labels` given).
+pub fn run(args: Args, selection: &str) -> Result<()> {
+    let t_total = Instant::now();
+    let sel = LabelSelection::parse(selection).map_err(|e| bad_args(format!("--labels: {e}")))?;
+    let conflicting = [
+        (args.lower.is_some(), "--lower"),
+        (args.upper.is_some(), "--upper"),
+        (args.label.is_some(), "--label"),
+        (args.otsu, "--otsu"),
+        (args.largest_component, "--largest-component"),
+        (args.fill_holes, "--fill-holes"),
+        (
+            matches!(args.surface, super::extract::SurfaceArg::Scalar),
+            "--surface scalar",
+        ),
+    ];
+    if let Some((_, name)) = conflicting.iter().find(|(on, _)| *on) {
+        return Err(bad_args(format!(
+            "--labels takes the labels of a label map as they are; {name} does not apply to it"
+        )));
+    }
+    check_output(&args.output)?;
+    if let Some(r) = &args.report {
+        super::check_output_path(r, "report")?;
+    }
+    let space = match args.space {
+        SpaceArg::Ras => Space::Ras,
+        SpaceArg::Lps => Space::Lps,
+    };
+    let lp = LoadParams {
+        xform: match args.xform {
+            super::extract::XformArg::Auto => medsurf::volume::nifti::XformChoice::Auto,
+            super::extract::XformArg::Sform => medsurf::volume::nifti::XformChoice::Sform,
+            super::extract::XformArg::Qform => medsurf::volume::nifti::XformChoice::Qform,
+        },
+        frame: args.frame,
+        series: args.series.clone(),
+    };
+    let mut timings = Timings::default();
+
+    let t = Instant::now();
+    let loaded = read_volume(&args.volume, &lp)?;
+    let labels = label_volume(&loaded.volume)
+        .with_context(|| format!("{} is not a label map", args.volume.display()))?;
+    timings.load = ms(t);
+    let counts = label_counts(&labels);
+    let (wanted, missing) = sel.resolve(&counts);
+    let mut warnings = loaded.warnings.clone();
+    for l in &missing {
+        let w = format!(
+            "label {l} has no voxel in {}: no surface",
+            args.volume.display()
+        );
+        tracing::warn!("{w}");
+        warnings.push(w);
+    }
+    if wanted.is_empty() {
+        anyhow::bail!(
+            "{} has none of the labels asked for ({}); its labels are {} (nothing written)",
+            args.volume.display(),
+            selection,
+            present_list(&counts)
+        );
+    }
+
+    let t = Instant::now();
+    let surfaces = label_surfaces(&labels, space)
+        .with_context(|| format!("marching the labels of {}", args.volume.display()))?;
+    timings.marching = ms(t);
+
+    let t = Instant::now();
+    let stats = label_stats(&surfaces, &wanted, &counts, labels.voxel_volume());
+    timings.validate = ms(t);
+
+    let t = Instant::now();
+    let opts = WriteOptions::with_comments([format!("SPACE={}", space.as_str())]);
+    let mut entries = Vec::with_capacity(stats.len());
+    for st in stats {
+        let path: PathBuf = label_output_path(&args.output, st.label);
+        write_mesh(&path, &surfaces.label_mesh(st.label), &opts)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        tracing::info!(
+            "{}: label {}, {} faces, volume {:.1} mm^3 ({} voxels, {:+.2} %), closed {}, manifold {}",
+            path.display(),
+            st.label,
+            st.faces,
+            st.mesh_volume_mm3,
+            st.voxels,
+            100.0 * st.volume_change,
+            st.closed,
+            st.manifold
+        );
+        entries.push(LabelEntry {
+            file: path.display().to_string(),
+            stats: st,
+        });
+    }
+    timings.write = ms(t);
+    timings.total = ms(t_total);
+
+    if let Some(path) = &args.report {
+        let m = labels.voxel_to_world();
+        let report = Report {
+            input: args.volume.display().to_string(),
+            output: args.output.display().to_string(),
+            format: loaded.format.as_str(),
+            dims: labels.dims(),
+            affine: std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)])),
+            space: space.as_str(),
+            voxel_volume_mm3: labels.voxel_volume(),
+            labels_requested: selection.to_string(),
+            labels_present: counts.len(),
+            interfaces: surfaces.interfaces.len(),
+            vertices: surfaces.positions.len(),
+            labels: entries,
+            warnings,
+            timings_ms: timings,
+        };
+        let json = serde_json::to_vec_pretty(&report)?;
+        medsurf::io_util::write_bytes_atomic(path, &json)
+            .with_context(|| format!("cannot write the report {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// `1, 2, 3` (at most 20 labels, then `...`), or `none (all voxels are 0)`.
+pub fn present_list(counts: &std::collections::BTreeMap<u32, usize>) -> String {
+    if counts.is_empty() {
+        return "none (all voxels are 0)".into();
+    }
+    let mut s: Vec<String> = counts.keys().take(20).map(|l| l.to_string()).collect();
+    if counts.len() > 20 {
+        s.push(format!("... ({} labels)", counts.len()));
+    }
+    s.join(", ")
+}
