@@ -511,3 +511,123 @@ mod cli {
         );
     }
 }
+
+mod joint {
+    use super::{check_labels, check_shared, three_sectors, voronoi_ball};
+    use medsurf::denoise::joint::{denoise_labels, seam_vertices};
+    use medsurf::denoise::{DenoiseParams, Preset};
+    use medsurf::surface::Space;
+    use medsurf::surface::labels::{LabelSurfaces, label_surfaces};
+    use nalgebra::Matrix4;
+
+    fn params(preset: Preset) -> DenoiseParams {
+        let mut p = DenoiseParams::from_preset(preset);
+        p.neighborhood.max_vars = 20;
+        p
+    }
+
+    /// Both passes; after each: every label closed, manifold, free of self-intersections,
+    /// within 3 % of its marching volume; the faces unchanged, the seams still.
+    fn two_passes(mut s: LabelSurfaces) {
+        let faces_before = s.interfaces.clone();
+        let mc = check_labels(&s);
+        let reference = s.positions.clone();
+        let seam = seam_vertices(&s);
+        assert!(seam.iter().any(|&x| x), "no seam vertex");
+        for preset in [Preset::Staircase, Preset::Noise] {
+            let before = s.positions.clone();
+            let r = denoise_labels(&mut s, &params(preset), Some(&reference)).unwrap();
+            assert_eq!(r.seam_vertices, seam.iter().filter(|&&x| x).count());
+            // Connectivity (so every interface, by index) unchanged; seams did not move; the
+            // rest did.
+            assert_eq!(s.interfaces, faces_before);
+            check_shared(&s);
+            let mut moved = 0;
+            for (v, (p, q)) in before.iter().zip(&s.positions).enumerate() {
+                if seam[v] {
+                    assert_eq!(p, q, "seam vertex {v} moved");
+                } else if (p - q).norm() > 1e-3 {
+                    moved += 1;
+                }
+            }
+            assert!(
+                moved * 2 > seam.iter().filter(|&&x| !x).count(),
+                "{preset:?}: only {moved} moved"
+            );
+            for ((l, v0), (l1, v)) in mc.iter().zip(check_labels(&s)) {
+                assert_eq!(*l, l1);
+                let rel = (v - v0) / v0;
+                assert!(rel.abs() < 0.03, "{preset:?} label {l}: {rel:+.4}");
+            }
+            for c in &r.volumes {
+                // The per-label correction restored each label's pass input volume.
+                assert!(
+                    ((c.after - c.before) / c.before).abs() < 1e-3,
+                    "{preset:?} {c:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn joint_passes_keep_three_sectors_shared_closed_and_volume() {
+        two_passes(
+            label_surfaces(&three_sectors(22, 8.5, Matrix4::identity()), Space::Ras).unwrap(),
+        );
+    }
+
+    #[test]
+    fn joint_passes_on_dozens_of_labels_anisotropic() {
+        let mut v = voronoi_ball(20, 8.5, 24);
+        v.set_voxel_to_world(Matrix4::new_nonuniform_scaling(&[1.0, 1.0, 1.5].into()))
+            .unwrap();
+        two_passes(label_surfaces(&v, Space::Ras).unwrap());
+    }
+
+    #[test]
+    fn joint_passes_smooth_the_staircase_of_an_interface() {
+        // A ball of label 2 inside a ball of label 1: the 1|2 interface is a staircase sphere
+        // with no seam, which the two passes round (its normals come closer to radial).
+        let c = 10.0;
+        let v = super::labels([21, 21, 21], Matrix4::identity(), |i, j, k| {
+            let r2 = super::sq(i as f64 - c) + super::sq(j as f64 - c) + super::sq(k as f64 - c);
+            if r2 <= 5.5f64.powi(2) {
+                2
+            } else if r2 <= 8.5f64.powi(2) {
+                1
+            } else {
+                0
+            }
+        });
+        let mut s = label_surfaces(&v, Space::Ras).unwrap();
+        assert!(!seam_vertices(&s).iter().any(|&x| x));
+        let deviation = |s: &LabelSurfaces| {
+            let i = s.interfaces.iter().find(|i| (i.a, i.b) == (1, 2)).unwrap();
+            let mut sum = 0.0;
+            for t in &i.faces {
+                let [p, q, r] = t.map(|v| s.positions[v as usize]);
+                // Normals point from label 1 into label 2: inward.
+                let fnrm = (q - p).cross(&(r - p)).normalize();
+                let radial = (nalgebra::Point3::new(c, c, c)
+                    - (p.coords + q.coords + r.coords) / 3.0)
+                    .coords
+                    .normalize();
+                sum += fnrm.dot(&radial).clamp(-1.0, 1.0).acos().to_degrees();
+            }
+            sum / i.faces.len() as f64
+        };
+        let d0 = deviation(&s);
+        let reference = s.positions.clone();
+        denoise_labels(&mut s, &params(Preset::Staircase), Some(&reference)).unwrap();
+        let d1 = deviation(&s);
+        denoise_labels(&mut s, &params(Preset::Noise), Some(&reference)).unwrap();
+        let d2 = deviation(&s);
+        // (The single-label marching cubes of label 2 goes from 17.6 to 3.5 degrees through
+        // the same two passes; the tetrahedral surface starts at 34 and ends near 6.)
+        assert!(
+            d1 < 0.9 * d0 && d2 < 0.25 * d0,
+            "mean normal deviation {d0:.2} -> {d1:.2} -> {d2:.2} degrees"
+        );
+        check_labels(&s);
+    }
+}

@@ -21,6 +21,7 @@
 pub mod adapt;
 pub mod bilateral;
 pub mod guard;
+pub mod joint;
 mod params;
 pub mod patches;
 pub mod qp;
@@ -127,6 +128,27 @@ pub fn denoise_against(
     params: &DenoiseParams,
     reference: Option<&[Point3<f64>]>,
 ) -> Result<DenoiseReport, DenoiseError> {
+    denoise_fixed(mesh, params, reference, None)
+}
+
+/// [`denoise_against`] with the vertices flagged in `extra_fixed` (one flag per vertex) held at
+/// their input positions like the boundary vertices (the seams of a label complex, [`joint`]).
+///
+/// # Errors
+/// As [`denoise_against`]; a mask of another length is an invalid parameter.
+pub fn denoise_fixed(
+    mesh: &mut TriMesh,
+    params: &DenoiseParams,
+    reference: Option<&[Point3<f64>]>,
+    extra_fixed: Option<&[bool]>,
+) -> Result<DenoiseReport, DenoiseError> {
+    if extra_fixed.is_some_and(|x| x.len() != mesh.n_vertices()) {
+        return Err(DenoiseError::InvalidParameter {
+            field: "extra_fixed",
+            value: format!("{} flags", extra_fixed.map_or(0, |x| x.len())),
+            reason: "give one flag per vertex of the mesh",
+        });
+    }
     let t_start = Instant::now();
     if let Some(r) = reference
         && r.len() != mesh.n_vertices()
@@ -147,7 +169,10 @@ pub fn denoise_against(
     }
     let topo = Topology::build(mesh);
     let (ring_offsets, ring_list) = topo.face_vertex_rings(mesh);
-    let fixed = topo.boundary_vertices(mesh.n_vertices());
+    let mut fixed = topo.boundary_vertices(mesh.n_vertices());
+    for (f, &x) in fixed.iter_mut().zip(extra_fixed.unwrap_or(&[])) {
+        *f |= x;
+    }
     let original: Vec<Point3<f64>> = mesh.positions().to_vec();
     let (lo, hi) = crate::mesh::bounding_box(mesh).unwrap_or((Point3::origin(), Point3::origin()));
     let center = nalgebra::center(&lo, &hi);
