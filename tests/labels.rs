@@ -385,6 +385,57 @@ mod cli {
     }
 
     #[test]
+    fn extract_labels_smooth_reports_every_stage() {
+        let dir = Dir::new("labels-cli-smooth");
+        let input = write_sectors(&dir);
+        let report = dir.join("r.json");
+        let o = medsurf([
+            "extract".as_ref(),
+            input.as_os_str(),
+            "--labels".as_ref(),
+            "all".as_ref(),
+            "--smooth".as_ref(),
+            "-o".as_ref(),
+            dir.path.as_os_str(),
+            "--report".as_ref(),
+            report.as_os_str(),
+        ]);
+        assert_exit(&o, 0);
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+        let stages = r["stages"].as_array().unwrap();
+        let names: Vec<&str> = stages
+            .iter()
+            .map(|s| s["stage"].as_str().unwrap())
+            .collect();
+        assert_eq!(names, ["marching", "staircase", "noise"]);
+        assert!(stages[1]["seam_vertices"].as_u64().unwrap() > 0);
+        for s in stages {
+            for (l, l0) in s["labels"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .zip(stages[0]["labels"].as_array().unwrap())
+            {
+                assert_eq!(l["closed"], true, "{l}");
+                assert_eq!(l["manifold"], true, "{l}");
+                assert_eq!(l["self_intersections"], 0, "{l}");
+                let (v, v0) = (
+                    l["mesh_volume_mm3"].as_f64().unwrap(),
+                    l0["mesh_volume_mm3"].as_f64().unwrap(),
+                );
+                assert!(((v - v0) / v0).abs() < 0.03, "{l} vs {l0}");
+            }
+        }
+        // The files hold the smoothed surfaces: the last stage's volumes.
+        let m = medsurf::mesh::io::read_mesh(dir.join("label_1.ply")).unwrap();
+        let v = medsurf::mesh::signed_volume(&m);
+        let last = stages[2]["labels"][0]["mesh_volume_mm3"].as_f64().unwrap();
+        assert!((v - last).abs() < 1e-3 * last, "{v} vs {last}");
+        assert!((v - stages[0]["labels"][0]["mesh_volume_mm3"].as_f64().unwrap()).abs() > 0.0);
+    }
+
+    #[test]
     fn extract_labels_pattern_and_missing_label_warning() {
         let dir = Dir::new("labels-cli-pattern");
         let input = write_sectors(&dir);

@@ -53,6 +53,11 @@ pub struct Args {
     /// labels share their interface (same vertices and triangles).
     #[arg(long, value_name = "all|N,M,...")]
     pub labels: Option<String>,
+    /// With --labels: run the staircase and noise passes of the denoiser jointly over all
+    /// labels (interfaces stay shared, seams where three labels meet stay still, each label's
+    /// volume is kept).
+    #[arg(long, requires = "labels")]
+    pub smooth: bool,
     /// Foreground is `value >= LOWER` (scaled intensity units; may be negative, e.g. CT HU).
     #[arg(long, allow_negative_numbers = true)]
     pub lower: Option<f64>,

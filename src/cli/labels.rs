@@ -1,10 +1,13 @@
 //! `medsurf extract LABELS --labels all|N,M,... -o DIR`: one closed surface per label of a label
 //! map, with the interfaces between touching labels shared (see [`medsurf::surface::labels`]).
-//! Writes `DIR/label_<N>.ply`, or the path `-o` gives with `{label}` replaced.
+//! Writes `DIR/label_<N>.ply`, or the path `-o` gives with `{label}` replaced; `--smooth` runs
+//! the staircase and noise passes jointly ([`medsurf::denoise::joint`]).
 
 use super::ExitError;
 use super::extract::{Args, SpaceArg};
 use anyhow::{Context, Result};
+use medsurf::denoise::joint::denoise_labels;
+use medsurf::denoise::{DenoiseParams, Preset};
 use medsurf::mesh::io::{MeshFormat, WriteOptions, write_mesh};
 use medsurf::surface::Space;
 use medsurf::surface::labels::{
@@ -37,8 +40,11 @@ struct Report {
     /// surface set.
     interfaces: usize,
     vertices: usize,
-    /// One entry per label written, increasing.
+    /// One entry per label written, increasing (after the last stage).
     labels: Vec<LabelEntry>,
+    /// With --smooth: the per-label numbers after marching and after each joint pass.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    stages: Vec<StageEntry>,
     warnings: Vec<String>,
     timings_ms: Timings,
 }
@@ -50,10 +56,21 @@ struct LabelEntry {
     stats: LabelStats,
 }
 
+#[derive(Debug, Serialize)]
+struct StageEntry {
+    stage: &'static str,
+    seconds: f64,
+    /// Vertices held still because three or more labels meet there (joint passes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    seam_vertices: Option<usize>,
+    labels: Vec<LabelStats>,
+}
+
 #[derive(Debug, Serialize, Default)]
 struct Timings {
     load: f64,
     marching: f64,
+    smooth: f64,
     validate: f64,
     write: f64,
     total: f64,
@@ -155,9 +172,48 @@ pub fn run(args: Args, selection: &str) -> Result<()> {
         .with_context(|| format!("marching the labels of {}", args.volume.display()))?;
     timings.marching = ms(t);
 
+    let mut surfaces = surfaces;
+    let mut stages = Vec::new();
+    if args.smooth {
+        let reference = surfaces.positions.clone();
+        let t = Instant::now();
+        let stats = label_stats(&surfaces, &wanted, &counts, labels.voxel_volume());
+        timings.validate += ms(t);
+        stages.push(StageEntry {
+            stage: "marching",
+            seconds: timings.marching / 1e3,
+            seam_vertices: None,
+            labels: stats,
+        });
+        for (stage, preset) in [("staircase", Preset::Staircase), ("noise", Preset::Noise)] {
+            let mut p = DenoiseParams::from_preset(preset);
+            p.neighborhood.max_vars = 20;
+            let t = Instant::now();
+            let r = denoise_labels(&mut surfaces, &p, Some(&reference))
+                .with_context(|| format!("the joint {stage} pass on {}", args.volume.display()))?;
+            let seconds = t.elapsed().as_secs_f64();
+            timings.smooth += seconds * 1e3;
+            let t = Instant::now();
+            let stats = label_stats(&surfaces, &wanted, &counts, labels.voxel_volume());
+            timings.validate += ms(t);
+            tracing::info!(
+                "joint {stage} pass: {seconds:.1} s, {} seam vertices",
+                r.seam_vertices
+            );
+            stages.push(StageEntry {
+                stage,
+                seconds,
+                seam_vertices: Some(r.seam_vertices),
+                labels: stats,
+            });
+        }
+    }
     let t = Instant::now();
-    let stats = label_stats(&surfaces, &wanted, &counts, labels.voxel_volume());
-    timings.validate = ms(t);
+    let stats = match stages.last() {
+        Some(s) => s.labels.clone(),
+        None => label_stats(&surfaces, &wanted, &counts, labels.voxel_volume()),
+    };
+    timings.validate += ms(t);
 
     let t = Instant::now();
     let opts = WriteOptions::with_comments([format!("SPACE={}", space.as_str())]);
@@ -200,6 +256,7 @@ pub fn run(args: Args, selection: &str) -> Result<()> {
             interfaces: surfaces.interfaces.len(),
             vertices: surfaces.positions.len(),
             labels: entries,
+            stages,
             warnings,
             timings_ms: timings,
         };
