@@ -98,13 +98,15 @@ pub fn label_volumes(s: &LabelSurfaces, pos: &[Point3<f64>]) -> BTreeMap<u32, f6
     out
 }
 
+/// Per interface `(a, b)`: its free vertices with their gradients of `a`'s volume.
+type InterfaceGradients = BTreeMap<(u32, u32), Vec<(u32, Vector3<f64>)>>;
+
+/// Per free vertex: its gradient for each label (index into the label list).
+type VertexLabelGradients = Vec<(u32, Vec<(usize, Vector3<f64>)>)>;
+
 /// Per free vertex and label: the gradient of the label's volume (only the interfaces' lower
 /// labels are stored; the higher label's gradient is the negative).
-fn volume_gradients(
-    s: &LabelSurfaces,
-    pos: &[Point3<f64>],
-    fixed: &[bool],
-) -> BTreeMap<(u32, u32), Vec<(u32, Vector3<f64>)>> {
+fn volume_gradients(s: &LabelSurfaces, pos: &[Point3<f64>], fixed: &[bool]) -> InterfaceGradients {
     let mut out = BTreeMap::new();
     for i in &s.interfaces {
         let mut g: BTreeMap<u32, Vector3<f64>> = BTreeMap::new();
@@ -167,7 +169,7 @@ fn correct_volumes(
             m.into_iter().collect()
         };
         let mut gm = DMatrix::<f64>::zeros(k, k);
-        let lg: Vec<(u32, Vec<(usize, Vector3<f64>)>)> = per_vertex
+        let lg: VertexLabelGradients = per_vertex
             .iter()
             .map(|(&v, e)| (v, label_grad(e)))
             .collect();
