@@ -21,23 +21,26 @@
 //! - Order: a 4-ary heap (`dary_heap`: four children share a cache line) of candidate
 //!   collapses with lazy invalidation: every vertex has a version stamp, bumped when its
 //!   quadric, position or neighbourhood changes, and a candidate whose stamp (the sum of its
-//!   end points') is stale is skipped. A popped candidate is re-evaluated; when its cost has
-//!   grown (its neighbourhood moved) it goes back into the heap. Costs are ordered as `f32`
-//!   (rounded up), ties broken by the edge's vertex indices, so the result does not depend on
-//!   the thread count (only the initial costs are computed in parallel) or on hash order.
+//!   end points') is stale is skipped; when the heap holds more than two entries per live
+//!   edge, the stale ones are dropped in one linear pass (the candidates are totally ordered,
+//!   so this does not change the pop order). A popped candidate is re-evaluated; when its
+//!   cost has grown (its neighbourhood moved) it goes back into the heap. Costs are ordered
+//!   as `f32` (rounded up), ties broken by the edge's vertex indices, so the result does not
+//!   depend on the thread count (only the initial costs are computed in parallel) or on hash
+//!   order.
 //! - Checks, per collapse: the link condition (the two end points share exactly the two
 //!   vertices opposite the edge, each of valence 4 or more), so the result stays a closed
 //!   2-manifold; no face around the collapse turns by more than 90 degrees or becomes
 //!   degenerate; no face around the collapse intersects another face (exact predicates of
-//!   [`crate::mesh::intersect::triangles_intersect`] against the faces of a dynamic uniform
-//!   grid); with `max_error_mm`, the new vertex and sample points of the new faces (centroids,
+//!   [`crate::mesh::intersect::triangles_intersect`] against the faces that a dynamic uniform
+//!   grid lists near the collapse, those whose boxes overlap a moved face's box); with `max_error_mm`, the new vertex and sample points of the new faces (centroids,
 //!   spoke midpoints) lie within `max_error_mm` of the input surface (an exact nearest-triangle
 //!   query on a BVH of the input).
 //!
 //! The Hausdorff and mean distances between the result and the input are measured by
 //! [`distance_to_input`] (the report of `medsurf decimate` and of the pipeline stage).
 
-use super::intersect::{boxes_overlap, tri_box, triangles_intersect};
+use super::intersect::{boxes_overlap, corners, tri_box, triangles_intersect};
 use super::{Topology, TriMesh, signed_volume, triangle_cross};
 use crate::metrics::NearestTriangle;
 use dary_heap::QuaternaryHeap;
@@ -308,13 +311,17 @@ struct DynGrid {
 type Aabb = (Point3<f64>, Point3<f64>);
 
 impl DynGrid {
-    /// The grid of the live faces `boxes[f]` (`alive[f]`), cells of size `cell`.
-    fn build(boxes: &[Aabb], alive: &[bool], cell: f64) -> DynGrid {
+    /// The grid of the live faces (`alive[f]`) of `faces` at `pos`, cells of size `cell`.
+    fn build(pos: &[Point3<f64>], faces: &[[u32; 3]], alive: &[bool], cell: f64) -> DynGrid {
+        let boxes: Vec<Option<Aabb>> = faces
+            .par_iter()
+            .zip(alive)
+            .map(|(t, &a)| a.then(|| tri_box(&corners(pos, *t))))
+            .collect();
         let lo = boxes
             .iter()
-            .zip(alive)
-            .filter(|(_, a)| **a)
-            .fold(Point3::new(f64::MAX, f64::MAX, f64::MAX), |l, (b, _)| {
+            .flatten()
+            .fold(Point3::new(f64::MAX, f64::MAX, f64::MAX), |l, b| {
                 l.inf(&b.0)
             });
         let mut grid = DynGrid {
@@ -323,7 +330,7 @@ impl DynGrid {
             cells: CellMap::default(),
         };
         for (f, b) in boxes.iter().enumerate() {
-            if alive[f] {
+            if let Some(b) = b {
                 grid.insert(f as u32, b);
             }
         }
@@ -335,34 +342,59 @@ impl DynGrid {
         [r.x.floor() as i64, r.y.floor() as i64, r.z.floor() as i64]
     }
 
-    fn for_cells(&self, b: &Aabb, mut f: impl FnMut([i64; 3])) {
-        let (ka, kb) = (self.key(&b.0), self.key(&b.1));
+    /// The cell range `[lo, hi]` (inclusive) a box touches.
+    fn range(&self, b: &Aabb) -> ([i64; 3], [i64; 3]) {
+        (self.key(&b.0), self.key(&b.1))
+    }
+
+    fn insert(&mut self, face: u32, b: &Aabb) {
+        let e = Entry::new(face, b);
+        let (ka, kb) = self.range(b);
         for x in ka[0]..=kb[0] {
             for y in ka[1]..=kb[1] {
                 for z in ka[2]..=kb[2] {
-                    f([x, y, z]);
+                    self.cells.entry([x, y, z]).or_default().push(e);
                 }
             }
         }
     }
 
-    fn insert(&mut self, face: u32, b: &Aabb) {
-        let mut keys = Vec::new();
-        self.for_cells(b, |k| keys.push(k));
-        let e = Entry::new(face, b);
-        for k in keys {
-            self.cells.entry(k).or_default().push(e);
+    fn remove(&mut self, face: u32, b: &Aabb) {
+        let (ka, kb) = self.range(b);
+        for x in ka[0]..=kb[0] {
+            for y in ka[1]..=kb[1] {
+                for z in ka[2]..=kb[2] {
+                    if let Some(list) = self.cells.get_mut(&[x, y, z])
+                        && let Some(i) = list.iter().position(|e| e.face == face)
+                    {
+                        list.swap_remove(i);
+                    }
+                }
+            }
         }
     }
 
-    fn remove(&mut self, face: u32, b: &Aabb) {
-        let mut keys = Vec::new();
-        self.for_cells(b, |k| keys.push(k));
-        for k in keys {
-            if let Some(list) = self.cells.get_mut(&k)
-                && let Some(i) = list.iter().position(|e| e.face == face)
-            {
-                list.swap_remove(i);
+    /// Face `face` moved from box `old` to box `new`: its entries are rewritten in the cells
+    /// both boxes touch, removed from the cells only `old` touches and added to those only
+    /// `new` touches.
+    fn update(&mut self, face: u32, old: &Aabb, new: &Aabb) {
+        let (oa, ob) = self.range(old);
+        let (na, nb) = self.range(new);
+        if (oa, ob) != (na, nb) {
+            self.remove(face, old);
+            self.insert(face, new);
+            return;
+        }
+        let e = Entry::new(face, new);
+        for x in oa[0]..=ob[0] {
+            for y in oa[1]..=ob[1] {
+                for z in oa[2]..=ob[2] {
+                    if let Some(list) = self.cells.get_mut(&[x, y, z])
+                        && let Some(slot) = list.iter_mut().find(|s| s.face == face)
+                    {
+                        *slot = e;
+                    }
+                }
             }
         }
     }
@@ -379,8 +411,14 @@ enum Refusal {
     Error,
 }
 
-/// Grid cell size in (current) mean edge lengths.
-const CELL: f64 = 2.0;
+/// The heap is purged of stale candidates when it holds more than this many entries per live
+/// edge (a closed mesh has 3/2 edges per face). Purging keeps the pop order: candidates are
+/// totally ordered, so the heap pops the same sequence whatever its layout.
+const PURGE: usize = 2;
+
+/// Grid cell size in (current) mean edge lengths: the faces near a collapse are gathered from
+/// about 2 x 2 x 2 cells of a few dozen faces each.
+const CELL: f64 = 3.0;
 
 /// Tikhonov weight of the placement solves, relative to the trace of the quadric: directions
 /// in which the quadric is (nearly) flat get the solution closest to the edge midpoint.
@@ -444,20 +482,22 @@ struct State<'a> {
     vf: Vec<Vec<u32>>,
     quadric: Vec<Quadric>,
     stamp: Vec<u32>,
-    boxes: Vec<Aabb>,
     grid: DynGrid,
-    /// Per face: the collapse (counter) that last marked it as being around the collapse.
-    mark: Vec<u32>,
-    round: u32,
-    /// Per face: the grid query that last visited it.
-    seen: Vec<u32>,
-    query: u32,
     params: &'a DecimateParams,
     input: Option<NearestTriangle>,
     ring_a: Vec<u32>,
     ring_b: Vec<u32>,
-    near: Vec<Entry>,
+    /// Scratch of [`State::no_intersection`]: the faces around the collapse (sorted), the
+    /// faces the grid lists near it, those faces with their corners and boxes, the moved
+    /// faces' boxes.
+    fan: Vec<u32>,
+    near_ids: Vec<u32>,
+    near: Vec<NearFace>,
+    fboxes: Vec<Aabb>,
 }
+
+/// A face near a collapse: its corners' ids and positions and its bounding box.
+type NearFace = ([u32; 3], [Point3<f64>; 3], Aabb);
 
 impl<'a> State<'a> {
     fn new(mesh: &TriMesh, params: &'a DecimateParams, cell: f64) -> Result<Self, DecimateError> {
@@ -491,11 +531,7 @@ impl<'a> State<'a> {
                     .fold(Quadric::default(), |q, &f| q.add(&face_q[f as usize]))
             })
             .collect();
-        let boxes: Vec<Aabb> = faces
-            .iter()
-            .map(|t| tri_box(&t.map(|i| pos[i as usize])))
-            .collect();
-        let grid = DynGrid::build(&boxes, &vec![true; faces.len()], cell);
+        let grid = DynGrid::build(&pos, &faces, &vec![true; faces.len()], cell);
         let input = match params.max_error_mm {
             Some(_) => Some(NearestTriangle::new(mesh).map_err(|_| DecimateError::NoTarget)?),
             None => None,
@@ -503,22 +539,20 @@ impl<'a> State<'a> {
         Ok(State {
             face_alive: vec![true; faces.len()],
             vert_alive: vec![true; nv],
-            mark: vec![0; faces.len()],
-            seen: vec![0; faces.len()],
-            query: 0,
             stamp: vec![0; nv],
             pos,
             faces,
             vf,
             quadric,
-            boxes,
             grid,
-            round: 0,
             params,
             input,
             ring_a: Vec::new(),
             ring_b: Vec::new(),
+            fan: Vec::new(),
+            near_ids: Vec::new(),
             near: Vec::new(),
+            fboxes: Vec::new(),
         })
     }
 
@@ -662,58 +696,52 @@ impl<'a> State<'a> {
 
     /// No face around the collapse intersects another face (or each other).
     fn no_intersection(&mut self, a: u32, b: u32, moved: &[MovedFace]) -> bool {
-        self.round += 1;
-        let round = self.round;
-        for v in [a, b] {
-            for &f in &self.vf[v as usize] {
-                self.mark[f as usize] = round;
-            }
-        }
-        // One grid query with the union of the moved faces' boxes gathers the nearby faces.
-        let fboxes: Vec<Aabb> = moved.iter().map(|(_, _, p)| tri_box(p)).collect();
+        let mut fan = std::mem::take(&mut self.fan);
+        fan.clear();
+        fan.extend_from_slice(&self.vf[a as usize]);
+        fan.extend_from_slice(&self.vf[b as usize]);
+        fan.sort_unstable();
+        let mut fboxes = std::mem::take(&mut self.fboxes);
+        fboxes.clear();
+        fboxes.extend(moved.iter().map(|(_, _, p)| tri_box(p)));
+        // One grid query with the union of the moved faces' boxes gathers the nearby faces
+        // (dead faces are not listed; a face listed in several cells is kept once).
         let union = fboxes
             .iter()
             .skip(1)
             .fold(fboxes[0], |u, b| (u.0.inf(&b.0), u.1.sup(&b.1)));
-        self.query += 1;
-        let q = self.query;
-        let mut near = std::mem::take(&mut self.near);
-        near.clear();
-        let (ka, kb) = (self.grid.key(&union.0), self.grid.key(&union.1));
+        let mut ids = std::mem::take(&mut self.near_ids);
+        ids.clear();
+        let (ka, kb) = self.grid.range(&union);
         for x in ka[0]..=kb[0] {
             for y in ka[1]..=kb[1] {
                 for z in ka[2]..=kb[2] {
-                    let Some(list) = self.grid.cells.get(&[x, y, z]) else {
-                        continue;
-                    };
-                    for e in list {
-                        let gi = e.face as usize;
-                        if e.may_overlap(&union)
-                            && self.seen[gi] != q
-                            && self.mark[gi] != round
-                            && self.face_alive[gi]
-                        {
-                            self.seen[gi] = q;
-                            near.push(*e);
-                        }
+                    if let Some(list) = self.grid.cells.get(&[x, y, z]) {
+                        ids.extend(
+                            list.iter()
+                                .filter(|e| e.may_overlap(&union))
+                                .map(|e| e.face),
+                        );
                     }
                 }
+            }
+        }
+        ids.sort_unstable();
+        ids.dedup();
+        let mut near = std::mem::take(&mut self.near);
+        near.clear();
+        for &g in &ids {
+            if fan.binary_search(&g).is_err() {
+                let t = self.faces[g as usize];
+                let p = corners(&self.pos, t);
+                near.push((t, p, tri_box(&p)));
             }
         }
         let mut ok = true;
         'faces: for (i, (_, tf, pf)) in moved.iter().enumerate() {
             let bf = &fboxes[i];
-            for e in &near {
-                let gi = e.face as usize;
-                if e.may_overlap(bf)
-                    && boxes_overlap(bf, &self.boxes[gi])
-                    && triangles_intersect(
-                        *tf,
-                        pf,
-                        self.faces[gi],
-                        &self.faces[gi].map(|j| self.pos[j as usize]),
-                    )
-                {
+            for (tg, pg, bg) in &near {
+                if boxes_overlap(bf, bg) && triangles_intersect(*tf, pf, *tg, pg) {
                     ok = false;
                     break 'faces;
                 }
@@ -725,7 +753,7 @@ impl<'a> State<'a> {
                 }
             }
         }
-        self.near = near;
+        (self.fan, self.fboxes, self.near_ids, self.near) = (fan, fboxes, ids, near);
         ok
     }
 
@@ -774,7 +802,7 @@ impl<'a> State<'a> {
         for &f in &dying {
             let fi = f as usize;
             self.face_alive[fi] = false;
-            let bx = self.boxes[fi];
+            let bx = tri_box(&corners(&self.pos, self.faces[fi]));
             self.grid.remove(f, &bx);
             for v in self.faces[fi] {
                 self.vf[v as usize].retain(|&g| g != f);
@@ -782,12 +810,9 @@ impl<'a> State<'a> {
         }
         for (f, nt, p) in moved {
             let fi = *f as usize;
-            let bx = self.boxes[fi];
-            self.grid.remove(*f, &bx);
+            let old = tri_box(&corners(&self.pos, self.faces[fi]));
+            self.grid.update(*f, &old, &tri_box(p));
             self.faces[fi] = *nt;
-            self.boxes[fi] = tri_box(p);
-            let nb = self.boxes[fi];
-            self.grid.insert(*f, &nb);
         }
         let from_b = std::mem::take(&mut self.vf[bi]);
         self.vf[ai].extend(from_b);
@@ -797,6 +822,14 @@ impl<'a> State<'a> {
         self.stamp[ai] += 1;
         self.stamp[bi] += 1;
         dying.len()
+    }
+
+    /// Whether a heap candidate still stands for a live edge at its end points' stamps.
+    fn is_current(&self, c: &Cand) -> bool {
+        let (a, b) = (c.a as usize, c.b as usize);
+        self.vert_alive[a]
+            && self.vert_alive[b]
+            && self.stamp[a].wrapping_add(self.stamp[b]) == c.stamps
     }
 
     /// A heap candidate for the edge (a, b) at the current stamps.
@@ -835,14 +868,12 @@ pub fn decimate(
     }
     let n0 = mesh.n_faces();
     let target = params.target_for(n0);
-    let keep = if target > 0 {
-        target as f64 / n0 as f64
-    } else {
-        0.1
-    };
-    // Grid cells of about twice the final mean edge length.
-    let cell = 2.0 * super::mean_edge_length(mesh) / keep.clamp(0.01, 1.0).sqrt();
-    let mut st = State::new(mesh, params, cell.max(f64::MIN_POSITIVE))?;
+    // Faces grow as they merge: grid cells of CELL mean edge lengths at the current face
+    // count (the grid is rebuilt each time the face count halves).
+    let mean_edge = super::mean_edge_length(mesh);
+    let cell_size =
+        |n: usize| (CELL * mean_edge * (n0 as f64 / n as f64).sqrt()).max(f64::MIN_POSITIVE);
+    let mut st = State::new(mesh, params, cell_size(n0))?;
     let mut heap: QuaternaryHeap<Cand> = topo
         .edges
         .par_iter()
@@ -866,21 +897,21 @@ pub fn decimate(
     };
     let mut ring = Vec::new();
     let mut n_faces = n0;
-    let mean_edge = super::mean_edge_length(mesh);
     let mut next_rebuild = n0 / 2;
     while n_faces > target {
         if n_faces <= next_rebuild {
-            // Faces grow as they merge: keep cells at about twice the mean edge length.
-            let cell = CELL * mean_edge * (n0 as f64 / n_faces as f64).sqrt();
-            st.grid = DynGrid::build(&st.boxes, &st.face_alive, cell);
+            st.grid = DynGrid::build(&st.pos, &st.faces, &st.face_alive, cell_size(n_faces));
             next_rebuild = n_faces / 2;
+        }
+        if heap.len() > PURGE * 3 * n_faces / 2 {
+            // Most entries are stale: drop them in one linear pass instead of popping each.
+            let mut v = std::mem::take(&mut heap).into_vec();
+            v.retain(|c| st.is_current(c));
+            heap = v.into();
         }
         let Some(c) = heap.pop() else { break };
         let (a, b) = (c.a, c.b);
-        if !st.vert_alive[a as usize]
-            || !st.vert_alive[b as usize]
-            || st.stamp[a as usize].wrapping_add(st.stamp[b as usize]) != c.stamps
-        {
+        if !st.is_current(&c) {
             continue;
         }
         let plan = st.plan(a, b);
