@@ -63,9 +63,8 @@ fn orient2(a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>, drop: usize) -> i8
 
 /// True when segment pq passes strictly through the interior of triangle t: p and q strictly on
 /// both sides of its plane, and the line pq strictly inside its three edges.
-fn segment_pierces(p: &Point3<f64>, q: &Point3<f64>, t: &[Point3<f64>; 3]) -> bool {
-    let sp = orient3(&t[0], &t[1], &t[2], p);
-    let sq = orient3(&t[0], &t[1], &t[2], q);
+/// `sp`, `sq` are the signs of p and q against t's plane (`orient3(t0, t1, t2, .)`).
+fn segment_pierces(p: &Point3<f64>, q: &Point3<f64>, sp: i8, sq: i8, t: &[Point3<f64>; 3]) -> bool {
     if sp * sq >= 0 {
         return false;
     }
@@ -197,6 +196,12 @@ fn separated_in_projection(
     side_of(&tf, pf, &tg, pg) || side_of(&tg, pg, &tf, pf)
 }
 
+/// Plane-side signs of a face's three corners that are not all 0 and not of both signs.
+#[inline]
+fn one_side(s: &[i8; 3]) -> bool {
+    s.iter().any(|&v| v != 0) && (s.iter().all(|&v| v >= 0) || s.iter().all(|&v| v <= 0))
+}
+
 /// True when triangles `tf` (corners `pf`) and `tg` (corners `pg`) intersect in the sense of the
 /// module docs. The vertex ids decide which corners are shared.
 pub fn triangles_intersect(
@@ -218,25 +223,48 @@ pub fn triangles_intersect(
     if ns == 3 {
         return true;
     }
-    if separated_in_projection(tf, pf, tg, pg) {
+    let shared = &shared[..ns];
+    let shared_g = |j: usize| shared.iter().any(|s| s.1 == j);
+    let shared_f = |i: usize| shared.iter().any(|s| s.0 == i);
+    // Signs of each face's corners against the other's plane (0 for shared corners).
+    let sg = [0, 1, 2].map(|j| {
+        if shared_g(j) {
+            0
+        } else {
+            orient3(&pf[0], &pf[1], &pf[2], &pg[j])
+        }
+    });
+    if sg.iter().all(|&s| s == 0) {
+        // Coplanar (a degenerate f, all signs 0, is coplanar with everything; tested as such).
+        return !separated_in_projection(tf, pf, tg, pg) && coplanar_overlap(pf, pg, shared);
+    }
+    // Not coplanar. When a face's corners lie on one side of the other's plane (some on it, not
+    // all), its interior lies strictly on that side and none of its edges crosses the plane, so
+    // neither face can pierce the other.
+    if one_side(&sg) {
         return false;
     }
-    let shared = &shared[..ns];
-    let sg = [0, 1, 2].map(|j| orient3(&pf[0], &pf[1], &pf[2], &pg[j]));
-    let coplanar = (0..3).all(|j| sg[j] == 0 || shared.iter().any(|s| s.1 == j));
-    if coplanar {
-        // A degenerate f (all signs 0) is coplanar with everything; test it as such.
-        return coplanar_overlap(pf, pg, shared);
+    let sf = [0, 1, 2].map(|i| {
+        if shared_f(i) {
+            0
+        } else {
+            orient3(&pg[0], &pg[1], &pg[2], &pf[i])
+        }
+    });
+    if one_side(&sf) {
+        return false;
     }
     match ns {
         0 => (0..3).any(|k| {
-            segment_pierces(&pf[k], &pf[(k + 1) % 3], pg)
-                || segment_pierces(&pg[k], &pg[(k + 1) % 3], pf)
+            let l = (k + 1) % 3;
+            segment_pierces(&pf[k], &pf[l], sf[k], sf[l], pg)
+                || segment_pierces(&pg[k], &pg[l], sg[k], sg[l], pf)
         }),
         1 => {
             let (i, j) = shared[0];
-            segment_pierces(&pf[(i + 1) % 3], &pf[(i + 2) % 3], pg)
-                || segment_pierces(&pg[(j + 1) % 3], &pg[(j + 2) % 3], pf)
+            let (i1, i2, j1, j2) = ((i + 1) % 3, (i + 2) % 3, (j + 1) % 3, (j + 2) % 3);
+            segment_pierces(&pf[i1], &pf[i2], sf[i1], sf[i2], pg)
+                || segment_pierces(&pg[j1], &pg[j2], sg[j1], sg[j2], pf)
         }
         _ => false,
     }
