@@ -13,7 +13,11 @@ What it measures, on one closed surface (default: out/brain.ply, the MNI main jo
   - wall time of the decimation alone: medsurf's own `seconds` from its report (reading and
     writing excluded), vtkQuadricDecimation.Update() (VolumePreservationOn), and the PyMeshLab
     filter call (preservetopology and preservenormal on, optimal placement).
-Runs each method RUNS times and keeps the median time (the results are deterministic).
+Runs the three methods in turn RUNS times (medsurf, VTK, PyMeshLab, medsurf, ...: on a shared
+machine the load drifts, and turns keep each round's figures comparable) and prints each
+method's median time and the median of the per-round ratios medsurf / VTK (the results are
+deterministic, so the meshes of the last round are measured). Also prints the load average
+before and after, for the record.
 
 Usage: pip install vtk pymeshlab; python3 benches/decimate_vs_vtk.py [--input M.ply]
        [--ratio 0.1] [--runs 3]
@@ -36,53 +40,47 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.environ.get("MEDSURF_BIN", os.path.join(ROOT, "target", "release", "medsurf"))
 
 
-def run_medsurf(inp, out, ratio, runs):
-    times = []
-    rep = None
-    with tempfile.TemporaryDirectory() as d:
-        rpath = os.path.join(d, "report.json")
-        for _ in range(runs):
-            subprocess.run([BIN, "-q", "decimate", inp, "-o", out, "--ratio", str(ratio),
-                            "--report", rpath], check=True)
-            rep = json.load(open(rpath))
-            times.append(rep["seconds"])
-    return statistics.median(times), rep
+def run_medsurf(inp, out, ratio, rpath):
+    subprocess.run([BIN, "-q", "decimate", inp, "-o", out, "--ratio", str(ratio),
+                    "--report", rpath], check=True)
+    rep = json.load(open(rpath))
+    return rep["seconds"], rep
 
 
-def run_vtk(inp, out, ratio, runs):
+def read_vtk(inp):
     r = vtk.vtkPLYReader()
     r.SetFileName(inp)
     r.Update()
-    times = []
-    for _ in range(runs):
-        q = vtk.vtkQuadricDecimation()
-        q.SetInputData(r.GetOutput())
-        q.SetTargetReduction(1.0 - ratio)
-        q.VolumePreservationOn()
-        t = time.perf_counter()
-        q.Update()
-        times.append(time.perf_counter() - t)
+    return r.GetOutput()
+
+
+def run_vtk(mesh, out, ratio):
+    q = vtk.vtkQuadricDecimation()
+    q.SetInputData(mesh)
+    q.SetTargetReduction(1.0 - ratio)
+    q.VolumePreservationOn()
+    t = time.perf_counter()
+    q.Update()
+    t = time.perf_counter() - t
     w = vtk.vtkPLYWriter()
     w.SetFileName(out)
     w.SetInputData(q.GetOutput())
     w.SetFileTypeToBinary()
     w.Write()
-    return statistics.median(times)
+    return t
 
 
-def run_pymeshlab(inp, out, ratio, runs):
-    times = []
-    for _ in range(runs):
-        ms = pymeshlab.MeshSet()
-        ms.load_new_mesh(inp)
-        n = ms.current_mesh().face_number()
-        t = time.perf_counter()
-        ms.meshing_decimation_quadric_edge_collapse(
-            targetfacenum=int(round(n * ratio)), preservetopology=True, preservenormal=True,
-            optimalplacement=True)
-        times.append(time.perf_counter() - t)
+def run_pymeshlab(inp, out, ratio):
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(inp)
+    n = ms.current_mesh().face_number()
+    t = time.perf_counter()
+    ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=int(round(n * ratio)), preservetopology=True, preservenormal=True,
+        optimalplacement=True)
+    t = time.perf_counter() - t
     ms.save_current_mesh(out)
-    return statistics.median(times)
+    return t
 
 
 def measure(inp, result):
@@ -107,7 +105,8 @@ def measure(inp, result):
         "faces": ms.current_mesh().face_number(),
         "hausdorff": max(fwd["max"], bwd["max"]),
         "mean": 0.5 * (fwd["mean"] + bwd["mean"]),
-        "volume_change": (geo["mesh_volume"] - v_in) / v_in,
+        # PyMeshLab gives no volume for a mesh it does not find watertight.
+        "volume_change": (geo["mesh_volume"] - v_in) / v_in if "mesh_volume" in geo else None,
         "closed": topo["boundary_edges"] == 0,
         "manifold": topo["non_two_manifold_edges"] == 0 and topo["non_two_manifold_vertices"] == 0,
         "self_intersecting_faces": ms.current_mesh().selected_face_number(),
@@ -129,26 +128,39 @@ def main():
                 if l.startswith("model name")), platform.processor())
     print(f"machine: {cpu}, {os.cpu_count()} cores; vtk {vtk.vtkVersion.GetVTKVersion()}")
     print(f"input: {args.input}, ratio {args.ratio}, median of {args.runs} runs")
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     rows = []
     with tempfile.TemporaryDirectory() as d:
-        ours = os.path.join(d, "medsurf.ply")
-        t, rep = run_medsurf(args.input, ours, args.ratio, args.runs)
-        rows.append(("medsurf decimate", t, measure(args.input, ours)))
-        v = os.path.join(d, "vtk.ply")
-        rows.append(("vtkQuadricDecimation (volume preservation)",
-                     run_vtk(args.input, v, args.ratio, args.runs), measure(args.input, v)))
-        p = os.path.join(d, "pymeshlab.ply")
-        rows.append(("PyMeshLab quadric edge collapse (topology, normals)",
-                     run_pymeshlab(args.input, p, args.ratio, args.runs), measure(args.input, p)))
+        ours, v, p = (os.path.join(d, n) for n in ("medsurf.ply", "vtk.ply", "pymeshlab.ply"))
+        rpath = os.path.join(d, "report.json")
+        mesh = read_vtk(args.input)
+        times = {"medsurf": [], "vtk": [], "pymeshlab": []}
+        for _ in range(args.runs):
+            t, rep = run_medsurf(args.input, ours, args.ratio, rpath)
+            times["medsurf"].append(t)
+            times["vtk"].append(run_vtk(mesh, v, args.ratio))
+            times["pymeshlab"].append(run_pymeshlab(args.input, p, args.ratio))
+        print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        ratios = [m / t for m, t in zip(times["medsurf"], times["vtk"])]
+        print("times (s): " + "; ".join(f"{k} {' '.join(f'{x:.2f}' for x in ts)}"
+                                       for k, ts in times.items()))
+        print(f"medsurf / VTK per round: {' '.join(f'{r:.2f}' for r in ratios)}, "
+              f"median {statistics.median(ratios):.2f}")
+        sys.stdout.flush()
+        for name, key, path in (("medsurf decimate", "medsurf", ours),
+                                ("vtkQuadricDecimation (volume preservation)", "vtk", v),
+                                ("PyMeshLab quadric edge collapse (topology, normals)",
+                                 "pymeshlab", p)):
+            rows.append((name, statistics.median(times[key]), measure(args.input, path)))
     print("| method | faces | Hausdorff (mm) | mean (mm) | volume change | closed, manifold "
           "| self-intersecting faces | time (s) |")
     print("|---|---|---|---|---|---|---|---|")
     for name, t, m in rows:
         cm = "yes" if m["closed"] and m["manifold"] else \
             f"closed {m['closed']}, manifold {m['manifold']}"
-        print(f"| {name} | {m['faces']} | {m['hausdorff']:.3f} | {m['mean']:.4f} | "
-              f"{100 * m['volume_change']:+.3f} % | {cm} | {m['self_intersecting_faces']} | "
-              f"{t:.2f} |")
+        dv = "n/a" if m["volume_change"] is None else f"{100 * m['volume_change']:+.3f} %"
+        print(f"| {name} | {m['faces']} | {m['hausdorff']:.3f} | {m['mean']:.4f} | {dv} | "
+              f"{cm} | {m['self_intersecting_faces']} | {t:.2f} |")
     print(f"medsurf's own report: {json.dumps(rep['distance_to_input'])}")
     sys.stdout.flush()
 
