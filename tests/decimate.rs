@@ -71,6 +71,30 @@ fn icosphere_to_ten_percent_keeps_the_guarantees() {
     assert_good(&m, &out, 512, 0.005, 0.5);
 }
 
+/// A shell 0.3 mm thick: two concentric spheres (the inner one wound inwards), 10240 faces. At
+/// 2 % the coarse faces of one sphere would cut through the other; those collapses are refused
+/// (faces of the other sphere are found through the grid) and the result stays free of
+/// self-intersections.
+#[test]
+fn thin_shell_collapses_that_would_cut_the_other_wall_are_refused() {
+    let outer = shapes::icosphere(4, 10.0);
+    let inner = shapes::icosphere(4, 9.7);
+    let n = outer.n_vertices() as u32;
+    let (mut pos, mut faces) = outer.into_parts();
+    let (pi, fi) = inner.into_parts();
+    pos.extend(pi);
+    faces.extend(fi.into_iter().map(|[a, b, c]| [a + n, c + n, b + n]));
+    let m = TriMesh::new(pos, faces).unwrap();
+    assert_eq!(self_intersections(&m).pairs, 0);
+    let (out, rep) = decimate(&m, &ratio(0.02)).unwrap();
+    assert!(rep.refused_intersection > 0, "{rep:?}");
+    assert!(out.n_faces() < m.n_faces() / 4, "{rep:?}");
+    assert_eq!(self_intersections(&out).pairs, 0);
+    let v = Topology::build(&out).validate(&out);
+    assert!(v.is_watertight(), "{v:?}");
+    assert!(signed_volume(&out) > 0.0);
+}
+
 #[test]
 fn torus_to_five_percent_keeps_genus_one() {
     let m = shapes::torus(10.0, 3.0, 96, 48); // 9216 faces
