@@ -142,31 +142,8 @@ pub fn denoise_fixed(
     reference: Option<&[Point3<f64>]>,
     extra_fixed: Option<&[bool]>,
 ) -> Result<DenoiseReport, DenoiseError> {
-    if extra_fixed.is_some_and(|x| x.len() != mesh.n_vertices()) {
-        return Err(DenoiseError::InvalidParameter {
-            field: "extra_fixed",
-            value: format!("{} flags", extra_fixed.map_or(0, |x| x.len())),
-            reason: "give one flag per vertex of the mesh",
-        });
-    }
     let t_start = Instant::now();
-    if let Some(r) = reference
-        && r.len() != mesh.n_vertices()
-    {
-        return Err(DenoiseError::InvalidParameter {
-            field: "reference",
-            value: format!("{} vertices", r.len()),
-            reason: "the reference surface must have the mesh's vertices and faces",
-        });
-    }
-    params.validate()?;
-    if mesh.n_faces() == 0 {
-        return Err(DenoiseError::EmptyMesh);
-    }
-    let mel = crate::mesh::mean_edge_length(mesh);
-    if !(mel.is_finite() && mel > 0.0) {
-        return Err(DenoiseError::DegenerateScale(mel));
-    }
+    let mel = check_input(mesh, params, reference, extra_fixed)?;
     let topo = Topology::build(mesh);
     let (ring_offsets, ring_list) = topo.face_vertex_rings(mesh);
     let mut fixed = topo.boundary_vertices(mesh.n_vertices());
@@ -262,6 +239,40 @@ pub fn denoise_fixed(
     report.qp = QpStats::from_faces(&all_stats, params.report_convexity);
     report.total_seconds = t_start.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// Checks the arguments of [`denoise_fixed`]; returns the mean edge length.
+fn check_input(
+    mesh: &TriMesh,
+    params: &DenoiseParams,
+    reference: Option<&[Point3<f64>]>,
+    extra_fixed: Option<&[bool]>,
+) -> Result<f64, DenoiseError> {
+    if extra_fixed.is_some_and(|x| x.len() != mesh.n_vertices()) {
+        return Err(DenoiseError::InvalidParameter {
+            field: "extra_fixed",
+            value: format!("{} flags", extra_fixed.map_or(0, |x| x.len())),
+            reason: "give one flag per vertex of the mesh",
+        });
+    }
+    if let Some(r) = reference
+        && r.len() != mesh.n_vertices()
+    {
+        return Err(DenoiseError::InvalidParameter {
+            field: "reference",
+            value: format!("{} vertices", r.len()),
+            reason: "the reference surface must have the mesh's vertices and faces",
+        });
+    }
+    params.validate()?;
+    if mesh.n_faces() == 0 {
+        return Err(DenoiseError::EmptyMesh);
+    }
+    let mel = crate::mesh::mean_edge_length(mesh);
+    if !(mel.is_finite() && mel > 0.0) {
+        return Err(DenoiseError::DegenerateScale(mel));
+    }
+    Ok(mel)
 }
 
 /// One pass's fixed data: the faces, their topology and vertex-adjacent face rings, the
