@@ -327,7 +327,7 @@ fn phi_and_slope(lambda: f64, v: &[f64], a: &[f64], a2: &[f64], out: &mut [f64])
     let head = n - n % 4;
     let lane = |i: usize, out: &mut [f64]| -> (f64, f64) {
         let w = v[i] - lambda * a[i];
-        let u = w.max(0.0).min(1.0);
+        let u = w.clamp(0.0, 1.0);
         out[i] = u;
         (a[i] * u, if u == w { a2[i] } else { 0.0 })
     };
