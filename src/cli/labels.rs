@@ -173,41 +173,18 @@ pub fn run(args: Args, selection: &str) -> Result<()> {
     timings.marching = ms(t);
 
     let mut surfaces = surfaces;
-    let mut stages = Vec::new();
-    if args.smooth {
-        let reference = surfaces.positions.clone();
-        let t = Instant::now();
-        let stats = label_stats(&surfaces, &wanted, &counts, labels.voxel_volume());
-        timings.validate += ms(t);
-        stages.push(StageEntry {
-            stage: "marching",
-            seconds: timings.marching / 1e3,
-            seam_vertices: None,
-            labels: stats,
-        });
-        for (stage, preset) in [("staircase", Preset::Staircase), ("noise", Preset::Noise)] {
-            let mut p = DenoiseParams::from_preset(preset);
-            p.neighborhood.max_vars = 20;
-            let t = Instant::now();
-            let r = denoise_labels(&mut surfaces, &p, Some(&reference))
-                .with_context(|| format!("the joint {stage} pass on {}", args.volume.display()))?;
-            let seconds = t.elapsed().as_secs_f64();
-            timings.smooth += seconds * 1e3;
-            let t = Instant::now();
-            let stats = label_stats(&surfaces, &wanted, &counts, labels.voxel_volume());
-            timings.validate += ms(t);
-            tracing::info!(
-                "joint {stage} pass: {seconds:.1} s, {} seam vertices",
-                r.seam_vertices
-            );
-            stages.push(StageEntry {
-                stage,
-                seconds,
-                seam_vertices: Some(r.seam_vertices),
-                labels: stats,
-            });
-        }
-    }
+    let stages = if args.smooth {
+        smooth_jointly(
+            &args,
+            &labels,
+            &mut surfaces,
+            &wanted,
+            &counts,
+            &mut timings,
+        )?
+    } else {
+        Vec::new()
+    };
     let t = Instant::now();
     let stats = match stages.last() {
         Some(s) => s.labels.clone(),
@@ -216,28 +193,7 @@ pub fn run(args: Args, selection: &str) -> Result<()> {
     timings.validate += ms(t);
 
     let t = Instant::now();
-    let opts = WriteOptions::with_comments([format!("SPACE={}", space.as_str())]);
-    let mut entries = Vec::with_capacity(stats.len());
-    for st in stats {
-        let path: PathBuf = label_output_path(&args.output, st.label);
-        write_mesh(&path, &surfaces.label_mesh(st.label), &opts)
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        tracing::info!(
-            "{}: label {}, {} faces, volume {:.1} mm^3 ({} voxels, {:+.2} %), closed {}, manifold {}",
-            path.display(),
-            st.label,
-            st.faces,
-            st.mesh_volume_mm3,
-            st.voxels,
-            100.0 * st.volume_change,
-            st.closed,
-            st.manifold
-        );
-        entries.push(LabelEntry {
-            file: path.display().to_string(),
-            stats: st,
-        });
-    }
+    let entries = write_labels(&args.output, &surfaces, stats, space)?;
     timings.write = ms(t);
     timings.total = ms(t_total);
 
@@ -265,6 +221,84 @@ pub fn run(args: Args, selection: &str) -> Result<()> {
             .with_context(|| format!("cannot write the report {}", path.display()))?;
     }
     Ok(())
+}
+
+/// `--smooth`: the staircase and noise passes run jointly over the label complex; the per-label
+/// statistics after marching and after each pass.
+fn smooth_jointly(
+    args: &Args,
+    labels: &medsurf::surface::labels::LabelVolume,
+    surfaces: &mut medsurf::surface::labels::LabelSurfaces,
+    wanted: &[u32],
+    counts: &std::collections::BTreeMap<u32, usize>,
+    timings: &mut Timings,
+) -> Result<Vec<StageEntry>> {
+    let mut stages = Vec::new();
+    let reference = surfaces.positions.clone();
+    let t = Instant::now();
+    let stats = label_stats(surfaces, wanted, counts, labels.voxel_volume());
+    timings.validate += ms(t);
+    stages.push(StageEntry {
+        stage: "marching",
+        seconds: timings.marching / 1e3,
+        seam_vertices: None,
+        labels: stats,
+    });
+    for (stage, preset) in [("staircase", Preset::Staircase), ("noise", Preset::Noise)] {
+        let mut p = DenoiseParams::from_preset(preset);
+        p.neighborhood.max_vars = 20;
+        let t = Instant::now();
+        let r = denoise_labels(surfaces, &p, Some(&reference))
+            .with_context(|| format!("the joint {stage} pass on {}", args.volume.display()))?;
+        let seconds = t.elapsed().as_secs_f64();
+        timings.smooth += seconds * 1e3;
+        let t = Instant::now();
+        let stats = label_stats(surfaces, wanted, counts, labels.voxel_volume());
+        timings.validate += ms(t);
+        tracing::info!(
+            "joint {stage} pass: {seconds:.1} s, {} seam vertices",
+            r.seam_vertices
+        );
+        stages.push(StageEntry {
+            stage,
+            seconds,
+            seam_vertices: Some(r.seam_vertices),
+            labels: stats,
+        });
+    }
+    Ok(stages)
+}
+
+/// Writes one PLY per label (atomically) and returns the report entries.
+fn write_labels(
+    output: &Path,
+    surfaces: &medsurf::surface::labels::LabelSurfaces,
+    stats: Vec<LabelStats>,
+    space: Space,
+) -> Result<Vec<LabelEntry>> {
+    let opts = WriteOptions::with_comments([format!("SPACE={}", space.as_str())]);
+    let mut entries = Vec::with_capacity(stats.len());
+    for st in stats {
+        let path: PathBuf = label_output_path(output, st.label);
+        write_mesh(&path, &surfaces.label_mesh(st.label), &opts)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        tracing::info!(
+            "{}: label {}, {} faces, volume {:.1} mm^3 ({} voxels, {:+.2} %), closed {}, manifold {}",
+            path.display(),
+            st.label,
+            st.faces,
+            st.mesh_volume_mm3,
+            st.voxels,
+            100.0 * st.volume_change,
+            st.closed,
+            st.manifold
+        );
+        entries.push(LabelEntry {
+            file: path.display().to_string(),
+            stats: st,
+        });
+    }
+    Ok(entries)
 }
 
 /// `1, 2, 3` (at most 20 labels, then `...`), or `none (all voxels are 0)`.
