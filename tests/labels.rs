@@ -682,3 +682,283 @@ mod joint {
         check_labels(&s);
     }
 }
+
+/// Label mode of the YAML pipelines: `threshold: { labels: ... }`.
+mod pipeline {
+    use super::three_sectors;
+    use crate::util::{Dir, assert_exit, medsurf, stderr};
+    use medsurf::mesh::TriMesh;
+    use medsurf::surface::Space;
+    use medsurf::surface::labels::label_surfaces;
+    use medsurf::volume::nifti_write::{WriteOptions, write_nifti};
+    use nalgebra::Matrix4;
+    use std::collections::BTreeSet;
+    use std::path::{Path, PathBuf};
+
+    const LABELS: &str = "\
+name: labels_test
+input: labels.nii.gz
+output: out/label_{label}.ply
+stages:
+  - load: {}
+  - threshold: { labels: all }
+  - marching_cubes: {}
+  - denoise: { name: staircase, preset: staircase, max_vars: 20 }
+  - denoise: { name: noise, preset: noise, max_vars: 20, external_iterations: 1 }
+  - volume_check: { reference: marching_cubes, tolerance: 0.03 }
+  - write_ply: {}
+";
+
+    /// Three sectors of a ball (touching along planes, meeting along a line) at 1 x 1 x 1.5 mm,
+    /// as a float NIfTI; and the label volume.
+    fn write_sectors(dir: &Dir) -> (PathBuf, medsurf::surface::labels::LabelVolume) {
+        let v = three_sectors(
+            14,
+            5.5,
+            Matrix4::new_nonuniform_scaling(&[1.0, 1.0, 1.5].into()),
+        );
+        let f = v
+            .with_data(v.data().iter().map(|&l| l as f32).collect())
+            .unwrap();
+        let p = dir.join("labels.nii.gz");
+        write_nifti(&p, &f, &WriteOptions::default()).unwrap();
+        (p, v)
+    }
+
+    fn run(yaml: &Path, extra: &[&str]) -> std::process::Output {
+        let mut a = vec!["run", yaml.to_str().unwrap()];
+        a.extend_from_slice(extra);
+        medsurf(a)
+    }
+
+    /// A triangle by its corner positions (bits), rotated to start at the smallest corner
+    /// (orientation kept).
+    fn key(m: &TriMesh, f: [u32; 3]) -> [[u64; 3]; 3] {
+        let p = f.map(|v| {
+            let q = m.positions()[v as usize];
+            [q.x.to_bits(), q.y.to_bits(), q.z.to_bits()]
+        });
+        let i = (0..3).min_by_key(|&i| p[i]).unwrap();
+        [p[i], p[(i + 1) % 3], p[(i + 2) % 3]]
+    }
+
+    fn triangles(m: &TriMesh, reversed: bool) -> BTreeSet<[[u64; 3]; 3]> {
+        m.faces()
+            .iter()
+            .map(|&[a, b, c]| key(m, if reversed { [a, c, b] } else { [a, b, c] }))
+            .collect()
+    }
+
+    #[test]
+    fn label_pipeline_writes_one_closed_surface_per_label_with_shared_interfaces() {
+        let dir = Dir::new("labels-pipeline");
+        let (_, vol) = write_sectors(&dir);
+        let yaml = dir.join("p.yaml");
+        std::fs::write(&yaml, LABELS).unwrap();
+        let o = run(&yaml, &[]);
+        assert_exit(&o, 0);
+        let out = dir.join("out");
+        let mut files: Vec<String> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        files.sort();
+        assert_eq!(
+            files,
+            [
+                "label.report.json",
+                "label_1.ply",
+                "label_2.ply",
+                "label_3.ply"
+            ]
+        );
+        let meshes: Vec<TriMesh> = (1..=3)
+            .map(|l| medsurf::mesh::io::read_mesh(out.join(format!("label_{l}.ply"))).unwrap())
+            .collect();
+        for m in &meshes {
+            let v = medsurf::mesh::Topology::build(m).validate(m);
+            assert!(v.is_closed() && v.is_manifold() && v.is_oriented(), "{v:?}");
+        }
+        // Each interface between two labels is in both files: the same triangles by position,
+        // opposite orientation; as many as the marching interface has.
+        let mc = label_surfaces(&vol, Space::Ras).unwrap();
+        for (a, b) in [(1u32, 2u32), (1, 3), (2, 3)] {
+            let n = mc
+                .interfaces
+                .iter()
+                .find(|i| i.a == a && i.b == b)
+                .map_or(0, |i| i.faces.len());
+            assert!(n > 0, "labels {a} and {b} touch");
+            let ta = triangles(&meshes[a as usize - 1], false);
+            let tb = triangles(&meshes[b as usize - 1], true);
+            assert_eq!(ta.intersection(&tb).count(), n, "interface {a}-{b}");
+        }
+        // The report: per label after every mesh stage, the written files the smoothed ones.
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("label.report.json")).unwrap()).unwrap();
+        assert_eq!(r["status"], "ok");
+        let stages = r["stages"].as_array().unwrap();
+        let by = |name: &str| stages.iter().find(|s| s["name"] == name).unwrap();
+        assert_eq!(
+            by("threshold")["label_voxels"].as_object().unwrap().len(),
+            3
+        );
+        let mc_labels = by("marching_cubes")["labels"].as_array().unwrap().clone();
+        for stage in ["marching_cubes", "staircase", "noise"] {
+            let ls = by(stage)["labels"].as_array().unwrap();
+            assert_eq!(ls.len(), 3, "{stage}");
+            for (l, l0) in ls.iter().zip(&mc_labels) {
+                for k in ["voxels", "voxel_volume_mm3", "mesh_volume_mm3", "faces"] {
+                    assert!(l[k].as_f64().unwrap() > 0.0, "{stage}: {l}");
+                }
+                assert_eq!(l["self_intersections"], 0, "{stage}: {l}");
+                assert_eq!(l["closed"], true, "{stage}: {l}");
+                let (v, v0) = (
+                    l["mesh_volume_mm3"].as_f64().unwrap(),
+                    l0["mesh_volume_mm3"].as_f64().unwrap(),
+                );
+                assert!(((v - v0) / v0).abs() < 0.03, "{stage}: {l} vs {l0}");
+            }
+        }
+        assert!(by("staircase")["seam_vertices"].as_u64().unwrap() > 0);
+        let checks = by("volume_check")["label_volume_checks"]
+            .as_array()
+            .unwrap();
+        assert_eq!(checks.len(), 3);
+        assert!(checks.iter().all(|c| c["passed"] == true));
+        let noise = by("noise")["labels"].as_array().unwrap();
+        for (l, m) in noise.iter().zip(&meshes) {
+            assert_eq!(l["faces"].as_u64().unwrap(), m.n_faces() as u64);
+            let v = medsurf::mesh::signed_volume(m);
+            let want = l["mesh_volume_mm3"].as_f64().unwrap();
+            assert!((v - want).abs() < 1e-3 * want, "{v} vs {want}");
+        }
+        // Smoothed: not the marching surface.
+        let v0 = mc_labels[0]["mesh_volume_mm3"].as_f64().unwrap();
+        assert_ne!(medsurf::mesh::signed_volume(&meshes[0]), v0);
+        assert_eq!(
+            by("write_ply")["paths"].as_array().unwrap().len(),
+            3,
+            "{}",
+            by("write_ply")
+        );
+    }
+
+    #[test]
+    fn label_pipeline_bad_cases_are_refused_clearly() {
+        let dir = Dir::new("labels-pipeline-bad");
+        let (input, _) = write_sectors(&dir);
+        let write = |name: &str, yaml: &str| {
+            let p = dir.join(name);
+            std::fs::write(&p, yaml).unwrap();
+            p
+        };
+        // An output without {label}: from the file, from --output, from a write_ply path.
+        let p = write(
+            "no_label.yaml",
+            &LABELS.replace("out/label_{label}.ply", "out/all.ply"),
+        );
+        let o = run(&p, &[]);
+        assert_exit(&o, 2);
+        let e = stderr(&o);
+        assert!(
+            e.contains("holds no `{label}`") && e.contains("`output:`"),
+            "{e}"
+        );
+        let p = write("ok.yaml", LABELS);
+        let flat = dir.join("flat.ply");
+        let o = run(&p, &["--output", flat.to_str().unwrap()]);
+        assert_exit(&o, 2);
+        let e = stderr(&o);
+        assert!(
+            e.contains("holds no `{label}`") && e.contains("--output"),
+            "{e}"
+        );
+        let p = write(
+            "path.yaml",
+            &LABELS.replace("write_ply: {}", "write_ply: { path: x.ply }"),
+        );
+        let o = run(&p, &[]);
+        assert_exit(&o, 2);
+        let e = stderr(&o);
+        assert!(
+            e.contains("holds no `{label}`") && e.contains("line 11"),
+            "{e}"
+        );
+        // `labels` with `lower` (and the like).
+        let p = write(
+            "lower.yaml",
+            &LABELS.replace("{ labels: all }", "{ labels: all, lower: 1 }"),
+        );
+        let o = run(&p, &[]);
+        assert_exit(&o, 2);
+        let e = stderr(&o);
+        assert!(
+            e.contains("`lower` does not apply") && e.contains("line 6"),
+            "{e}"
+        );
+        // A bad label list.
+        let p = write(
+            "zero.yaml",
+            &LABELS.replace("{ labels: all }", "{ labels: [0, 2] }"),
+        );
+        let o = run(&p, &[]);
+        assert_exit(&o, 2);
+        assert!(stderr(&o).contains("background"), "{}", stderr(&o));
+        // Stages that do not run in label mode.
+        let p = write(
+            "render.yaml",
+            &LABELS.replace(
+                "  - write_ply: {}",
+                "  - write_ply: {}\n  - render: { output: s.png }",
+            ),
+        );
+        let o = run(&p, &[]);
+        assert_exit(&o, 2);
+        assert!(stderr(&o).contains("label mode"), "{}", stderr(&o));
+        // `{label}` without label mode.
+        let p = write(
+            "intensity.yaml",
+            &LABELS.replace("{ labels: all }", "{ lower: 1 }"),
+        );
+        let o = run(&p, &["--input", input.to_str().unwrap()]);
+        assert_exit(&o, 2);
+        assert!(stderr(&o).contains("has no `labels`"), "{}", stderr(&o));
+        // A non-integer map: a run error naming the file and the voxel; nothing written.
+        let v = three_sectors(8, 3.0, Matrix4::identity());
+        let f = v
+            .with_data(
+                v.data()
+                    .iter()
+                    .map(|&l| if l == 2 { 2.5 } else { l as f32 })
+                    .collect(),
+            )
+            .unwrap();
+        let frac = dir.join("frac.nii.gz");
+        write_nifti(&frac, &f, &WriteOptions::default()).unwrap();
+        let o = run(&p_ok(&dir), &["--input", frac.to_str().unwrap()]);
+        assert_exit(&o, 1);
+        let e = stderr(&o);
+        assert!(
+            e.contains("frac.nii.gz is not a label map") && e.contains("2.5"),
+            "{e}"
+        );
+        assert!(!dir.join("out").join("label_1.ply").exists());
+        // A listed label that is absent is a warning; none present at all is an error.
+        let p = write(
+            "missing.yaml",
+            &LABELS.replace("{ labels: all }", "{ labels: [7, 9] }"),
+        );
+        let o = run(&p, &[]);
+        assert_exit(&o, 1);
+        let e = stderr(&o);
+        assert!(
+            e.contains("none of the labels asked for (7, 9)") && e.contains("1, 2, 3"),
+            "{e}"
+        );
+    }
+
+    fn p_ok(dir: &Dir) -> PathBuf {
+        dir.join("ok.yaml")
+    }
+}

@@ -29,7 +29,7 @@ pub enum StageSpec {
     /// Read the input volume (NIfTI, MetaImage, NRRD or a DICOM series).
     Load(Named<crate::volume::nifti::LoadParams>),
     /// Segment by threshold, label or Otsu, with clean-up.
-    Threshold(Named<crate::volume::threshold::ThresholdParams>),
+    Threshold(Named<stages::ThresholdStageParams>),
     /// Extract the surface (mask: staircase iso 0.5; scalar: sub-voxel iso-surface).
     MarchingCubes(Named<crate::surface::McParams>),
     /// An adaptive-patch denoising pass.
@@ -123,7 +123,7 @@ impl StageSpec {
     fn known_keys(kind: &str) -> Option<Vec<String>> {
         Some(match kind {
             "load" => spec::known_keys::<crate::volume::nifti::LoadParams>(),
-            "threshold" => spec::known_keys::<crate::volume::threshold::ThresholdParams>(),
+            "threshold" => spec::known_keys::<stages::ThresholdStageParams>(),
             "marching_cubes" => spec::known_keys::<crate::surface::McParams>(),
             "denoise" => spec::known_keys::<stages::DenoiseStageParams>(),
             "decimate" => spec::known_keys::<crate::mesh::decimate::DecimateParams>(),
@@ -158,8 +158,8 @@ pub fn stage_catalog() -> Vec<(&'static str, &'static str, Vec<spec::ParamDoc>)>
         ),
         (
             "threshold",
-            "Segment: exactly one of lower (with optional upper), label or otsu; then optional clean-up.",
-            spec::param_docs::<crate::volume::threshold::ThresholdParams>(),
+            "Segment: exactly one of lower (with optional upper), label or otsu; then optional clean-up. Or `labels: all` (or a list): label mode, one surface per label of a label map with shared interfaces.",
+            spec::param_docs::<stages::ThresholdStageParams>(),
         ),
         (
             "marching_cubes",
@@ -397,6 +397,14 @@ impl Pipeline {
                 }
             }
         }
+        check_label_mode(
+            &path,
+            &spec,
+            &positions,
+            &base,
+            &output,
+            ov.output.is_some(),
+        )?;
         let report = match (&ov.report, &spec.report) {
             (Some(p), _) => p.clone(),
             (None, Some(p)) => resolve(&base, p),
@@ -455,13 +463,133 @@ impl Pipeline {
     }
 }
 
-/// `<dir>/<stem>.report.json` for an output `<dir>/<stem>.ply`.
+/// `<dir>/<stem>.report.json` for an output `<dir>/<stem>.ply`; for a label-mode pattern
+/// `<dir>/label_{label}.ply`, `<dir>/label.report.json` (the stem without `{label}` and the
+/// separators beside it, `labels` if nothing is left).
 pub fn default_report_path(output: &Path) -> PathBuf {
-    let stem = output
+    let mut stem = output
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "medsurf".into());
+    if stem.contains("{label}") {
+        let s = stem.replace("{label}", "");
+        let s = s.trim_matches(|c: char| c == '_' || c == '-' || c == '.' || c == ' ');
+        stem = if s.is_empty() {
+            "labels".into()
+        } else {
+            s.into()
+        };
+    }
     output.with_file_name(format!("{stem}.report.json"))
+}
+
+/// Label mode (a `threshold` with `labels`): every `write_ply` path holds `{label}`, and the
+/// stages that work on one surface (scalar marching cubes, decimate, render, restore_volume)
+/// are refused; outside label mode no path holds `{label}`.
+fn check_label_mode(
+    path: &Path,
+    spec: &PipelineSpec,
+    positions: &[Pos],
+    base: &Path,
+    output: &Path,
+    output_from_cli: bool,
+) -> Result<(), PipelineError> {
+    let label_mode = spec
+        .stages
+        .iter()
+        .any(|s| matches!(s, StageSpec::Threshold(t) if t.params.labels.is_some()));
+    let at = |i: usize, message: String, hint: &str| PipelineError::At {
+        path: path.to_path_buf(),
+        pos: positions.get(i).copied().unwrap_or_default(),
+        message,
+        hint: hint.to_string(),
+    };
+    for (i, s) in spec.stages.iter().enumerate() {
+        let name = s.name();
+        match s {
+            StageSpec::MarchingCubes(m)
+                if label_mode && m.params.surface == crate::surface::SurfaceKind::Scalar =>
+            {
+                return Err(at(
+                    i,
+                    format!("stage `{name}`: a label map has no intensity for `surface: scalar`"),
+                    "; use `surface: mask` (the default) with `threshold: { labels: ... }`",
+                ));
+            }
+            StageSpec::Decimate(_) if label_mode => {
+                return Err(at(
+                    i,
+                    format!(
+                        "stage `{name}` (decimate) does not run in label mode: decimating each \
+                         label on its own would break the shared interfaces"
+                    ),
+                    "; remove it, or decimate the written PLYs with `medsurf decimate`",
+                ));
+            }
+            StageSpec::Render(_) if label_mode => {
+                return Err(at(
+                    i,
+                    format!("stage `{name}` (render) does not run in label mode"),
+                    "; remove it, and render a written PLY with `medsurf render`",
+                ));
+            }
+            StageSpec::Denoise(d) if label_mode && d.params.restore_volume => {
+                return Err(at(
+                    i,
+                    format!(
+                        "stage `{name}`: `restore_volume` (one normal offset for the whole \
+                         surface) does not apply in label mode"
+                    ),
+                    "; remove it: the joint pass restores each label's volume itself",
+                ));
+            }
+            StageSpec::WritePly(w) => {
+                let dest = w
+                    .params
+                    .path
+                    .as_ref()
+                    .map(|p| resolve(base, p))
+                    .unwrap_or_else(|| output.to_path_buf());
+                let has = dest.to_string_lossy().contains("{label}");
+                if has == label_mode {
+                    continue;
+                }
+                let message = if label_mode {
+                    format!(
+                        "stage `{name}` writes one PLY per label (the threshold has `labels`), \
+                         but {} holds no `{{label}}`",
+                        dest.display()
+                    )
+                } else {
+                    format!(
+                        "stage `{name}` writes {}, which holds `{{label}}`, but the threshold \
+                         has no `labels`",
+                        dest.display()
+                    )
+                };
+                let hint = if label_mode {
+                    "put `{label}` in the file name, e.g. out/label_{label}.ply"
+                } else {
+                    "remove `{label}`, or give the threshold `labels: all`"
+                };
+                return Err(match (&w.params.path, output_from_cli) {
+                    (Some(_), _) => at(i, message, &format!("; {hint}")),
+                    (None, true) => PipelineError::Invalid {
+                        path: path.to_path_buf(),
+                        message: format!("{message} (from --output): {hint}"),
+                    },
+                    (None, false) => PipelineError::Invalid {
+                        path: path.to_path_buf(),
+                        message: format!(
+                            "{message} (from the file's `output:`): {hint}, or pass --output"
+                        ),
+                    },
+                });
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 fn check_keys(path: &Path, raw: &[RawStage]) -> Result<(), PipelineError> {
@@ -613,9 +741,3 @@ fn check_stages(path: &Path, spec: &PipelineSpec, raw: &[RawStage]) -> Result<()
 
 impl StageParams for crate::volume::nifti::LoadParams {}
 impl StageParams for crate::surface::McParams {}
-
-impl StageParams for crate::volume::threshold::ThresholdParams {
-    fn check(&self) -> Result<(), String> {
-        self.validate().map_err(|e| e.to_string())
-    }
-}

@@ -115,9 +115,35 @@ pub struct StageReport {
     /// What a decimate stage did, and the distance of its result to its input surface.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub decimate: Option<DecimateSummary>,
-    /// File this stage wrote (committed only if the run succeeded).
+    /// File this stage wrote (committed only if the run succeeded); in label mode the
+    /// `{label}` pattern.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub path: Option<String>,
+    /// Label mode: the labels asked for that have voxels (threshold stage) and their voxel
+    /// counts.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub label_voxels: Option<std::collections::BTreeMap<u32, usize>>,
+    /// Label mode, mesh stages: per label after the stage (voxels, voxel volume, mesh volume,
+    /// faces, closed / manifold, self-intersections, neighbours), increasing.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub labels: Option<Vec<crate::surface::labels::LabelStats>>,
+    /// Label mode, denoise stages: vertices held still because three or more labels meet there.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seam_vertices: Option<usize>,
+    /// Label mode, volume_check stages: the check of each label.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub label_volume_checks: Option<Vec<LabelVolumeCheck>>,
+    /// Label mode, write_ply stages: the files, one per label.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub paths: Option<Vec<String>>,
+}
+
+/// One label's volume check (label mode).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LabelVolumeCheck {
+    pub label: u32,
+    #[serde(flatten)]
+    pub check: VolumeCheckReport,
 }
 
 impl StageReport {
@@ -144,6 +170,11 @@ impl StageReport {
             volume_check: None,
             decimate: None,
             path: None,
+            label_voxels: None,
+            labels: None,
+            seam_vertices: None,
+            label_volume_checks: None,
+            paths: None,
         }
     }
 }

@@ -21,9 +21,14 @@ use crate::denoise::{self, DenoiseParams};
 use crate::mesh::{self, TriMesh};
 use crate::metrics::DistanceStats;
 use crate::surface;
+use crate::surface::labels::{
+    LabelStats, LabelSurfaces, LabelVolume, label_counts, label_output_path, label_stats,
+    label_surfaces, label_volume,
+};
 use crate::volume::nifti::LoadedVolume;
 use crate::volume::read::read_volume;
 use crate::volume::threshold::{Segmentation, intensity_range, segment};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -88,6 +93,30 @@ pub enum RunError {
         final_mm3: f64,
         change: f64,
         tolerance: f64,
+    },
+    /// Label mode: the input is not a label map.
+    #[error("stage `{stage}` (threshold): {input} is not a label map: {source}")]
+    NotALabelMap {
+        stage: String,
+        input: PathBuf,
+        source: crate::surface::labels::LabelError,
+    },
+    /// Label mode: none of the labels asked for has a voxel.
+    #[error(
+        "stage `{stage}` (threshold): {input} has none of the labels asked for ({asked}); its \
+         labels are {present}"
+    )]
+    NoLabels {
+        stage: String,
+        input: PathBuf,
+        asked: String,
+        present: String,
+    },
+    /// Label mode: multi-label marching failed.
+    #[error("stage `{stage}` (marching_cubes): {source}")]
+    LabelSurface {
+        stage: String,
+        source: crate::surface::labels::LabelError,
     },
     #[error("stage `{stage}` ({kind}): cannot write {path}: {message}")]
     Write {
@@ -206,6 +235,24 @@ struct State {
     /// Surfaces after each mesh-producing stage, for `render`.
     snapshots: Vec<(String, TriMesh)>,
     staged: Vec<Staged>,
+    /// Label mode (a threshold with `labels`).
+    labels: Option<LabelState>,
+}
+
+/// What label mode passes on.
+struct LabelState {
+    /// The label map, until marching cubes.
+    volume: Option<LabelVolume>,
+    /// Voxels of every non-zero label present.
+    counts: BTreeMap<u32, usize>,
+    /// The labels asked for that have voxels, increasing.
+    wanted: Vec<u32>,
+    voxel_mm3: f64,
+    /// The surface set (after marching cubes).
+    surfaces: Option<LabelSurfaces>,
+    /// The marching positions (the fold guard's reference) and each label's marching volume.
+    mc_positions: Vec<nalgebra::Point3<f64>>,
+    mc_volumes: BTreeMap<u32, f64>,
 }
 
 fn rel(a: f64, b: f64) -> Option<f64> {
@@ -272,7 +319,8 @@ impl Pipeline {
             for s in &state.staged {
                 let _ = std::fs::remove_file(&s.tmp);
             }
-            for dest in self.destinations() {
+            let wanted = state.labels.as_ref().map(|l| l.wanted.clone());
+            for dest in self.destinations_for(wanted.as_deref()) {
                 if dest.exists() {
                     let w = format!(
                         "the run failed, so it wrote nothing: {} is from before this run and was left as it was",
@@ -283,6 +331,9 @@ impl Pipeline {
                     report.untouched_outputs.push(dest.display().to_string());
                 }
             }
+        } else if state.labels.is_some() {
+            // Label mode: the pattern, each file of which is in the write_ply stage's `paths`.
+            report.output = Some(self.output.display().to_string());
         } else if state.staged.iter().any(|s| s.dest == self.output) {
             report.output = Some(self.output.display().to_string());
         }
@@ -319,6 +370,25 @@ impl Pipeline {
         out
     }
 
+    /// [`Self::destinations`] with each `{label}` pattern expanded for `labels` (label mode;
+    /// without the labels, a pattern stands for no file yet).
+    fn destinations_for(&self, labels: Option<&[u32]>) -> Vec<PathBuf> {
+        let mut out = Vec::new();
+        for d in self.destinations() {
+            if d.to_string_lossy().contains("{label}") {
+                out.extend(
+                    labels
+                        .unwrap_or_default()
+                        .iter()
+                        .map(|&l| label_output_path(&d, l)),
+                );
+            } else {
+                out.push(d);
+            }
+        }
+        out
+    }
+
     /// Runs the pipeline and writes the report (JSON, atomically) to `self.report`.
     pub fn run_and_report(&self) -> (RunReport, Result<(), RunError>) {
         let (report, result) = self.run();
@@ -342,9 +412,24 @@ impl Pipeline {
         let name = stage.name().to_string();
         match stage {
             StageSpec::Load(s) => self.run_load(s, name, st, report),
+            StageSpec::Threshold(s) if s.params.labels.is_some() => {
+                self.run_label_threshold(s, name, st, sr, report)
+            }
             StageSpec::Threshold(s) => self.run_threshold(s, name, st, sr, report),
+            StageSpec::MarchingCubes(_) if st.labels.is_some() => {
+                self.run_label_marching_cubes(name, st, sr)
+            }
             StageSpec::MarchingCubes(s) => self.run_marching_cubes(s, name, st, sr),
+            StageSpec::Denoise(s) if st.labels.is_some() => {
+                self.run_label_denoise(s, name, st, sr, report)
+            }
             StageSpec::Denoise(s) => self.run_denoise(s, name, st, sr, report),
+            StageSpec::VolumeCheck(s) if st.labels.is_some() => {
+                self.run_label_volume_check(s, name, st, sr, report)
+            }
+            StageSpec::WritePly(s) if st.labels.is_some() => {
+                self.run_label_write_ply(s, name, st, sr)
+            }
             StageSpec::Decimate(s) => self.run_decimate(s, name, st, sr),
             StageSpec::VolumeCheck(s) => self.run_volume_check(s, name, st, sr, report),
             StageSpec::WritePly(s) => self.run_write_ply(s, name, st, sr),
@@ -387,14 +472,14 @@ impl Pipeline {
     /// Segments the volume; an empty segmentation is an error naming the intensity range.
     fn run_threshold(
         &self,
-        s: &Named<crate::volume::threshold::ThresholdParams>,
+        s: &Named<super::stages::ThresholdStageParams>,
         name: String,
         st: &mut State,
         sr: &mut StageReport,
         report: &mut RunReport,
     ) -> Result<(), RunError> {
         let vol = &st.volume.as_ref().expect("checked order").volume;
-        let seg = segment(vol, &s.params).map_err(|source| RunError::Threshold {
+        let seg = segment(vol, &s.params.threshold).map_err(|source| RunError::Threshold {
             stage: name.clone(),
             source,
         })?;
@@ -499,47 +584,8 @@ impl Pipeline {
         }
         sr.flipped_faces = Some(checks::flipped_faces(&before, m));
         drop(before);
-        sr.denoise = Some(DenoiseSummary {
-            params: serde_json::to_value(rep.params).unwrap_or_default(),
-            qp: serde_json::to_value(&rep.qp).unwrap_or_default(),
-            seconds: serde_json::json!({
-                "prefilter": rep.prefilter_seconds,
-                "iterations": rep.iterations.iter().map(|i| serde_json::json!({
-                    "geometry": i.geometry_seconds,
-                    "neighborhoods": i.neighborhood_seconds,
-                    "qps": i.qp_seconds,
-                    "patch_filter": i.patch_filter_seconds,
-                    "bilateral": i.bilateral_seconds,
-                    "vertex_update": i.vertex_update_seconds,
-                })).collect::<Vec<_>>(),
-                "guard_and_volume": rep.guard_and_volume_seconds,
-                "total": rep.total_seconds,
-            }),
-            mean_edge_length_mm: rep.mean_edge_length,
-            guard: rep.guard.clone(),
-            volume: rep.volume.clone(),
-            small_components: rep.small_components,
-            small_component_vertices: rep.small_component_vertices,
-            auto: rep.auto,
-        });
-        if let Some(g) = rep.guard.as_ref().filter(|g| !g.is_clean()) {
-            let at = g
-                .examples
-                .first()
-                .map(|p| format!(" (first at {:.1}, {:.1}, {:.1} mm)", p[0], p[1], p[2]))
-                .unwrap_or_default();
-            let w = format!(
-                "stage `{name}`: the fold guard held back {} vertices whose steps would \
-                 have created {} self-intersecting face pairs and turned {} faces by more \
-                 than {} degrees{at}; the surface is free of both",
-                g.vertices_held_back,
-                g.prevented_intersections,
-                g.prevented_flips,
-                params.guard.max_turn_degrees
-            );
-            tracing::warn!("{w}");
-            report.warnings.push(w);
-        }
+        sr.denoise = Some(denoise_summary(&rep));
+        guard_warning(&name, &rep, &params, report);
         let mc = st.mc.as_ref().expect("checked order");
         let d = DistanceStats::of_mesh(m, mc).map_err(|e| RunError::Measure {
             stage: name.clone(),
@@ -654,41 +700,56 @@ impl Pipeline {
             Some(p) => super::resolve(self.file.parent().unwrap_or(Path::new("")), p),
             None => self.output.clone(),
         };
-        let m = st.mesh.as_ref().expect("checked order");
-        let mut out = m.clone();
+        let out = st.mesh.as_ref().expect("checked order").clone();
+        self.stage_ply(s, &name, out, Vec::new(), &dest, &mut st.staged)?;
+        sr.path = Some(dest.display().to_string());
+        Ok(())
+    }
+
+    /// Writes `out` (RAS) as the PLY of a `write_ply` stage to a staging path for `dest`.
+    fn stage_ply(
+        &self,
+        s: &Named<WritePlyParams>,
+        name: &str,
+        mut out: TriMesh,
+        extra_comments: Vec<String>,
+        dest: &Path,
+        staged: &mut Vec<Staged>,
+    ) -> Result<(), RunError> {
         if s.params.space == surface::Space::Lps {
             for p in out.positions_mut() {
                 p.x = -p.x;
                 p.y = -p.y;
             }
         }
+        let mut comments = vec![
+            format!("SPACE={}", s.params.space.as_str()),
+            format!(
+                "medsurf {} pipeline {}",
+                env!("CARGO_PKG_VERSION"),
+                self.spec.name
+            ),
+        ];
+        comments.extend(extra_comments);
         let options = mesh::io::WriteOptions {
             ascii: !s.params.binary,
-            comments: vec![
-                format!("SPACE={}", s.params.space.as_str()),
-                format!(
-                    "medsurf {} pipeline {}",
-                    env!("CARGO_PKG_VERSION"),
-                    self.spec.name
-                ),
-            ],
+            comments,
             normals: s.params.normals.then(|| mesh::vertex_normals(&out)),
             ..Default::default()
         };
-        let tmp = staging_path(&dest);
+        let tmp = staging_path(dest);
         let werr = |message: String| RunError::Write {
-            stage: name.clone(),
+            stage: name.to_string(),
             kind: "write_ply".into(),
-            path: dest.clone(),
+            path: dest.to_path_buf(),
             message,
         };
-        create_parent(&dest).map_err(|e| werr(e.to_string()))?;
+        create_parent(dest).map_err(|e| werr(e.to_string()))?;
         mesh::io::write_mesh(&tmp, &out, &options).map_err(|e| werr(e.to_string()))?;
-        st.staged.push(Staged {
+        staged.push(Staged {
             tmp,
-            dest: dest.clone(),
+            dest: dest.to_path_buf(),
         });
-        sr.path = Some(dest.display().to_string());
         Ok(())
     }
 
@@ -737,5 +798,315 @@ impl Pipeline {
         sr.relative_volume_change = previous_volume.and_then(|p| rel(v, p));
         sr.relative_to_marching_cubes = st.mc_volume.and_then(|r| rel(v, r));
         sr.relative_to_voxels = st.voxel_volume.and_then(|r| rel(v, r));
+    }
+}
+
+/// The report of a denoise pass.
+fn denoise_summary(rep: &denoise::DenoiseReport) -> DenoiseSummary {
+    DenoiseSummary {
+        params: serde_json::to_value(rep.params).unwrap_or_default(),
+        qp: serde_json::to_value(&rep.qp).unwrap_or_default(),
+        seconds: serde_json::json!({
+            "prefilter": rep.prefilter_seconds,
+            "iterations": rep.iterations.iter().map(|i| serde_json::json!({
+                "geometry": i.geometry_seconds,
+                "neighborhoods": i.neighborhood_seconds,
+                "qps": i.qp_seconds,
+                "patch_filter": i.patch_filter_seconds,
+                "bilateral": i.bilateral_seconds,
+                "vertex_update": i.vertex_update_seconds,
+            })).collect::<Vec<_>>(),
+            "guard_and_volume": rep.guard_and_volume_seconds,
+            "total": rep.total_seconds,
+        }),
+        mean_edge_length_mm: rep.mean_edge_length,
+        guard: rep.guard.clone(),
+        volume: rep.volume.clone(),
+        small_components: rep.small_components,
+        small_component_vertices: rep.small_component_vertices,
+        auto: rep.auto,
+    }
+}
+
+/// A warning in the log and the report when the fold guard held vertices back.
+fn guard_warning(
+    name: &str,
+    rep: &denoise::DenoiseReport,
+    params: &DenoiseParams,
+    report: &mut RunReport,
+) {
+    if let Some(g) = rep.guard.as_ref().filter(|g| !g.is_clean()) {
+        let at = g
+            .examples
+            .first()
+            .map(|p| format!(" (first at {:.1}, {:.1}, {:.1} mm)", p[0], p[1], p[2]))
+            .unwrap_or_default();
+        let w = format!(
+            "stage `{name}`: the fold guard held back {} vertices whose steps would \
+             have created {} self-intersecting face pairs and turned {} faces by more \
+             than {} degrees{at}; the surface is free of both",
+            g.vertices_held_back,
+            g.prevented_intersections,
+            g.prevented_flips,
+            params.guard.max_turn_degrees
+        );
+        tracing::warn!("{w}");
+        report.warnings.push(w);
+    }
+}
+
+/// Fills the summary fields of a label-mode mesh stage from the per-label numbers.
+fn describe_labels(sr: &mut StageReport, s: &LabelSurfaces, stats: Vec<LabelStats>) {
+    sr.faces = Some(s.interfaces.iter().map(|i| i.faces.len()).sum());
+    sr.vertices = Some(s.positions.len());
+    sr.watertight = Some(stats.iter().all(|l| l.closed && l.manifold && l.oriented));
+    sr.self_intersections = Some(stats.iter().map(|l| l.self_intersections).sum());
+    for l in &stats {
+        tracing::info!(
+            "label {}: {} voxels ({:.1} mm^3), mesh {:.1} mm^3 ({:+.2} %), {} faces, closed {}, \
+             manifold {}, {} self-intersections",
+            l.label,
+            l.voxels,
+            l.voxel_volume_mm3,
+            l.mesh_volume_mm3,
+            100.0 * l.volume_change,
+            l.faces,
+            l.closed,
+            l.manifold,
+            l.self_intersections
+        );
+    }
+    sr.labels = Some(stats);
+}
+
+/// Label mode (a `threshold` with `labels`): the stages over the label surface set.
+impl Pipeline {
+    /// Reads the volume as a label map and picks the labels; a listed label without voxels is
+    /// a warning, none at all an error.
+    fn run_label_threshold(
+        &self,
+        s: &Named<super::stages::ThresholdStageParams>,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+        report: &mut RunReport,
+    ) -> Result<(), RunError> {
+        let sel = s.params.labels.clone().expect("label mode");
+        let vol = &st.volume.as_ref().expect("checked order").volume;
+        let labels = label_volume(vol).map_err(|source| RunError::NotALabelMap {
+            stage: name.clone(),
+            input: self.input.clone(),
+            source,
+        })?;
+        let counts = label_counts(&labels);
+        let (wanted, missing) = sel.resolve(&counts);
+        for l in &missing {
+            let w = format!(
+                "stage `{name}`: label {l} has no voxel in {}: no surface",
+                self.input.display()
+            );
+            tracing::warn!("{w}");
+            report.warnings.push(w);
+        }
+        if wanted.is_empty() {
+            let asked = match &sel {
+                crate::surface::labels::LabelSelection::All => "all".to_string(),
+                crate::surface::labels::LabelSelection::List(l) => l
+                    .iter()
+                    .map(|x| x.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            };
+            let mut present: Vec<String> = counts.keys().take(20).map(|l| l.to_string()).collect();
+            if counts.len() > 20 {
+                present.push(format!("... ({} labels)", counts.len()));
+            }
+            return Err(RunError::NoLabels {
+                stage: name,
+                input: self.input.clone(),
+                asked,
+                present: if present.is_empty() {
+                    "none (all voxels are 0)".into()
+                } else {
+                    present.join(", ")
+                },
+            });
+        }
+        let vv = labels.voxel_volume();
+        let voxels: usize = wanted.iter().map(|l| counts[l]).sum();
+        report.segmented_voxels = Some(voxels);
+        report.segmentation_volume_mm3 = Some(voxels as f64 * vv);
+        sr.label_voxels = Some(wanted.iter().map(|&l| (l, counts[&l])).collect());
+        st.labels = Some(LabelState {
+            volume: Some(labels),
+            counts,
+            wanted,
+            voxel_mm3: vv,
+            surfaces: None,
+            mc_positions: Vec::new(),
+            mc_volumes: BTreeMap::new(),
+        });
+        // The intensity volume is not needed any more.
+        st.volume = None;
+        Ok(())
+    }
+
+    /// Multi-label marching ([`crate::surface::labels`]): one surface set whose interfaces are
+    /// shared by the two labels on either side.
+    fn run_label_marching_cubes(
+        &self,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+    ) -> Result<(), RunError> {
+        let ls = st.labels.as_mut().expect("label mode");
+        let labels = ls.volume.take().expect("checked order");
+        let surfaces = label_surfaces(&labels, surface::Space::Ras).map_err(|source| {
+            RunError::LabelSurface {
+                stage: name.clone(),
+                source,
+            }
+        })?;
+        drop(labels);
+        let stats = label_stats(&surfaces, &ls.wanted, &ls.counts, ls.voxel_mm3);
+        ls.mc_volumes = stats.iter().map(|l| (l.label, l.mesh_volume_mm3)).collect();
+        ls.mc_positions = surfaces.positions.clone();
+        describe_labels(sr, &surfaces, stats);
+        ls.surfaces = Some(surfaces);
+        Ok(())
+    }
+
+    /// A joint denoising pass ([`crate::denoise::joint`]) over all interfaces: seams where three
+    /// labels meet stay still, each label's volume is restored.
+    fn run_label_denoise(
+        &self,
+        s: &Named<DenoiseStageParams>,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+        report: &mut RunReport,
+    ) -> Result<(), RunError> {
+        let ls = st.labels.as_mut().expect("label mode");
+        let surfaces = ls.surfaces.as_mut().expect("checked order");
+        let (params, auto) = s.params.resolve_for(&surfaces.complex().0);
+        // The fold guard's reference is the marching surface, as in `extract --labels --smooth`.
+        let mut r =
+            crate::denoise::joint::denoise_labels(surfaces, &params, Some(&ls.mc_positions))
+                .map_err(|source| RunError::Denoise {
+                    stage: name.clone(),
+                    source,
+                })?;
+        r.pass.auto = auto;
+        sr.denoise = Some(denoise_summary(&r.pass));
+        sr.seam_vertices = Some(r.seam_vertices);
+        guard_warning(&name, &r.pass, &params, report);
+        let stats = label_stats(surfaces, &ls.wanted, &ls.counts, ls.voxel_mm3);
+        describe_labels(sr, surfaces, stats);
+        Ok(())
+    }
+
+    /// Checks every label's volume against its marching (or voxel) volume; the report of the
+    /// run keeps the label furthest off.
+    fn run_label_volume_check(
+        &self,
+        s: &Named<VolumeCheckParams>,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+        report: &mut RunReport,
+    ) -> Result<(), RunError> {
+        let ls = st.labels.as_ref().expect("label mode");
+        let surfaces = ls.surfaces.as_ref().expect("checked order");
+        let now = crate::denoise::joint::label_volumes(surfaces, &surfaces.positions);
+        let reference = match s.params.reference {
+            VolumeReference::MarchingCubes => "marching_cubes",
+            VolumeReference::Voxels => "voxels",
+        };
+        let mut checks = Vec::with_capacity(ls.wanted.len());
+        for &l in &ls.wanted {
+            let v = now.get(&l).copied().unwrap_or(0.0);
+            let v_ref = match s.params.reference {
+                VolumeReference::MarchingCubes => ls.mc_volumes.get(&l).copied(),
+                VolumeReference::Voxels => ls.counts.get(&l).map(|&n| n as f64 * ls.voxel_mm3),
+            }
+            .unwrap_or(f64::NAN);
+            let change = rel(v, v_ref).unwrap_or(f64::INFINITY);
+            checks.push(super::report::LabelVolumeCheck {
+                label: l,
+                check: VolumeCheckReport {
+                    stage: name.clone(),
+                    passed: change.abs() <= s.params.tolerance,
+                    reference: reference.into(),
+                    reference_mm3: v_ref,
+                    final_mm3: v,
+                    relative_change: change,
+                    tolerance: s.params.tolerance,
+                    on_violation: match s.params.on_violation {
+                        OnViolation::Error => "error".into(),
+                        OnViolation::Warn => "warn".into(),
+                    },
+                },
+            });
+        }
+        let worst = checks
+            .iter()
+            .max_by(|a, b| {
+                a.check
+                    .relative_change
+                    .abs()
+                    .total_cmp(&b.check.relative_change.abs())
+            })
+            .cloned()
+            .expect("label mode has labels");
+        sr.volume_check = Some(worst.check.clone());
+        report.volume_check = Some(worst.check.clone());
+        let failed: Vec<_> = checks.iter().filter(|c| !c.check.passed).cloned().collect();
+        sr.label_volume_checks = Some(checks);
+        for c in failed {
+            let e = RunError::VolumeCheck {
+                stage: name.clone(),
+                reference: format!("label {}'s {reference} volume", c.label),
+                reference_mm3: c.check.reference_mm3,
+                final_mm3: c.check.final_mm3,
+                change: 100.0 * c.check.relative_change,
+                tolerance: 100.0 * s.params.tolerance,
+            };
+            match s.params.on_violation {
+                OnViolation::Error => return Err(e),
+                OnViolation::Warn => {
+                    tracing::warn!("{e}");
+                    report.warnings.push(e.to_string());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Stages one PLY per label (the `{label}` of the path replaced by the label), each the
+    /// label's closed surface with the interface triangles its neighbours have too.
+    fn run_label_write_ply(
+        &self,
+        s: &Named<WritePlyParams>,
+        name: String,
+        st: &mut State,
+        sr: &mut StageReport,
+    ) -> Result<(), RunError> {
+        let pattern = match &s.params.path {
+            Some(p) => super::resolve(self.file.parent().unwrap_or(Path::new("")), p),
+            None => self.output.clone(),
+        };
+        let ls = st.labels.as_ref().expect("label mode");
+        let surfaces = ls.surfaces.as_ref().expect("checked order");
+        let mut paths = Vec::with_capacity(ls.wanted.len());
+        for &l in &ls.wanted {
+            let dest = label_output_path(&pattern, l);
+            let out = surfaces.label_mesh(l);
+            let comments = vec![format!("label {l}")];
+            self.stage_ply(s, &name, out, comments, &dest, &mut st.staged)?;
+            paths.push(dest.display().to_string());
+        }
+        sr.path = Some(pattern.display().to_string());
+        sr.paths = Some(paths);
+        Ok(())
     }
 }

@@ -204,3 +204,72 @@ impl StageParams for crate::mesh::decimate::DecimateParams {
         self.validate().map_err(|e| e.to_string())
     }
 }
+
+/// `threshold`: the segmentation of the intensity volume ([`ThresholdParams`]), or, with
+/// `labels`, label mode: the volume is a label map and every listed label gets its own closed
+/// surface, the interfaces between touching labels shared.
+///
+/// [`ThresholdParams`]: crate::volume::threshold::ThresholdParams
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
+#[serde(default)]
+pub struct ThresholdStageParams {
+    /// Label mode: `all` (every non-zero label present) or a list like `[2, 17, 41]`; then
+    /// marching cubes builds one surface set with shared interfaces, the denoise passes run
+    /// jointly and `write_ply`'s path holds `{label}`. Not with the other threshold keys.
+    #[serde(serialize_with = "serialize_labels")]
+    pub labels: Option<crate::surface::labels::LabelSelection>,
+    #[serde(flatten)]
+    pub threshold: crate::volume::threshold::ThresholdParams,
+}
+
+/// `all` as the word (the untagged enum would write `null`, read back as "no labels").
+fn serialize_labels<S: serde::Serializer>(
+    l: &Option<crate::surface::labels::LabelSelection>,
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    use crate::surface::labels::LabelSelection;
+    match l {
+        None => s.serialize_none(),
+        Some(LabelSelection::All) => s.serialize_some("all"),
+        Some(LabelSelection::List(v)) => s.serialize_some(v),
+    }
+}
+
+impl ThresholdStageParams {
+    /// The threshold keys set beside `labels` (which label mode does not take).
+    fn conflicting(&self) -> Option<&'static str> {
+        let t = &self.threshold;
+        [
+            (t.lower.is_some(), "lower"),
+            (t.upper.is_some(), "upper"),
+            (t.label.is_some(), "label"),
+            (t.otsu, "otsu"),
+            (t.largest_component, "largest_component"),
+            (t.fill_holes, "fill_holes"),
+        ]
+        .into_iter()
+        .find(|(on, _)| *on)
+        .map(|(_, k)| k)
+    }
+}
+
+impl StageParams for ThresholdStageParams {
+    fn check(&self) -> Result<(), String> {
+        if self.labels.is_some() {
+            if let Some(k) = self.conflicting() {
+                return Err(format!(
+                    "`labels` takes the labels of a label map as they are; `{k}` does not apply \
+                     to it: remove `{k}` (or `labels` for an intensity threshold)"
+                ));
+            }
+            return Ok(());
+        }
+        self.threshold.validate().map_err(|e| e.to_string())
+    }
+    fn check_key(&self) -> Option<&'static str> {
+        if self.labels.is_some() {
+            return self.conflicting().or(Some("labels"));
+        }
+        None
+    }
+}
