@@ -845,6 +845,17 @@ stages:
     }
 
     #[test]
+    fn bundled_label_pipeline_is_valid() {
+        let o = medsurf([
+            "validate",
+            crate::util::repo_path("pipelines/labels.yaml")
+                .to_str()
+                .unwrap(),
+        ]);
+        assert_exit(&o, 0);
+    }
+
+    #[test]
     fn label_pipeline_bad_cases_are_refused_clearly() {
         let dir = Dir::new("labels-pipeline-bad");
         let (input, _) = write_sectors(&dir);
@@ -956,6 +967,76 @@ stages:
             e.contains("none of the labels asked for (7, 9)") && e.contains("1, 2, 3"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn label_pipeline_set_auto_and_all_or_nothing() {
+        let dir = Dir::new("labels-pipeline-set");
+        write_sectors(&dir);
+        // `--set threshold.labels=...` reaches the run (and `all` survives another --set); the
+        // `auto` preset measures the whole label set.
+        let auto = LABELS.replace("preset: noise, ", "preset: auto, ");
+        let yaml = dir.join("p.yaml");
+        std::fs::write(&yaml, &auto).unwrap();
+        let o = run(&yaml, &["--set", "threshold.labels=[1, 3]"]);
+        assert_exit(&o, 0);
+        let out = dir.join("out");
+        assert!(out.join("label_1.ply").exists() && out.join("label_3.ply").exists());
+        assert!(!out.join("label_2.ply").exists());
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("label.report.json")).unwrap()).unwrap();
+        let noise = r["stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["name"] == "noise");
+        assert!(noise.unwrap()["denoise"]["auto"].is_object(), "{r}");
+        std::fs::remove_dir_all(&out).unwrap();
+        let p = medsurf::pipeline::Pipeline::load(
+            &yaml,
+            &medsurf::pipeline::RunOverrides {
+                sets: vec!["threshold.labels=all".into(), "noise.delta=10".into()],
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let t = p
+            .spec
+            .stages
+            .iter()
+            .find(|s| s.kind() == "threshold")
+            .unwrap();
+        assert!(
+            serde_json::to_string(t)
+                .unwrap()
+                .contains(r#""labels":"all""#),
+            "{}",
+            serde_json::to_string(t).unwrap()
+        );
+        // A run whose volume check fails writes none of the label files and leaves an earlier
+        // run's files as they were, listed as untouched.
+        assert_exit(&run(&yaml, &[]), 0);
+        let before: Vec<Vec<u8>> = (1..=3)
+            .map(|l| std::fs::read(out.join(format!("label_{l}.ply"))).unwrap())
+            .collect();
+        let o = run(&yaml, &["--set", "volume_check.tolerance=0"]);
+        assert_exit(&o, 3);
+        for (l, b) in (1..=3).zip(&before) {
+            assert_eq!(
+                &std::fs::read(out.join(format!("label_{l}.ply"))).unwrap(),
+                b
+            );
+        }
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("label.report.json")).unwrap()).unwrap();
+        assert_eq!(r["status"], "failed");
+        assert_eq!(r["untouched_outputs"].as_array().unwrap().len(), 3, "{r}");
+        let hidden: Vec<_> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with('.'))
+            .collect();
+        assert!(hidden.is_empty(), "{hidden:?}");
     }
 
     fn p_ok(dir: &Dir) -> PathBuf {
