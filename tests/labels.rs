@@ -797,6 +797,10 @@ stages:
         let r: serde_json::Value =
             serde_json::from_slice(&std::fs::read(out.join("label.report.json")).unwrap()).unwrap();
         assert_eq!(r["status"], "ok");
+        assert!(
+            r["output"].as_str().unwrap().ends_with("label_{label}.ply"),
+            "{r}"
+        );
         let stages = r["stages"].as_array().unwrap();
         let by = |name: &str| stages.iter().find(|s| s["name"] == name).unwrap();
         assert_eq!(

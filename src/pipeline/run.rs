@@ -332,8 +332,16 @@ impl Pipeline {
                 }
             }
         } else if state.labels.is_some() {
-            // Label mode: the pattern, each file of which is in the write_ply stage's `paths`.
-            report.output = Some(self.output.display().to_string());
+            // Label mode: the pattern (when a write_ply wrote to it), each file of which is in
+            // the write_ply stage's `paths`.
+            if self
+                .spec
+                .stages
+                .iter()
+                .any(|s| matches!(s, StageSpec::WritePly(w) if w.params.path.is_none()))
+            {
+                report.output = Some(self.output.display().to_string());
+            }
         } else if state.staged.iter().any(|s| s.dest == self.output) {
             report.output = Some(self.output.display().to_string());
         }
