@@ -150,11 +150,11 @@ struct Timings {
     total: f64,
 }
 
-fn ms(t: Instant) -> f64 {
+pub(super) fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-fn bad_args(message: String) -> anyhow::Error {
+pub(super) fn bad_args(message: String) -> anyhow::Error {
     ExitError { code: 2, message }.into()
 }
 
@@ -281,6 +281,12 @@ fn parameters(args: &Args) -> Result<(ThresholdParams, SurfaceKind, Space, LoadP
     if let Some(r) = &args.report {
         super::check_output_path(r, "report")?;
     }
+    let (space, lp) = space_and_load_params(args);
+    Ok((tp, surface, space, lp))
+}
+
+/// The output space and the reader options of `args` (shared with the label mode).
+pub(super) fn space_and_load_params(args: &Args) -> (Space, LoadParams) {
     let space = match args.space {
         SpaceArg::Ras => Space::Ras,
         SpaceArg::Lps => Space::Lps,
@@ -294,5 +300,5 @@ fn parameters(args: &Args) -> Result<(ThresholdParams, SurfaceKind, Space, LoadP
         frame: args.frame,
         series: args.series.clone(),
     };
-    Ok((tp, surface, space, lp))
+    (space, lp)
 }

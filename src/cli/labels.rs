@@ -3,8 +3,7 @@
 //! Writes `DIR/label_<N>.ply`, or the path `-o` gives with `{label}` replaced; `--smooth` runs
 //! the staircase and noise passes jointly ([`medsurf::denoise::joint`]).
 
-use super::ExitError;
-use super::extract::{Args, SpaceArg};
+use super::extract::{Args, bad_args, ms};
 use anyhow::{Context, Result};
 use medsurf::denoise::joint::denoise_labels;
 use medsurf::denoise::{DenoiseParams, Preset};
@@ -14,7 +13,6 @@ use medsurf::surface::labels::{
     LabelSelection, LabelStats, label_counts, label_output_path, label_stats, label_surfaces,
     label_volume,
 };
-use medsurf::volume::nifti::LoadParams;
 use medsurf::volume::read::read_volume;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -76,14 +74,6 @@ struct Timings {
     total: f64,
 }
 
-fn ms(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
-}
-
-fn bad_args(message: String) -> anyhow::Error {
-    ExitError { code: 2, message }.into()
-}
-
 /// Checks the `-o` of label mode before any work: a `{label}` pattern with a mesh extension in
 /// an existing folder, or an existing folder.
 fn check_output(output: &Path) -> Result<()> {
@@ -127,19 +117,7 @@ pub fn run(args: Args, selection: &str) -> Result<()> {
     if let Some(r) = &args.report {
         super::check_output_path(r, "report")?;
     }
-    let space = match args.space {
-        SpaceArg::Ras => Space::Ras,
-        SpaceArg::Lps => Space::Lps,
-    };
-    let lp = LoadParams {
-        xform: match args.xform {
-            super::extract::XformArg::Auto => medsurf::volume::nifti::XformChoice::Auto,
-            super::extract::XformArg::Sform => medsurf::volume::nifti::XformChoice::Sform,
-            super::extract::XformArg::Qform => medsurf::volume::nifti::XformChoice::Qform,
-        },
-        frame: args.frame,
-        series: args.series.clone(),
-    };
+    let (space, lp) = super::extract::space_and_load_params(&args);
     let mut timings = Timings::default();
 
     let t = Instant::now();

@@ -685,15 +685,18 @@ impl Pipeline {
                 change: 100.0 * change,
                 tolerance: 100.0 * s.params.tolerance,
             };
-            match s.params.on_violation {
-                OnViolation::Error => return Err(e),
-                OnViolation::Warn => {
-                    tracing::warn!("{e}");
-                    report.warnings.push(e.to_string());
-                }
-            }
+            on_violation(s.params.on_violation, e, report)?;
         }
         Ok(())
+    }
+
+    /// Where a `write_ply` stage writes: its `path` (relative to the pipeline file), else the
+    /// run's output.
+    fn ply_path(&self, s: &Named<WritePlyParams>) -> PathBuf {
+        match &s.params.path {
+            Some(p) => super::resolve(self.file.parent().unwrap_or(Path::new("")), p),
+            None => self.output.clone(),
+        }
     }
 
     /// Stages the PLY of the current surface (renamed into place when the run succeeds).
@@ -704,10 +707,7 @@ impl Pipeline {
         st: &mut State,
         sr: &mut StageReport,
     ) -> Result<(), RunError> {
-        let dest = match &s.params.path {
-            Some(p) => super::resolve(self.file.parent().unwrap_or(Path::new("")), p),
-            None => self.output.clone(),
-        };
+        let dest = self.ply_path(s);
         let out = st.mesh.as_ref().expect("checked order").clone();
         self.stage_ply(s, &name, out, Vec::new(), &dest, &mut st.staged)?;
         sr.path = Some(dest.display().to_string());
@@ -1079,13 +1079,7 @@ impl Pipeline {
                 change: 100.0 * c.check.relative_change,
                 tolerance: 100.0 * s.params.tolerance,
             };
-            match s.params.on_violation {
-                OnViolation::Error => return Err(e),
-                OnViolation::Warn => {
-                    tracing::warn!("{e}");
-                    report.warnings.push(e.to_string());
-                }
-            }
+            on_violation(s.params.on_violation, e, report)?;
         }
         Ok(())
     }
@@ -1099,10 +1093,7 @@ impl Pipeline {
         st: &mut State,
         sr: &mut StageReport,
     ) -> Result<(), RunError> {
-        let pattern = match &s.params.path {
-            Some(p) => super::resolve(self.file.parent().unwrap_or(Path::new("")), p),
-            None => self.output.clone(),
-        };
+        let pattern = self.ply_path(s);
         let ls = st.labels.as_ref().expect("label mode");
         let surfaces = ls.surfaces.as_ref().expect("checked order");
         let mut paths = Vec::with_capacity(ls.wanted.len());
@@ -1116,5 +1107,17 @@ impl Pipeline {
         sr.path = Some(pattern.display().to_string());
         sr.paths = Some(paths);
         Ok(())
+    }
+}
+
+/// A failed volume check: the run's error (`error`) or a warning in the report (`warn`).
+fn on_violation(mode: OnViolation, e: RunError, report: &mut RunReport) -> Result<(), RunError> {
+    match mode {
+        OnViolation::Error => Err(e),
+        OnViolation::Warn => {
+            tracing::warn!("{e}");
+            report.warnings.push(e.to_string());
+            Ok(())
+        }
     }
 }
