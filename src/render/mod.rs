@@ -24,6 +24,7 @@
 
 pub mod colormap;
 pub mod font;
+pub mod labels;
 pub mod raster;
 mod shade;
 mod sheet;
@@ -430,7 +431,7 @@ pub fn render_panels(
             None => fit(&[mesh])?,
         };
         let proj = raster::project(mesh, &cam, ss);
-        let vis = raster::rasterize(mesh, &proj, sw, sh, opts.cull_back_faces);
+        let vis = raster::rasterize(mesh, &proj, sw, sh, opts.cull_back_faces, None);
         for (row, &mode) in opts.modes.iter().enumerate() {
             let colours = match mode {
                 Mode::Flat => shade::Colours::PerFace(shade::flat_colours(mesh, &proj, &cam)),

@@ -259,9 +259,21 @@ pub(crate) struct VisBuffer {
 /// Sample-row and column range `(r0, r1, c0, c1)` (inclusive) whose centres may lie in the
 /// face's bounding box, or `None` when it covers no sample centre or is culled.
 #[inline]
-fn face_rows(p: &Projected, t: &[u32; 3], w: usize, h: usize, cull: bool) -> Option<[i64; 4]> {
+fn face_rows(
+    p: &Projected,
+    t: &[u32; 3],
+    w: usize,
+    h: usize,
+    cull: bool,
+    clip: Option<&[f64]>,
+) -> Option<[i64; 4]> {
     let area = screen_area(p, t);
     if area == 0 || (cull && area > 0) {
+        return None;
+    }
+    if let Some(c) = clip
+        && t.iter().all(|&i| c[i as usize] > 0.0)
+    {
         return None;
     }
     let [a, b, c] = t.map(|i| p.xy[i as usize]);
@@ -276,12 +288,15 @@ fn face_rows(p: &Projected, t: &[u32; 3], w: usize, h: usize, cull: bool) -> Opt
 
 /// Rasterises `mesh` (projected as `p`) into a `w x h` sample visibility buffer. Back faces
 /// are skipped when `cull` is set, else drawn like front faces (shading tells them apart).
+/// With `clip` (one value per vertex, interpolated linearly in screen space: exact for the
+/// orthographic camera), the samples where it is positive are not drawn: a clipping plane.
 pub(crate) fn rasterize(
     mesh: &TriMesh,
     p: &Projected,
     w: usize,
     h: usize,
     cull: bool,
+    clip: Option<&[f64]>,
 ) -> VisBuffer {
     let faces = mesh.faces();
     let n_bands = h.div_ceil(BAND).max(1);
@@ -290,7 +305,7 @@ pub(crate) fn rasterize(
     // rasterisation pass.
     let boxes: Vec<[i32; 4]> = faces
         .par_iter()
-        .map(|t| match face_rows(p, t, w, h, cull) {
+        .map(|t| match face_rows(p, t, w, h, cull, clip) {
             Some(b) => b.map(|x| x as i32),
             None => [1, 0, 1, 0],
         })
@@ -340,7 +355,7 @@ pub(crate) fn rasterize(
             let rows = ids.len() / w;
             for &f in &bins[offsets[band]..offsets[band + 1]] {
                 let b = boxes[f as usize].map(|x| x as i64);
-                raster_face(mesh, p, f, b, w, row0, rows, ids, depth);
+                raster_face(mesh, p, clip, f, b, w, row0, rows, ids, depth);
             }
         },
     );
@@ -354,6 +369,7 @@ pub(crate) fn rasterize(
 fn raster_face(
     mesh: &TriMesh,
     p: &Projected,
+    clip: Option<&[f64]>,
     f: u32,
     [r0, r1, c0, c1]: [i64; 4],
     w: usize,
@@ -404,6 +420,10 @@ fn raster_face(
     let inv_area = 1.0 / area as f64;
     // Barycentric weight of corner 2 is E_0 / area, of corner 0 is E_1 / area.
     let (k0, dk1, dk2) = (k[0], k[1] - k[0], k[2] - k[0]);
+    // Clip values of the corners; a face wholly on the kept side needs no per-sample test.
+    let cv = clip
+        .map(|c| idx.map(|i| c[i]))
+        .filter(|c| c.iter().any(|&x| x > 0.0));
     for r in r0..=r1 {
         let mut e = row_e;
         let base = (r as usize - row0) * w;
@@ -415,7 +435,11 @@ fn raster_face(
                 let l1 = 1.0 - l0 - l2;
                 let z = (k0 + l1 * dk1 + l2 * dk2) as f32;
                 let i = base + c as usize;
-                if z < depth[i] {
+                let kept = match cv {
+                    Some(v) => l0 * v[0] + l1 * v[1] + l2 * v[2] <= 0.0,
+                    None => true,
+                };
+                if kept && z < depth[i] {
                     depth[i] = z;
                     ids[i] = f;
                 }
@@ -490,13 +514,13 @@ mod tests {
         )
         .unwrap();
         let p = project(&m, &cam, 1);
-        let vis = rasterize(&m, &p, w, h, false);
+        let vis = rasterize(&m, &p, w, h, false, None);
         let r = cam.pixels_per_unit();
         let disc = std::f64::consts::PI * r * r;
         let got = covered(&vis) as f64;
         assert!((got / disc - 1.0).abs() < 0.01, "{got} vs {disc}");
         // Culling back faces does not change what a closed surface shows.
-        let culled = rasterize(&m, &p, w, h, true);
+        let culled = rasterize(&m, &p, w, h, true, None);
         assert_eq!(culled.ids, vis.ids);
     }
 
@@ -524,7 +548,7 @@ mod tests {
         )
         .unwrap();
         let p = project(&m, &cam, 1);
-        let vis = rasterize(&m, &p, 64, 64, false);
+        let vis = rasterize(&m, &p, 64, 64, false, None);
         assert_eq!(covered(&vis), 32 * 32);
         let a = vis.ids.iter().filter(|&&i| i == 0).count();
         let b = vis.ids.iter().filter(|&&i| i == 1).count();
@@ -543,7 +567,7 @@ mod tests {
         )
         .unwrap();
         let p = project(&m, &cam, 1);
-        assert_eq!(covered(&rasterize(&m, &p, 64, 64, true)), 0);
-        assert_eq!(covered(&rasterize(&m, &p, 64, 64, false)), 1024);
+        assert_eq!(covered(&rasterize(&m, &p, 64, 64, true, None)), 0);
+        assert_eq!(covered(&rasterize(&m, &p, 64, 64, false, None)), 1024);
     }
 }
