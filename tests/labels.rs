@@ -565,7 +565,7 @@ mod cli {
 
 mod joint {
     use super::{check_labels, check_shared, three_sectors, voronoi_ball};
-    use medsurf::denoise::joint::{denoise_labels, seam_vertices};
+    use medsurf::denoise::joint::{denoise_labels, seam_graph, seam_vertices, smooth_seams};
     use medsurf::denoise::{DenoiseParams, Preset};
     use medsurf::surface::Space;
     use medsurf::surface::labels::{LabelSurfaces, label_surfaces};
@@ -578,13 +578,16 @@ mod joint {
     }
 
     /// Both passes; after each: every label closed, manifold, free of self-intersections,
-    /// within 3 % of its marching volume; the faces unchanged, the seams still.
+    /// within 3 % of its marching volume; the faces unchanged, the seam junctions still.
     fn two_passes(mut s: LabelSurfaces) {
         let faces_before = s.interfaces.clone();
         let mc = check_labels(&s);
         let reference = s.positions.clone();
         let seam = seam_vertices(&s);
         assert!(seam.iter().any(|&x| x), "no seam vertex");
+        let graph = seam_graph(s.complex().0.faces(), s.positions.len());
+        // Every seam-graph vertex is a seam vertex.
+        assert!(graph.iter().zip(&seam).all(|(n, &x)| n.is_empty() || x));
         for preset in [Preset::Staircase, Preset::Noise] {
             let before = s.positions.clone();
             let r = denoise_labels(&mut s, &params(preset), Some(&reference)).unwrap();
@@ -593,14 +596,27 @@ mod joint {
             // rest did.
             assert_eq!(s.interfaces, faces_before);
             check_shared(&s);
+            // Seam vertices on a seam curve move a little (the curve is smoothed along
+            // itself), the junctions of curves not at all.
             let mut moved = 0;
             for (v, (p, q)) in before.iter().zip(&s.positions).enumerate() {
-                if seam[v] {
-                    assert_eq!(p, q, "seam vertex {v} moved");
+                if seam[v] && graph[v].len() == 2 {
+                    assert!(
+                        (p - q).norm() <= 0.5,
+                        "seam vertex {v} moved {}",
+                        (p - q).norm()
+                    );
+                } else if seam[v] {
+                    assert_eq!(p, q, "seam junction {v} moved");
                 } else if (p - q).norm() > 1e-3 {
                     moved += 1;
                 }
             }
+            assert!(
+                r.seams.curve_vertices > 0 && r.seams.max_step > 0.0,
+                "{:?}",
+                r.seams
+            );
             assert!(
                 moved * 2 > seam.iter().filter(|&&x| !x).count(),
                 "{preset:?}: only {moved} moved"
@@ -614,7 +630,8 @@ mod joint {
                 // The per-label correction restored each label's pass input volume.
                 assert!(
                     ((c.after - c.before) / c.before).abs() < 1e-3,
-                    "{preset:?} {c:?}"
+                    "{preset:?} {c:?} held {}",
+                    r.correction_vertices_held
                 );
             }
         }
@@ -633,6 +650,51 @@ mod joint {
         v.set_voxel_to_world(Matrix4::new_nonuniform_scaling(&[1.0, 1.0, 1.5].into()))
             .unwrap();
         two_passes(label_surfaces(&v, Space::Ras).unwrap());
+    }
+
+    /// Mean turning angle (degrees) of the seam curves at their inner vertices.
+    fn seam_turning(pos: &[nalgebra::Point3<f64>], graph: &[Vec<u32>]) -> f64 {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for (v, nb) in graph.iter().enumerate() {
+            if let [a, b] = nb[..] {
+                let (d0, d1) = (pos[v] - pos[a as usize], pos[b as usize] - pos[v]);
+                sum += d0.angle(&d1).to_degrees();
+                n += 1;
+            }
+        }
+        sum / n.max(1) as f64
+    }
+
+    #[test]
+    fn seam_curves_are_smoothed_along_themselves_without_folds() {
+        for s in [
+            label_surfaces(&three_sectors(22, 8.5, Matrix4::identity()), Space::Ras).unwrap(),
+            label_surfaces(&voronoi_ball(20, 8.5, 24), Space::Ras).unwrap(),
+        ] {
+            let (mut complex, _) = s.complex();
+            let graph = seam_graph(complex.faces(), complex.n_vertices());
+            let before = complex.positions().to_vec();
+            let t0 = seam_turning(&before, &graph);
+            let r = smooth_seams(&mut complex, Some(&before), &Default::default());
+            let after = complex.positions();
+            let t1 = seam_turning(after, &graph);
+            // The staircase of the voxels (right-angle turns) becomes a smooth curve.
+            assert!(r.curve_vertices > 100 && r.junctions > 0, "{r:?}");
+            assert!(t1 < 0.5 * t0, "turning {t0:.1} -> {t1:.1} degrees");
+            for (v, nb) in graph.iter().enumerate() {
+                let d = (after[v] - before[v]).norm();
+                if nb.len() == 2 {
+                    assert!(d <= 0.5, "curve vertex {v} moved {d}");
+                } else {
+                    assert_eq!(d, 0.0, "vertex {v} (not on a curve) moved");
+                }
+            }
+            assert!(intersecting_pairs_of(after, complex.faces()).is_empty());
+        }
+    }
+
+    fn intersecting_pairs_of(p: &[nalgebra::Point3<f64>], f: &[[u32; 3]]) -> Vec<(u32, u32)> {
+        medsurf::mesh::intersect::intersecting_pairs(p, f)
     }
 
     #[test]
@@ -920,17 +982,21 @@ stages:
         let o = run(&p, &[]);
         assert_exit(&o, 2);
         assert!(stderr(&o).contains("background"), "{}", stderr(&o));
-        // Stages that do not run in label mode.
+        // The label sheet takes no render modes.
         let p = write(
             "render.yaml",
             &LABELS.replace(
                 "  - write_ply: {}",
-                "  - write_ply: {}\n  - render: { output: s.png }",
+                "  - write_ply: {}\n  - render: { output: s.png, modes: [curvature] }",
             ),
         );
         let o = run(&p, &[]);
         assert_exit(&o, 2);
-        assert!(stderr(&o).contains("label mode"), "{}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.contains("label sheet") && e.contains("`modes`") && e.contains("line 12"),
+            "{e}"
+        );
         // `{label}` without label mode.
         let p = write(
             "intensity.yaml",
@@ -1045,5 +1111,160 @@ stages:
 
     fn p_ok(dir: &Dir) -> PathBuf {
         dir.join("ok.yaml")
+    }
+
+    #[test]
+    fn label_pipeline_render_draws_the_label_sheet() {
+        let dir = Dir::new("labels-pipeline-render");
+        write_sectors(&dir);
+        let yaml = dir.join("p.yaml");
+        let text = LABELS.replace(
+            "  - write_ply: {}",
+            "  - render: { output: out/labels.png, width: 160, height: 120 }\n  - write_ply: {}",
+        );
+        std::fs::write(&yaml, text).unwrap();
+        let o = run(&yaml, &[]);
+        assert_exit(&o, 0);
+        let png = std::fs::read(dir.join("out").join("labels.png")).unwrap();
+        let dec = png::Decoder::new(std::io::Cursor::new(png));
+        let mut reader = dec.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        // Two panels side by side, the legend under them.
+        assert_eq!(info.width, 320);
+        assert!(info.height > 120, "{}", info.height);
+        buf.truncate(info.buffer_size());
+        // All three labels' colours show (they are on the outside of the ball).
+        for rank in 0..3 {
+            let c = medsurf::render::labels::label_colour(rank, 3);
+            let n = buf
+                .chunks(3)
+                .filter(|p| super::sheet::same_hue([p[0], p[1], p[2]], c))
+                .count();
+            assert!(n > 50, "label rank {rank}: {n} pixels");
+        }
+    }
+}
+
+mod sheet {
+    use super::labels;
+    use medsurf::render::labels::{LabelSheetOptions, label_colour, render_label_sheet};
+    use medsurf::surface::Space;
+    use medsurf::surface::labels::label_surfaces;
+    use nalgebra::Matrix4;
+
+    /// Whether `p` is `c` up to shading (the same direction in RGB, not white).
+    pub fn same_hue(p: [u8; 3], c: [u8; 3]) -> bool {
+        if p == [255; 3] || p.iter().all(|&x| x < 8) {
+            return false;
+        }
+        let (p, c) = (p.map(f64::from), c.map(f64::from));
+        let dot: f64 = (0..3).map(|i| p[i] * c[i]).sum();
+        let np = p.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let nc = c.iter().map(|x| x * x).sum::<f64>().sqrt();
+        dot / (np * nc) > 0.998
+    }
+
+    /// Pixels of colour `c` (up to shading) in the columns `x0..x1` of the panels (above the
+    /// legend): count and centroid.
+    fn pixels(img: &medsurf::render::RgbImage, x0: u32, x1: u32, c: [u8; 3]) -> (usize, f64, f64) {
+        let (mut n, mut sx, mut sy) = (0usize, 0.0, 0.0);
+        for y in 0..opts().height {
+            for x in x0..x1 {
+                if same_hue(img.pixel(x, y), c) {
+                    n += 1;
+                    sx += x as f64;
+                    sy += y as f64;
+                }
+            }
+        }
+        (n, sx / n.max(1) as f64, sy / n.max(1) as f64)
+    }
+
+    /// A ball of label 2 (radius 4.5 voxels) inside a shell of label 1 (radius 8.5).
+    fn nested() -> medsurf::surface::labels::LabelSurfaces {
+        let v = labels([21, 21, 21], Matrix4::identity(), |i, j, k| {
+            let r2 = [i, j, k]
+                .iter()
+                .map(|&x| (x as f64 - 10.0).powi(2))
+                .sum::<f64>();
+            if r2 <= 4.5 * 4.5 {
+                2
+            } else if r2 <= 8.5 * 8.5 {
+                1
+            } else {
+                0
+            }
+        });
+        label_surfaces(&v, Space::Ras).unwrap()
+    }
+
+    fn opts() -> LabelSheetOptions {
+        LabelSheetOptions {
+            width: 200,
+            height: 160,
+            view: (0.0, 0.0),
+            supersample: 2,
+        }
+    }
+
+    #[test]
+    fn outside_shows_the_outer_label_and_the_cut_shows_both_nested() {
+        let s = nested();
+        let img = render_label_sheet(&s, &[1, 2], &opts()).unwrap();
+        assert_eq!(img.width(), 400);
+        let (c1, c2) = (label_colour(0, 2), label_colour(1, 2));
+        // Outside: the shell hides the inner ball.
+        let (n1, _, _) = pixels(&img, 0, 200, c1);
+        let (n2, _, _) = pixels(&img, 0, 200, c2);
+        assert!(n1 > 3000, "{n1}");
+        assert_eq!(n2, 0);
+        // Cut through the centre, facing the camera: a disc of label 2 in a ring of label 1,
+        // concentric, with areas near 4.5^2 : (8.5^2 - 4.5^2).
+        let (m1, x1, y1) = pixels(&img, 200, 400, c1);
+        let (m2, x2, y2) = pixels(&img, 200, 400, c2);
+        assert!(m1 > 1000 && m2 > 500, "{m1} {m2}");
+        assert!(
+            (x1 - x2).abs() < 2.0 && (y1 - y2).abs() < 2.0,
+            "{x1},{y1} vs {x2},{y2}"
+        );
+        let ratio = m2 as f64 / m1 as f64;
+        let want = 4.5f64.powi(2) / (8.5f64.powi(2) - 4.5f64.powi(2));
+        assert!((ratio / want - 1.0).abs() < 0.35, "{ratio} vs {want}");
+        // The legend lists both labels under the panels.
+        assert!(img.height() > 160);
+        let legend = |c| {
+            (160..img.height())
+                .flat_map(|y| (0..400).map(move |x| (x, y)))
+                .filter(|&(x, y)| img.pixel(x, y) == c)
+                .count()
+        };
+        assert!(legend(c1) > 10 && legend(c2) > 10);
+    }
+
+    #[test]
+    fn a_selection_draws_the_other_labels_as_background() {
+        let s = nested();
+        let img = render_label_sheet(&s, &[2], &opts()).unwrap();
+        let c = label_colour(0, 1);
+        let (n, _, _) = pixels(&img, 0, 200, c);
+        let all = render_label_sheet(&s, &[1, 2], &opts()).unwrap();
+        let (n_all, _, _) = pixels(&all, 0, 200, label_colour(0, 2));
+        // The inner ball alone, in the first colour: about (4.5 / 8.5)^2 of the shell's disc.
+        assert!(n > 500 && (n as f64) < 0.5 * n_all as f64, "{n} vs {n_all}");
+        assert!(render_label_sheet(&s, &[7], &opts()).is_err());
+    }
+
+    #[test]
+    fn sheet_is_the_same_for_any_thread_count() {
+        let s = nested();
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| render_label_sheet(&s, &[1, 2], &opts()).unwrap())
+        };
+        assert_eq!(run(1).data(), run(2).data());
     }
 }

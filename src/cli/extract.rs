@@ -58,6 +58,10 @@ pub struct Args {
     /// volume is kept).
     #[arg(long, requires = "labels")]
     pub smooth: bool,
+    /// With --labels: also draw a PNG picture sheet of the labels in colour (seen from outside
+    /// and cut open through the centre, with a legend; after --smooth when given).
+    #[arg(long, requires = "labels", value_name = "PNG")]
+    pub sheet: Option<PathBuf>,
     /// Foreground is `value >= LOWER` (scaled intensity units; may be negative, e.g. CT HU).
     #[arg(long, allow_negative_numbers = true)]
     pub lower: Option<f64>,

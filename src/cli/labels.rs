@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use medsurf::denoise::joint::denoise_labels;
 use medsurf::denoise::{DenoiseParams, Preset};
 use medsurf::mesh::io::{MeshFormat, WriteOptions, write_mesh};
+use medsurf::render::labels::{LabelSheetOptions, render_label_sheet};
 use medsurf::surface::Space;
 use medsurf::surface::labels::{
     LabelSelection, LabelStats, label_counts, label_output_path, label_stats, label_surfaces,
@@ -61,6 +62,9 @@ struct StageEntry {
     /// Vertices held still because three or more labels meet there (joint passes).
     #[serde(skip_serializing_if = "Option::is_none")]
     seam_vertices: Option<usize>,
+    /// The smoothing of the seam curves before the joint pass.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    seam_smoothing: Option<medsurf::denoise::joint::SeamSmoothing>,
     labels: Vec<LabelStats>,
 }
 
@@ -117,6 +121,9 @@ pub fn run(args: Args, selection: &str) -> Result<()> {
     if let Some(r) = &args.report {
         super::check_output_path(r, "report")?;
     }
+    if let Some(p) = &args.sheet {
+        super::check_output_path(p, "picture sheet")?;
+    }
     let (space, lp) = super::extract::space_and_load_params(&args);
     let mut timings = Timings::default();
 
@@ -172,6 +179,16 @@ pub fn run(args: Args, selection: &str) -> Result<()> {
 
     let t = Instant::now();
     let entries = write_labels(&args.output, &surfaces, stats, space)?;
+    if let Some(path) = &args.sheet {
+        render_label_sheet(&surfaces, &wanted, &LabelSheetOptions::default())
+            .and_then(|img| img.write_png(path))
+            .with_context(|| format!("cannot draw the picture sheet {}", path.display()))?;
+        tracing::info!(
+            "{}: picture sheet of {} label(s)",
+            path.display(),
+            wanted.len()
+        );
+    }
     timings.write = ms(t);
     timings.total = ms(t_total);
 
@@ -220,6 +237,7 @@ fn smooth_jointly(
         stage: "marching",
         seconds: timings.marching / 1e3,
         seam_vertices: None,
+        seam_smoothing: None,
         labels: stats,
     });
     for (stage, preset) in [("staircase", Preset::Staircase), ("noise", Preset::Noise)] {
@@ -241,6 +259,7 @@ fn smooth_jointly(
             stage,
             seconds,
             seam_vertices: Some(r.seam_vertices),
+            seam_smoothing: Some(r.seams),
             labels: stats,
         });
     }

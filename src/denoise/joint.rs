@@ -10,18 +10,24 @@
 //! two labels, whose faces around it form a disc, so the denoiser sees an ordinary surface
 //! there. The faces (and so the interfaces, by index) do not change; only positions do.
 //!
+//! Before the pass the seam curves themselves are smoothed ([`smooth_seams`]: Taubin steps
+//! along each curve, the points where curves meet held still, through the fold guard), so
+//! that the seams do not keep the staircase of the voxels that the pass removes around them.
+//!
 //! Then each label's enclosed volume is restored to its value before the pass: with `g_Lv` the
-//! gradient of label `L`'s volume with respect to vertex `v`, the free vertices move by
-//! `d_v = sum_L lambda_L g_Lv` (the smallest displacement that changes the volumes by the
-//! requested amounts, to first order), `lambda` from the `K x K` system
-//! `sum_v g_Mv . g_Lv lambda_L = dV_M` over the `K` labels (a free vertex touches two labels, so
-//! the system is a graph Laplacian of the label adjacency grounded at the background), a few
-//! Newton rounds. The move goes through the fold guard (no new intersection among all faces of
+//! gradient of label `L`'s volume with respect to vertex `v`, every vertex but the seam
+//! junctions moves by `d_v = sum_L lambda_L g_Lv` (the smallest displacement that changes the
+//! volumes by the requested amounts, to first order), `lambda` from the `K x K` system
+//! `sum_v g_Mv . g_Lv lambda_L = dV_M` over the `K` labels (a vertex inside an interface touches
+//! two labels, one on a seam curve three or more; the system is a graph Laplacian of the label
+//! adjacency grounded at the background), a few Newton rounds. The move goes through the fold guard (no new intersection among all faces of
 //! all labels, no face turned beyond the guard's limit against the reference).
 //!
 //! # Guarantees
 //! - Every label's surface keeps its connectivity (closed, manifold, outward as it was) and the
-//!   interfaces stay identical by index; the seams do not move.
+//!   interfaces stay identical by index; a seam vertex stays on the same faces of the same
+//!   labels (it moves only by the smoothing of its seam curve), and where curves meet it does
+//!   not move.
 //! - With the guard on (the presets), no two faces of the complex cross unless they did before
 //!   the pass: in particular no label's surface intersects itself or another's.
 //! - Each label's volume is restored to the pass input's (to the guard's limits).
@@ -46,6 +52,119 @@ pub struct JointReport {
     pub volumes: Vec<LabelVolumeChange>,
     /// Vertices whose volume-correction step the fold guard shortened or undid.
     pub correction_vertices_held: usize,
+    /// The smoothing of the seam curves before the pass.
+    pub seams: SeamSmoothing,
+}
+
+/// What the smoothing along the seams did (see [`smooth_seams`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct SeamSmoothing {
+    /// Seam vertices on a seam curve (two seam neighbours), which were smoothed.
+    pub curve_vertices: usize,
+    /// Seam vertices where curves meet or end (held still).
+    pub junctions: usize,
+    /// Curve vertices whose step the fold guard shortened or undid.
+    pub held_back: usize,
+    /// Largest step of a curve vertex (mesh units).
+    pub max_step: f64,
+}
+
+/// Taubin steps (pairs of a `lambda` and a `mu` step) along the seam curves.
+pub const SEAM_STEPS: usize = 10;
+/// Taubin's shrinking step along a seam curve.
+pub const SEAM_LAMBDA: f64 = 0.5;
+/// Taubin's inflating step (Taubin 1995: `1/lambda + 1/mu` about 0.1, a pass band near 0.1).
+pub const SEAM_MU: f64 = -0.53;
+
+/// The seam graph of a label complex: for every vertex, its neighbours along the edges that
+/// three or more faces of the complex share (the lines where three or more labels meet),
+/// increasing.
+pub fn seam_graph(faces: &[[u32; 3]], n_vertices: usize) -> Vec<Vec<u32>> {
+    let mut edges: Vec<(u32, u32)> = faces
+        .iter()
+        .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
+        .map(|(a, b)| (a.min(b), a.max(b)))
+        .collect();
+    edges.sort_unstable();
+    let mut out = vec![Vec::new(); n_vertices];
+    for run in edges.chunk_by(|x, y| x == y) {
+        if run.len() >= 3 {
+            let (a, b) = run[0];
+            out[a as usize].push(b);
+            out[b as usize].push(a);
+        }
+    }
+    for n in &mut out {
+        n.sort_unstable();
+    }
+    out
+}
+
+/// Smooths the seam curves of the label complex `complex` in place: Taubin's lambda-mu
+/// smoothing (Taubin 1995) of each vertex with exactly two seam neighbours towards their
+/// midpoint ([`SEAM_STEPS`] pairs of steps), the junctions (one or more than two seam
+/// neighbours) held still; then the moves go through the fold guard (no new crossing among all
+/// faces, no face turned beyond the limit against `reference`). So a seam's staircase becomes
+/// a smooth curve that the pass then fits the interfaces to; the seam stays on its labels'
+/// interfaces by construction (the faces do not change).
+pub fn smooth_seams(
+    complex: &mut crate::mesh::TriMesh,
+    reference: Option<&[Point3<f64>]>,
+    guard: &super::guard::GuardParams,
+) -> SeamSmoothing {
+    let graph = seam_graph(complex.faces(), complex.n_vertices());
+    smooth_seam_curves(complex, &graph, reference, guard)
+}
+
+/// [`smooth_seams`] with the seam graph given.
+fn smooth_seam_curves(
+    complex: &mut crate::mesh::TriMesh,
+    graph: &[Vec<u32>],
+    reference: Option<&[Point3<f64>]>,
+    guard: &super::guard::GuardParams,
+) -> SeamSmoothing {
+    let curve: Vec<u32> = (0..graph.len() as u32)
+        .filter(|&v| graph[v as usize].len() == 2)
+        .collect();
+    let mut report = SeamSmoothing {
+        curve_vertices: curve.len(),
+        junctions: graph
+            .iter()
+            .filter(|n| !n.is_empty() && n.len() != 2)
+            .count(),
+        ..SeamSmoothing::default()
+    };
+    if curve.is_empty() {
+        return report;
+    }
+    let from = complex.positions().to_vec();
+    let mut to = from.clone();
+    let mut next = Vec::with_capacity(curve.len());
+    for step in 0..2 * SEAM_STEPS {
+        let f = if step % 2 == 0 { SEAM_LAMBDA } else { SEAM_MU };
+        next.clear();
+        next.extend(curve.iter().map(|&v| {
+            let [a, b] = [graph[v as usize][0], graph[v as usize][1]];
+            let p = to[v as usize];
+            let mid = nalgebra::center(&to[a as usize], &to[b as usize]);
+            p + (mid - p) * f
+        }));
+        for (&v, &p) in curve.iter().zip(&next) {
+            to[v as usize] = p;
+        }
+    }
+    if guard.enabled {
+        let topo = Topology::build(complex);
+        let mut g = FoldGuard::new(complex.faces(), &topo, &from, reference, guard);
+        g.enforce(&from, &mut to, true);
+        report.held_back = g.finish(&to, |p| *p).vertices_held_back;
+    }
+    report.max_step = curve
+        .iter()
+        .map(|&v| (to[v as usize] - from[v as usize]).norm())
+        .fold(0.0, f64::max);
+    complex.positions_mut().copy_from_slice(&to);
+    report
 }
 
 /// One label's volume through a joint pass.
@@ -126,8 +245,9 @@ fn volume_gradients(s: &LabelSurfaces, pos: &[Point3<f64>], fixed: &[bool]) -> I
     out
 }
 
-/// Moves the free vertices of `pos` so that each label's volume is `target` (see the module
-/// docs); `rounds` Newton steps. Returns the moved positions.
+/// Moves the vertices of `pos` not `fixed` so that each label's volume is `target` (see the
+/// module docs; a vertex on a seam curve has a gradient for each of its three or more labels);
+/// `rounds` Newton steps. Returns the moved positions.
 fn correct_volumes(
     s: &LabelSurfaces,
     pos: &[Point3<f64>],
@@ -197,6 +317,48 @@ fn correct_volumes(
     out
 }
 
+/// Rounds of [`restore_label_volumes`]: a second one spreads what the guard held back over the
+/// other vertices.
+const CORRECTION_ROUNDS: usize = 2;
+
+/// Restores each label's volume to `target` from the positions of `complex` (the vertices not
+/// `fixed` move, see [`correct_volumes`]), through the fold guard; where the guard shortens a
+/// step, that vertex is held and the next round asks the others. Returns the positions and the
+/// vertices held back in the first round.
+fn restore_label_volumes(
+    s: &LabelSurfaces,
+    complex: &crate::mesh::TriMesh,
+    mut fixed: Vec<bool>,
+    target: &BTreeMap<u32, f64>,
+    reference: Option<&[Point3<f64>]>,
+    params: &DenoiseParams,
+) -> (Vec<Point3<f64>>, usize) {
+    let mut cur = complex.positions().to_vec();
+    if !params.guard.enabled {
+        return (correct_volumes(s, &cur, &fixed, target, 8), 0);
+    }
+    let topo = Topology::build(complex);
+    let mut first_held = 0;
+    for round in 0..CORRECTION_ROUNDS {
+        let wanted = correct_volumes(s, &cur, &fixed, target, 8);
+        let mut to = wanted.clone();
+        let mut guard = FoldGuard::new(complex.faces(), &topo, &cur, reference, &params.guard);
+        guard.enforce(&cur, &mut to, true);
+        let held = guard.finish(&to, |p| *p).vertices_held_back;
+        if round == 0 {
+            first_held = held;
+        }
+        for (f, (a, b)) in fixed.iter_mut().zip(to.iter().zip(&wanted)) {
+            *f |= a != b;
+        }
+        cur = to;
+        if held == 0 {
+            break;
+        }
+    }
+    (cur, first_held)
+}
+
 /// One joint pass over the label complex `s` (see the module docs): positions change in place.
 ///
 /// `reference`: positions of the complex before every pass (the marching-tetrahedra surface),
@@ -212,19 +374,22 @@ pub fn denoise_labels(
     let fixed = seam_vertices(s);
     let before = label_volumes(s, &s.positions);
     let (mut complex, _) = s.complex();
+    let graph = seam_graph(complex.faces(), complex.n_vertices());
+    let seams = smooth_seam_curves(&mut complex, &graph, reference, &params.guard);
     let pass = denoise_fixed(&mut complex, params, reference, Some(&fixed))?;
+    // The volume correction may move the seam curves too (on the same faces); only the
+    // junctions stay.
+    let junction: Vec<bool> = fixed
+        .iter()
+        .zip(&graph)
+        .map(|(&f, n)| f && n.len() != 2)
+        .collect();
     let after_pass = label_volumes(s, complex.positions());
     let mut correction_vertices_held = 0;
     let pos: Vec<Point3<f64>> = if params.volume.mode != super::volume::VolumeMode::Off {
-        let from = complex.positions().to_vec();
-        let mut to = correct_volumes(s, &from, &fixed, &before, 4);
-        if params.guard.enabled {
-            let topo = Topology::build(&complex);
-            let mut guard = FoldGuard::new(complex.faces(), &topo, &from, reference, &params.guard);
-            guard.enforce(&from, &mut to, true);
-            correction_vertices_held = guard.finish(&to, |p| *p).vertices_held_back;
-        }
-        to
+        let (pos, held) = restore_label_volumes(s, &complex, junction, &before, reference, params);
+        correction_vertices_held = held;
+        pos
     } else {
         complex.positions().to_vec()
     };
@@ -242,6 +407,7 @@ pub fn denoise_labels(
     Ok(JointReport {
         pass,
         seam_vertices: fixed.iter().filter(|&&f| f).count(),
+        seams,
         volumes,
         correction_vertices_held,
     })

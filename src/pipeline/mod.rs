@@ -188,7 +188,7 @@ pub fn stage_catalog() -> Vec<(&'static str, &'static str, Vec<spec::ParamDoc>)>
         ),
         (
             "render",
-            "Render a PNG sheet of the marching-cubes surface and each denoise pass (flat, curvature, normals).",
+            "Render a PNG sheet of the marching-cubes surface and each denoise pass (flat, curvature, normals); in label mode, the label sheet (each label in colour, seen from outside and cut open, with a legend).",
             spec::param_docs::<stages::RenderStageParams>(),
         ),
     ]
@@ -483,9 +483,10 @@ pub fn default_report_path(output: &Path) -> PathBuf {
     output.with_file_name(format!("{stem}.report.json"))
 }
 
-/// Label mode (a `threshold` with `labels`): every `write_ply` path holds `{label}`, and the
-/// stages that work on one surface (scalar marching cubes, decimate, render, restore_volume)
-/// are refused; outside label mode no path holds `{label}`.
+/// Label mode (a `threshold` with `labels`): every `write_ply` path holds `{label}`, the stages
+/// that work on one surface (scalar marching cubes, decimate, restore_volume) are refused, and
+/// `render` takes only the options of the label sheet; outside label mode no path holds
+/// `{label}`.
 fn check_label_mode(
     path: &Path,
     spec: &PipelineSpec,
@@ -526,12 +527,17 @@ fn check_label_mode(
                     "; remove it, or decimate the written PLYs with `medsurf decimate`",
                 ));
             }
-            StageSpec::Render(_) if label_mode => {
-                return Err(at(
-                    i,
-                    format!("stage `{name}` (render) does not run in label mode"),
-                    "; remove it, and render a written PLY with `medsurf render`",
-                ));
+            StageSpec::Render(r) if label_mode => {
+                if let Some(key) = r.params.label_sheet_misfit() {
+                    return Err(at(
+                        i,
+                        format!(
+                            "stage `{name}` (render) draws the label sheet in label mode (the \
+                             labels in colour, outside and cut open); `{key}` does not apply to it"
+                        ),
+                        "; remove it: output, width, height, view and supersample apply",
+                    ));
+                }
             }
             StageSpec::Denoise(d) if label_mode && d.params.restore_volume => {
                 return Err(at(

@@ -130,6 +130,9 @@ pub struct StageReport {
     /// Label mode, denoise stages: vertices held still because three or more labels meet there.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub seam_vertices: Option<usize>,
+    /// Label mode, denoise stages: the smoothing of the seam curves before the pass.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seam_smoothing: Option<crate::denoise::joint::SeamSmoothing>,
     /// Label mode, volume_check stages: the check of each label.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub label_volume_checks: Option<Vec<LabelVolumeCheck>>,
@@ -173,6 +176,7 @@ impl StageReport {
             label_voxels: None,
             labels: None,
             seam_vertices: None,
+            seam_smoothing: None,
             label_volume_checks: None,
             paths: None,
         }

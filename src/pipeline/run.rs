@@ -781,9 +781,21 @@ impl Pipeline {
         };
         create_parent(&dest).map_err(|e| werr(e.to_string()))?;
         let tmp = staging_path(&dest);
-        let panels: Vec<(String, &TriMesh)> =
-            st.snapshots.iter().map(|(n, m)| (n.clone(), m)).collect();
-        s.params.render(&panels, &tmp).map_err(werr)?;
+        match &st.labels {
+            Some(ls) => {
+                let surfaces = ls.surfaces.as_ref().ok_or_else(|| {
+                    werr("there is no surface yet: put `render` after `marching_cubes`".into())
+                })?;
+                s.params
+                    .render_labels(surfaces, &ls.wanted, &tmp)
+                    .map_err(werr)?;
+            }
+            None => {
+                let panels: Vec<(String, &TriMesh)> =
+                    st.snapshots.iter().map(|(n, m)| (n.clone(), m)).collect();
+                s.params.render(&panels, &tmp).map_err(werr)?;
+            }
+        }
         st.staged.push(Staged {
             tmp,
             dest: dest.clone(),
@@ -984,8 +996,9 @@ impl Pipeline {
         Ok(())
     }
 
-    /// A joint denoising pass ([`crate::denoise::joint`]) over all interfaces: seams where three
-    /// labels meet stay still, each label's volume is restored.
+    /// A joint denoising pass ([`crate::denoise::joint`]) over all interfaces: the seam curves
+    /// where three labels meet are smoothed along themselves and then held, each label's volume
+    /// is restored.
     fn run_label_denoise(
         &self,
         s: &Named<DenoiseStageParams>,
@@ -1007,6 +1020,7 @@ impl Pipeline {
         r.pass.auto = auto;
         sr.denoise = Some(denoise_summary(&r.pass));
         sr.seam_vertices = Some(r.seam_vertices);
+        sr.seam_smoothing = Some(r.seams);
         guard_warning(&name, &r.pass, &params, report);
         let stats = label_stats(surfaces, &ls.wanted, &ls.counts, ls.voxel_mm3);
         describe_labels(sr, surfaces, stats);

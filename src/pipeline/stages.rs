@@ -193,6 +193,45 @@ impl RenderStageParams {
     }
 }
 
+impl RenderStageParams {
+    /// The first option set that the label sheet of label mode does not use (it takes output,
+    /// width, height, view and supersample), or `None`.
+    pub fn label_sheet_misfit(&self) -> Option<&'static str> {
+        let (o, d) = (&self.options, crate::render::RenderOptions::default());
+        [
+            (o.modes != d.modes, "modes"),
+            (!o.labels.is_empty(), "labels"),
+            (o.range.is_some(), "range"),
+            (o.projection != d.projection, "projection"),
+            (o.fov_deg != d.fov_deg, "fov_deg"),
+            (o.cull_back_faces != d.cull_back_faces, "cull_back_faces"),
+            (o.colour_bar != d.colour_bar, "colour_bar"),
+            (o.shared_camera != d.shared_camera, "shared_camera"),
+        ]
+        .into_iter()
+        .find_map(|(set, key)| set.then_some(key))
+    }
+
+    /// Draws the label sheet of `surfaces` (the labels `labels` in colour) into `path`.
+    pub fn render_labels(
+        &self,
+        surfaces: &crate::surface::labels::LabelSurfaces,
+        labels: &[u32],
+        path: &std::path::Path,
+    ) -> Result<(), String> {
+        let o = &self.options;
+        let opts = crate::render::labels::LabelSheetOptions {
+            width: o.width,
+            height: o.height,
+            view: o.view,
+            supersample: o.supersample,
+        };
+        let image = crate::render::labels::render_label_sheet(surfaces, labels, &opts)
+            .map_err(|e| e.to_string())?;
+        image.write_png(path).map_err(|e| e.to_string())
+    }
+}
+
 impl StageParams for RenderStageParams {
     fn check(&self) -> Result<(), String> {
         crate::render::validate(&self.options, 1).map_err(|e| e.to_string())
