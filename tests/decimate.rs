@@ -7,9 +7,10 @@ use medsurf::mesh::intersect::self_intersections;
 use medsurf::mesh::io::{WriteOptions, read_mesh, write_mesh};
 use medsurf::mesh::noise::{NoiseParams, add_noise};
 use medsurf::mesh::{Topology, TriMesh, shapes, signed_volume};
+use medsurf::metrics::NearestTriangle;
 use medsurf::surface::{McParams, marching_cubes_mask};
 use medsurf::volume::{Mask, Volume};
-use nalgebra::Matrix4;
+use nalgebra::{Matrix4, Point3};
 
 /// A voxelised ball (radius 9 voxels of 1 mm) through mask marching cubes, with normal noise of
 /// 0.1 mean edge lengths: a staircase surface with many coplanar faces, noise on top.
@@ -147,6 +148,57 @@ fn max_error_bounds_the_distance_and_stops_on_its_own() {
     };
     let (out2, _) = decimate(&m, &tight).unwrap();
     assert!(out2.n_faces() > out.n_faces());
+}
+
+/// The largest distance from the input's vertices and face centroids to `out` (exact
+/// point-triangle distances through parry's BVH).
+fn input_points_to_result_max(input: &TriMesh, out: &TriMesh) -> f64 {
+    let to_out = NearestTriangle::new(out).unwrap();
+    let mut pts = input.positions().to_vec();
+    pts.extend((0..input.n_faces()).map(|f| {
+        let [a, b, c] = input.triangle(f);
+        Point3::from((a.coords + b.coords + c.coords) / 3.0)
+    }));
+    to_out
+        .nearest_many(&pts)
+        .iter()
+        .fold(0.0f64, |m, x| m.max(x.1))
+}
+
+/// `max_error_mm` is a true bound from the input's side: with a face target far below what the
+/// bound allows, every input vertex and face centroid stays within the bound of the result
+/// (exactly, not only at the new vertices), while the same target without the bound leaves
+/// input vertices further away. On a noisy sphere and a noisy torus.
+#[test]
+fn max_error_bounds_the_distance_from_every_input_point() {
+    let torus = add_noise(
+        &shapes::torus(10.0, 3.0, 96, 48),
+        &NoiseParams {
+            sigma: 0.15,
+            seed: 3,
+            ..NoiseParams::default()
+        },
+    )
+    .unwrap();
+    for (m, bound) in [(noisy_mc_sphere(), 0.25), (torus, 0.2)] {
+        let (free, _) = decimate(&m, &ratio(0.02)).unwrap();
+        let free_max = input_points_to_result_max(&m, &free);
+        assert!(free_max > bound, "the bound would not bind: {free_max}");
+        let p = DecimateParams {
+            max_error_mm: Some(bound),
+            ..ratio(0.02)
+        };
+        let (out, rep) = decimate(&m, &p).unwrap();
+        assert!(rep.refused_error > 0, "{rep:?}");
+        assert!(out.n_faces() < m.n_faces() / 4, "{rep:?}");
+        let max = input_points_to_result_max(&m, &out);
+        assert!(max <= bound * (1.0 + 1e-9), "{max} > {bound}: {rep:?}");
+        let d = distance_to_input(&out, &m).unwrap();
+        assert!(d.input_to_result_max <= bound * (1.0 + 1e-9), "{d:?}");
+        let v = Topology::build(&out).validate(&out);
+        assert!(v.is_watertight(), "{v:?}");
+        assert_eq!(self_intersections(&out).pairs, 0);
+    }
 }
 
 #[test]

@@ -21,8 +21,9 @@ pub struct Args {
     /// Number of faces to keep.
     #[arg(long)]
     pub target_faces: Option<usize>,
-    /// Refuse collapses that put the surface further than this many mm from the input (checked
-    /// at the new vertices and sample points of the new faces). Alone, decimation goes on while
+    /// Refuse collapses that put the surface further than this many mm from the input: every
+    /// input vertex and face centroid stays within it of the result, and the new vertices and
+    /// sample points of the new faces within it of the input. Alone, decimation goes on while
     /// collapses stay within the bound.
     #[arg(long, allow_negative_numbers = true)]
     pub max_error: Option<f64>,

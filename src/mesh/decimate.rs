@@ -33,9 +33,15 @@
 //!   2-manifold; no face around the collapse turns by more than 90 degrees or becomes
 //!   degenerate; no face around the collapse intersects another face (exact predicates of
 //!   [`crate::mesh::intersect::triangles_intersect`] against the faces that a dynamic uniform
-//!   grid lists near the collapse, those whose boxes overlap a moved face's box); with `max_error_mm`, the new vertex and sample points of the new faces (centroids,
-//!   spoke midpoints) lie within `max_error_mm` of the input surface (an exact nearest-triangle
-//!   query on a BVH of the input).
+//!   grid lists near the collapse, those whose boxes overlap a moved face's box); with
+//!   `max_error_mm`, both directions of the distance: the new vertex and sample points of the
+//!   new faces (centroids, spoke midpoints) lie within `max_error_mm` of the input surface (an
+//!   exact nearest-triangle query on a BVH of the input), and every input vertex and input
+//!   face centroid that the faces around the collapse carry lies within `max_error_mm` of a
+//!   new face (exact point-triangle distances). The input's points are tracked as in Garland
+//!   and Heckbert's tracked variant: each removed or moved one is attached to its nearest new
+//!   face and re-attached at every later collapse around that face, so the bound holds for
+//!   all of them, not only for the points a collapse creates.
 //!
 //! The Hausdorff and mean distances between the result and the input are measured by
 //! [`distance_to_input`] (the report of `medsurf decimate` and of the pipeline stage).
@@ -132,9 +138,11 @@ pub struct DecimateParams {
     pub ratio: Option<f64>,
     /// Number of faces to keep (instead of `ratio`).
     pub target_faces: Option<usize>,
-    /// Largest allowed distance, in mm, from the new vertices and new faces (sampled at their
-    /// centroids and spoke midpoints) to the input surface; collapses beyond it are refused.
-    /// Alone (no ratio or target), decimation goes on while collapses stay within the bound.
+    /// Largest allowed distance, in mm, between the result and the input; collapses beyond it
+    /// are refused. Every input vertex and input face centroid stays within it of the result
+    /// (exact, tracked through the collapses), and the new vertices and new faces (sampled at
+    /// their centroids and spoke midpoints) within it of the input. Alone (no ratio or
+    /// target), decimation goes on while collapses stay within the bound.
     pub max_error_mm: Option<f64>,
     /// Keep the enclosed volume: place each new vertex on the plane of positions that leave the
     /// volume around the collapse unchanged (default true).
@@ -467,6 +475,190 @@ fn solve_on_plane(
     Some(x0 + t1 * y1 + t2 * y2)
 }
 
+/// No point in a tracker list.
+const NONE: u32 = u32::MAX;
+
+/// The input's points that `max_error_mm` keeps within the bound of the result: every input
+/// vertex (point `v`) and every input face's centroid (point `n_vertices + f`). A point is
+/// "untracked" while its vertex or face is still unchanged in the result (distance 0); the
+/// first collapse that moves it attaches it to the nearest new face, and every later collapse
+/// around that face re-attaches it to the nearest face of the new fan, after checking that it
+/// is within the bound of it (so the distance from every tracked point to the result never
+/// exceeds the bound: the faces outside a collapse's fan do not move). The lists are singly
+/// linked through `next`, headed per face.
+struct Tracker {
+    pts: Vec<Point3<f64>>,
+    n_vertices: usize,
+    head: Vec<u32>,
+    next: Vec<u32>,
+    vert_untracked: Vec<bool>,
+    face_untracked: Vec<bool>,
+    /// Scratch of the last check: the faces around the collapse, the points gathered from
+    /// them and the index (into the moved faces) of each one's nearest new face.
+    fan: Vec<u32>,
+    pool: Vec<u32>,
+    nearest: Vec<u32>,
+    boxes: Vec<Aabb>,
+}
+
+impl Tracker {
+    fn new(mesh: &TriMesh) -> Tracker {
+        let nv = mesh.n_vertices();
+        let nf = mesh.n_faces();
+        let mut pts = mesh.positions().to_vec();
+        pts.extend((0..nf).map(|f| {
+            let [a, b, c] = mesh.triangle(f);
+            Point3::from((a.coords + b.coords + c.coords) / 3.0)
+        }));
+        Tracker {
+            next: vec![NONE; pts.len()],
+            pts,
+            n_vertices: nv,
+            head: vec![NONE; nf],
+            vert_untracked: vec![true; nv],
+            face_untracked: vec![true; nf],
+            fan: Vec::new(),
+            pool: Vec::new(),
+            nearest: Vec::new(),
+            boxes: Vec::new(),
+        }
+    }
+
+    /// The faces around the collapse of (a, b) and the points they track, into the scratch.
+    fn gather(&mut self, vf: &[Vec<u32>], faces: &[[u32; 3]], a: u32, b: u32) {
+        self.fan.clear();
+        self.fan.extend_from_slice(&vf[a as usize]);
+        self.fan.extend(
+            vf[b as usize]
+                .iter()
+                .copied()
+                .filter(|&f| !faces[f as usize].contains(&a)),
+        );
+        self.pool.clear();
+        for &f in &self.fan {
+            let mut p = self.head[f as usize];
+            while p != NONE {
+                self.pool.push(p);
+                p = self.next[p as usize];
+            }
+            if self.face_untracked[f as usize] {
+                self.pool.push((self.n_vertices + f as usize) as u32);
+            }
+        }
+        for v in [a, b] {
+            if self.vert_untracked[v as usize] {
+                self.pool.push(v);
+            }
+        }
+    }
+
+    /// Finds each gathered point's nearest moved face; false when one is further than `bound`.
+    fn assign(&mut self, moved: &[MovedFace], bound: f64) -> bool {
+        self.boxes.clear();
+        self.boxes.extend(moved.iter().map(|(_, _, p)| tri_box(p)));
+        self.nearest.clear();
+        let b2 = bound * bound;
+        for &pi in &self.pool {
+            let q = self.pts[pi as usize];
+            let (mut best, mut arg) = (f64::INFINITY, 0u32);
+            for (i, (_, _, p)) in moved.iter().enumerate() {
+                if box_dist2(&self.boxes[i], &q) >= best {
+                    continue;
+                }
+                let d = point_triangle_dist2(&q, p);
+                if d < best {
+                    (best, arg) = (d, i as u32);
+                }
+            }
+            if best > b2 {
+                return false;
+            }
+            self.nearest.push(arg);
+        }
+        true
+    }
+
+    /// Attaches the gathered points to their nearest new faces (after a successful
+    /// [`Tracker::assign`] for the same collapse).
+    fn commit(&mut self, a: u32, b: u32, moved: &[MovedFace]) {
+        for &f in &self.fan {
+            self.head[f as usize] = NONE;
+            self.face_untracked[f as usize] = false;
+        }
+        self.vert_untracked[a as usize] = false;
+        self.vert_untracked[b as usize] = false;
+        for (&pi, &i) in self.pool.iter().zip(&self.nearest) {
+            let f = moved[i as usize].0 as usize;
+            self.next[pi as usize] = self.head[f];
+            self.head[f] = pi;
+        }
+    }
+}
+
+/// Squared distance from `q` to the box `b` (0 inside).
+#[inline]
+fn box_dist2(b: &Aabb, q: &Point3<f64>) -> f64 {
+    let mut d = 0.0;
+    for k in 0..3 {
+        let e = (b.0[k] - q[k]).max(q[k] - b.1[k]).max(0.0);
+        d += e * e;
+    }
+    d
+}
+
+/// Squared distance from `q` to the triangle `t` (its closest point by Voronoi region, as in
+/// Ericson, "Real-Time Collision Detection", 5.1.5).
+pub(crate) fn point_triangle_dist2(q: &Point3<f64>, t: &[Point3<f64>; 3]) -> f64 {
+    let [a, b, c] = t;
+    let (ab, ac, ap) = (b - a, c - a, q - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return ap.norm_squared();
+    }
+    let bp = q - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return bp.norm_squared();
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        let v = d1 / (d1 - d3);
+        return (ap - ab * v).norm_squared();
+    }
+    let cp = q - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return cp.norm_squared();
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        let w = d2 / (d2 - d6);
+        return (ap - ac * w).norm_squared();
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return (bp - (c - b) * w).norm_squared();
+    }
+    let denom = va + vb + vc;
+    if !(denom.abs() > 0.0 && denom.is_finite()) {
+        // Degenerate triangle: the nearest of its edges.
+        let seg = |p: &Point3<f64>, r: &Point3<f64>| {
+            let d = r - p;
+            let l = d.norm_squared();
+            let t = if l > 0.0 {
+                ((q - p).dot(&d) / l).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (q - (p + d * t)).norm_squared()
+        };
+        return seg(a, b).min(seg(b, c)).min(seg(c, a));
+    }
+    let (v, w) = (vb / denom, vc / denom);
+    (ap - ab * v - ac * w).norm_squared()
+}
+
 /// A planned collapse of edge (a, b) into a at `pos`.
 struct Plan {
     pos: Point3<f64>,
@@ -485,6 +677,8 @@ struct State<'a> {
     grid: DynGrid,
     params: &'a DecimateParams,
     input: Option<NearestTriangle>,
+    /// With `max_error_mm`: the input's points attached to the faces near which they lie.
+    track: Option<Tracker>,
     ring_a: Vec<u32>,
     ring_b: Vec<u32>,
     /// Scratch of [`State::no_intersection`]: the faces around the collapse (sorted), the
@@ -547,6 +741,7 @@ impl<'a> State<'a> {
             grid,
             params,
             input,
+            track: params.max_error_mm.map(|_| Tracker::new(mesh)),
             ring_a: Vec::new(),
             ring_b: Vec::new(),
             fan: Vec::new(),
@@ -773,6 +968,18 @@ impl<'a> State<'a> {
             })
     }
 
+    /// Every input point tracked by a face around the collapse (and those of the input's
+    /// vertices and faces that the collapse moves for the first time) lies within the bound of
+    /// a new face; each is attached to its nearest new face (kept in the tracker's scratch for
+    /// [`State::apply`]).
+    fn tracked_within_error(&mut self, a: u32, b: u32, moved: &[MovedFace]) -> bool {
+        let (Some(tr), Some(bound)) = (&mut self.track, self.params.max_error_mm) else {
+            return true;
+        };
+        tr.gather(&self.vf, &self.faces, a, b);
+        tr.assign(moved, bound)
+    }
+
     /// Checks the collapse of (a, b) to `plan`; `Ok` with the moved faces when it may be done.
     fn check(&mut self, a: u32, b: u32, plan: &Plan) -> Result<Vec<MovedFace>, Refusal> {
         if !self.link_ok(a, b) {
@@ -785,6 +992,9 @@ impl<'a> State<'a> {
         if !self.within_error(&plan.pos, &moved) {
             return Err(Refusal::Error);
         }
+        if !self.tracked_within_error(a, b, moved.as_slice()) {
+            return Err(Refusal::Error);
+        }
         if !self.no_intersection(a, b, &moved) {
             return Err(Refusal::Intersection);
         }
@@ -794,6 +1004,9 @@ impl<'a> State<'a> {
     /// Collapses b into a at `plan.pos`; returns the number of faces removed (2).
     fn apply(&mut self, a: u32, b: u32, plan: &Plan, moved: &[MovedFace]) -> usize {
         let (ai, bi) = (a as usize, b as usize);
+        if let Some(tr) = &mut self.track {
+            tr.commit(a, b, moved);
+        }
         let dying: Vec<u32> = self.vf[ai]
             .iter()
             .copied()
