@@ -78,15 +78,16 @@ impl Entry {
         }
     }
 
-    /// False only when the boxes are certainly apart.
+    /// False only when the boxes are certainly apart (`b` as made by [`Entry::new`]: both
+    /// rounded outward).
     #[inline]
-    fn may_overlap(&self, b: &Aabb) -> bool {
-        (self.lo[0] as f64) <= b.1.x
-            && b.0.x <= self.hi[0] as f64
-            && (self.lo[1] as f64) <= b.1.y
-            && b.0.y <= self.hi[1] as f64
-            && (self.lo[2] as f64) <= b.1.z
-            && b.0.z <= self.hi[2] as f64
+    fn may_overlap(&self, b: &Entry) -> bool {
+        self.lo[0] <= b.hi[0]
+            && b.lo[0] <= self.hi[0]
+            && self.lo[1] <= b.hi[1]
+            && b.lo[1] <= self.hi[1]
+            && self.lo[2] <= b.hi[2]
+            && b.lo[2] <= self.hi[2]
     }
 }
 
@@ -269,15 +270,49 @@ impl Quadric {
 }
 
 /// A candidate collapse in the heap: cheapest first, ties by vertex indices. 16 bytes, so
-/// that the heap's sift stays within fewer cache lines: the cost is kept as `f32` (rounded
-/// up), and one stamp, `stamp[a] + stamp[b]`, stands for both (stamps only grow, so the sum is
-/// unchanged exactly when both are).
-#[derive(Debug, Clone, Copy)]
+/// that the heap's sift stays within fewer cache lines: the cost is kept as `f32`, and one
+/// stamp, `stamp[a] + stamp[b]`, stands for both (stamps only grow, so the sum is unchanged
+/// exactly when both are). Packed into one `u128` (cost in `f32` total order, a, b, stamps),
+/// so that a comparison is one integer comparison.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Cand {
-    cost: f32,
-    stamps: u32,
-    a: u32,
-    b: u32,
+    key: u128,
+}
+
+impl Cand {
+    fn new(cost: f32, stamps: u32, a: u32, b: u32) -> Cand {
+        let bits = cost.to_bits();
+        // The unsigned order of these bits is `f32::total_cmp`'s order.
+        let ord = bits ^ if bits >> 31 == 1 { u32::MAX } else { 1 << 31 };
+        Cand {
+            key: (ord as u128) << 96 | (a as u128) << 64 | (b as u128) << 32 | stamps as u128,
+        }
+    }
+
+    fn cost(&self) -> f32 {
+        let ord = (self.key >> 96) as u32;
+        f32::from_bits(if ord >> 31 == 1 {
+            ord ^ (1 << 31)
+        } else {
+            !ord
+        })
+    }
+
+    fn a(&self) -> u32 {
+        (self.key >> 64) as u32
+    }
+
+    fn b(&self) -> u32 {
+        (self.key >> 32) as u32
+    }
+
+    fn stamps(&self) -> u32 {
+        self.key as u32
+    }
+
+    fn with_cost(&self, cost: f32) -> Cand {
+        Cand::new(cost, self.stamps(), self.a(), self.b())
+    }
 }
 
 /// `x` as `f32`, rounded up (costs are >= 0).
@@ -286,12 +321,6 @@ fn cost32(x: f64) -> f32 {
     if (c as f64) < x { c.next_up() } else { c }
 }
 
-impl PartialEq for Cand {
-    fn eq(&self, o: &Self) -> bool {
-        self.cmp(o) == Ordering::Equal
-    }
-}
-impl Eq for Cand {}
 impl PartialOrd for Cand {
     fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
         Some(self.cmp(o))
@@ -300,11 +329,7 @@ impl PartialOrd for Cand {
 impl Ord for Cand {
     fn cmp(&self, o: &Self) -> Ordering {
         // Reversed: the heap is a max-heap.
-        o.cost
-            .total_cmp(&self.cost)
-            .then(o.a.cmp(&self.a))
-            .then(o.b.cmp(&self.b))
-            .then(o.stamps.cmp(&self.stamps))
+        o.key.cmp(&self.key)
     }
 }
 
@@ -907,6 +932,7 @@ impl<'a> State<'a> {
             .fold(fboxes[0], |u, b| (u.0.inf(&b.0), u.1.sup(&b.1)));
         let mut ids = std::mem::take(&mut self.near_ids);
         ids.clear();
+        let union32 = Entry::new(0, &union);
         let (ka, kb) = self.grid.range(&union);
         for x in ka[0]..=kb[0] {
             for y in ka[1]..=kb[1] {
@@ -914,7 +940,7 @@ impl<'a> State<'a> {
                     if let Some(list) = self.grid.cells.get(&[x, y, z]) {
                         ids.extend(
                             list.iter()
-                                .filter(|e| e.may_overlap(&union))
+                                .filter(|e| e.may_overlap(&union32))
                                 .map(|e| e.face),
                         );
                     }
@@ -1039,21 +1065,21 @@ impl<'a> State<'a> {
 
     /// Whether a heap candidate still stands for a live edge at its end points' stamps.
     fn is_current(&self, c: &Cand) -> bool {
-        let (a, b) = (c.a as usize, c.b as usize);
+        let (a, b) = (c.a() as usize, c.b() as usize);
         self.vert_alive[a]
             && self.vert_alive[b]
-            && self.stamp[a].wrapping_add(self.stamp[b]) == c.stamps
+            && self.stamp[a].wrapping_add(self.stamp[b]) == c.stamps()
     }
 
     /// A heap candidate for the edge (a, b) at the current stamps.
     fn candidate(&self, a: u32, b: u32) -> Cand {
         let (a, b) = (a.min(b), a.max(b));
-        Cand {
-            cost: cost32(self.plan(a, b).cost),
-            stamps: self.stamp[a as usize].wrapping_add(self.stamp[b as usize]),
+        Cand::new(
+            cost32(self.plan(a, b).cost),
+            self.stamp[a as usize].wrapping_add(self.stamp[b as usize]),
             a,
             b,
-        }
+        )
     }
 }
 
@@ -1123,14 +1149,14 @@ pub fn decimate(
             heap = v.into();
         }
         let Some(c) = heap.pop() else { break };
-        let (a, b) = (c.a, c.b);
+        let (a, b) = (c.a(), c.b());
         if !st.is_current(&c) {
             continue;
         }
         let plan = st.plan(a, b);
         let cost = cost32(plan.cost);
-        if cost > c.cost {
-            heap.push(Cand { cost, ..c });
+        if cost > c.cost() {
+            heap.push(c.with_cost(cost));
             continue;
         }
         match st.check(a, b, &plan) {
