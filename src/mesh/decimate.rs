@@ -23,9 +23,13 @@
 //!   quadric, position or neighbourhood changes, and a candidate whose stamp (the sum of its
 //!   end points') is stale is skipped; when the heap holds more than two entries per live
 //!   edge, the stale ones are dropped in one linear pass (the candidates are totally ordered,
-//!   so this does not change the pop order). A popped candidate is re-evaluated; when its
-//!   cost has grown (its neighbourhood moved) it goes back into the heap. Costs are ordered
-//!   as `f32` (rounded up), ties broken by the edge's vertex indices, so the result does not
+//!   so this does not change the pop order). Candidates enter the heap with a cheap lower
+//!   bound of their cost (the quadric's minimum without the volume plane: no reads of the
+//!   faces around the edge); a popped candidate is evaluated exactly, and when its cost is
+//!   higher than its key (always, for a bound; or its neighbourhood moved) it goes back into
+//!   the heap with that cost, so collapses still happen in the order of their exact costs.
+//!   Costs are ordered as `f32` (exact costs rounded up, bounds down), ties broken by the
+//!   edge's vertex indices, so the result does not
 //!   depend on the thread count (only the initial costs are computed in parallel) or on hash
 //!   order.
 //! - Checks, per collapse: the link condition (the two end points share exactly the two
@@ -319,6 +323,16 @@ impl Cand {
 fn cost32(x: f64) -> f32 {
     let c = x as f32;
     if (c as f64) < x { c.next_up() } else { c }
+}
+
+/// `x` as `f32`, rounded down, at least 0.
+fn cost32_down(x: f64) -> f32 {
+    let c = x.max(0.0) as f32;
+    if (c as f64) > x {
+        c.next_down().max(0.0)
+    } else {
+        c
+    }
 }
 
 impl PartialOrd for Cand {
@@ -685,6 +699,7 @@ pub(crate) fn point_triangle_dist2(q: &Point3<f64>, t: &[Point3<f64>; 3]) -> f64
 }
 
 /// A planned collapse of edge (a, b) into a at `pos`.
+#[derive(Debug, Clone, Copy)]
 struct Plan {
     pos: Point3<f64>,
     cost: f64,
@@ -1071,11 +1086,31 @@ impl<'a> State<'a> {
             && self.stamp[a].wrapping_add(self.stamp[b]) == c.stamps()
     }
 
-    /// A heap candidate for the edge (a, b) at the current stamps.
+    /// A lower bound of the cost of [`State::plan`] for (a, b), from the two quadrics alone:
+    /// the minimum of the regularised quadric without the volume plane (no constraint can
+    /// lower it), less the regularisation's share at the furthest placement (two edge
+    /// lengths). Cheap: no reads of the faces around the edge.
+    fn cost_bound(&self, a: u32, b: u32) -> f64 {
+        let (pa, pb) = (self.pos[a as usize], self.pos[b as usize]);
+        let q = self.quadric[a as usize].add(&self.quadric[b as usize]);
+        let o = Point3::from((pa.coords + pb.coords) * 0.5);
+        let m = q.matrix();
+        let g = m * o.coords + Vector3::from(q.b);
+        let lambda = REGULARISATION * m.trace() + f64::MIN_POSITIVE;
+        match solve_regularised(&m, &g) {
+            Some(x) if x.iter().all(|c| c.is_finite()) => {
+                q.eval(&o) + g.dot(&x) - lambda * 4.0 * (pb - pa).norm_squared()
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// A heap candidate for the edge (a, b) at the current stamps, with the lower bound of its
+    /// cost ([`State::cost_bound`]; the exact cost is computed when it is popped).
     fn candidate(&self, a: u32, b: u32) -> Cand {
         let (a, b) = (a.min(b), a.max(b));
         Cand::new(
-            cost32(self.plan(a, b).cost),
+            cost32_down(self.cost_bound(a, b)),
             self.stamp[a as usize].wrapping_add(self.stamp[b as usize]),
             a,
             b,
@@ -1135,6 +1170,7 @@ pub fn decimate(
         volume_change: 0.0,
     };
     let mut ring = Vec::new();
+    let mut last: Option<(Cand, usize, Plan)> = None;
     let mut n_faces = n0;
     let mut next_rebuild = n0 / 2;
     while n_faces > target {
@@ -1153,10 +1189,17 @@ pub fn decimate(
         if !st.is_current(&c) {
             continue;
         }
-        let plan = st.plan(a, b);
+        // A candidate pushed back with its exact cost and popped again before any collapse
+        // has the same plan (nothing around it moved).
+        let plan = match last {
+            Some((lc, n, p)) if lc == c && n == report.collapses => p,
+            _ => st.plan(a, b),
+        };
         let cost = cost32(plan.cost);
         if cost > c.cost() {
-            heap.push(c.with_cost(cost));
+            let exact = c.with_cost(cost);
+            heap.push(exact);
+            last = Some((exact, report.collapses, plan));
             continue;
         }
         match st.check(a, b, &plan) {
