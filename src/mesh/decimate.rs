@@ -730,6 +730,52 @@ struct State<'a> {
     fboxes: Vec<Aabb>,
 }
 
+/// A face's plane for [`Plane::separates`]: a corner, the (unnormalised) normal and the
+/// error bound of the side test per unit of `|q - p0|_inf`.
+struct Plane {
+    p0: Point3<f64>,
+    n: Vector3<f64>,
+    err: f64,
+}
+
+impl Plane {
+    fn of(p: &[Point3<f64>; 3]) -> Plane {
+        let (u, v) = (p[1] - p[0], p[2] - p[0]);
+        // The rounding error of n.(q - p0), all differences and products in f64, is below
+        // 7 eps times its permanent (Shewchuk's orient3d bound), and the permanent is below
+        // 6 |u|_inf |v|_inf |q - p0|_inf: 1e-13 leaves a margin of more than 20.
+        Plane {
+            p0: p[0],
+            n: u.cross(&v),
+            err: 1e-13 * u.amax() * v.amax(),
+        }
+    }
+
+    /// True only when the corners of the face `tg` at `pg` that it does not share with the
+    /// face `tf` of this plane (at least one) lie strictly on one side of the plane, proven in
+    /// floating point: then the exact [`triangles_intersect`] finds the faces apart too (its
+    /// first decision, from the same signs). False when it proves nothing. The plane's face
+    /// must not be degenerate (the moved faces are not: [`State::no_flip`]), or the exact
+    /// test would take them as coplanar.
+    #[inline]
+    fn separates(&self, tf: [u32; 3], tg: [u32; 3], pg: &[Point3<f64>; 3]) -> bool {
+        let mut side = 0.0f64;
+        for (t, q) in tg.iter().zip(pg) {
+            if tf.contains(t) {
+                continue;
+            }
+            let w = q - self.p0;
+            let s = self.n.dot(&w);
+            let e = self.err * w.amax();
+            if !(s.abs() > e && s * side >= 0.0) {
+                return false;
+            }
+            side = s;
+        }
+        side != 0.0
+    }
+}
+
 /// A face near a collapse: its corners' ids and positions and its bounding box.
 type NearFace = ([u32; 3], [Point3<f64>; 3], Aabb);
 
@@ -973,17 +1019,29 @@ impl<'a> State<'a> {
                 near.push((t, p, tri_box(&p)));
             }
         }
+        // Before the exact test, a floating-point proof (with a safe error bound) that one
+        // face lies on one side of the other's plane: `triangles_intersect` would say no too.
+        let apart = |tf: [u32; 3], pf: &[Point3<f64>; 3], pl: &Plane, tg, pg: &_| {
+            pl.separates(tf, tg, pg) || Plane::of(pg).separates(tg, tf, pf)
+        };
         let mut ok = true;
         'faces: for (i, (_, tf, pf)) in moved.iter().enumerate() {
             let bf = &fboxes[i];
+            let pl = Plane::of(pf);
             for (tg, pg, bg) in &near {
-                if boxes_overlap(bf, bg) && triangles_intersect(*tf, pf, *tg, pg) {
+                if boxes_overlap(bf, bg)
+                    && !apart(*tf, pf, &pl, *tg, pg)
+                    && triangles_intersect(*tf, pf, *tg, pg)
+                {
                     ok = false;
                     break 'faces;
                 }
             }
             for (j, (_, tg, pg)) in moved.iter().enumerate().skip(i + 1) {
-                if boxes_overlap(bf, &fboxes[j]) && triangles_intersect(*tf, pf, *tg, pg) {
+                if boxes_overlap(bf, &fboxes[j])
+                    && !apart(*tf, pf, &pl, *tg, pg)
+                    && triangles_intersect(*tf, pf, *tg, pg)
+                {
                     ok = false;
                     break 'faces;
                 }
