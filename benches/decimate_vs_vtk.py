@@ -19,8 +19,12 @@ method's median time and the median of the per-round ratios medsurf / VTK (the r
 deterministic, so the meshes of the last round are measured). Also prints the load average
 before and after, for the record.
 
+--max-error MM passes `--max-error MM` to medsurf (VTK and PyMeshLab have no such bound).
+--measure medsurf measures only medsurf's result (the other two are deterministic: their figures
+do not change between runs of the same input, and Metro on 1 M faces takes minutes each).
+
 Usage: pip install vtk pymeshlab; python3 benches/decimate_vs_vtk.py [--input M.ply]
-       [--ratio 0.1] [--runs 3]
+       [--ratio 0.1] [--runs 3] [--max-error MM] [--measure all|medsurf]
 """
 
 import argparse
@@ -40,9 +44,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.environ.get("MEDSURF_BIN", os.path.join(ROOT, "target", "release", "medsurf"))
 
 
-def run_medsurf(inp, out, ratio, rpath):
+def run_medsurf(inp, out, ratio, rpath, max_error=None):
+    extra = [] if max_error is None else ["--max-error", str(max_error)]
     subprocess.run([BIN, "-q", "decimate", inp, "-o", out, "--ratio", str(ratio),
-                    "--report", rpath], check=True)
+                    "--report", rpath] + extra, check=True)
     rep = json.load(open(rpath))
     return rep["seconds"], rep
 
@@ -118,6 +123,8 @@ def main():
     ap.add_argument("--input", default=os.path.join(ROOT, "out", "brain.ply"))
     ap.add_argument("--ratio", type=float, default=0.1)
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--max-error", type=float, default=None)
+    ap.add_argument("--measure", choices=("all", "medsurf"), default="all")
     args = ap.parse_args()
     if not os.path.exists(BIN):
         subprocess.run(["cargo", "build", "--release"], cwd=ROOT, check=True)
@@ -127,7 +134,8 @@ def main():
     cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo")
                 if l.startswith("model name")), platform.processor())
     print(f"machine: {cpu}, {os.cpu_count()} cores; vtk {vtk.vtkVersion.GetVTKVersion()}")
-    print(f"input: {args.input}, ratio {args.ratio}, median of {args.runs} runs")
+    me = "" if args.max_error is None else f", medsurf with --max-error {args.max_error}"
+    print(f"input: {args.input}, ratio {args.ratio}{me}, median of {args.runs} runs")
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     rows = []
     with tempfile.TemporaryDirectory() as d:
@@ -136,7 +144,7 @@ def main():
         mesh = read_vtk(args.input)
         times = {"medsurf": [], "vtk": [], "pymeshlab": []}
         for _ in range(args.runs):
-            t, rep = run_medsurf(args.input, ours, args.ratio, rpath)
+            t, rep = run_medsurf(args.input, ours, args.ratio, rpath, args.max_error)
             times["medsurf"].append(t)
             times["vtk"].append(run_vtk(mesh, v, args.ratio))
             times["pymeshlab"].append(run_pymeshlab(args.input, p, args.ratio))
@@ -151,6 +159,8 @@ def main():
                                 ("vtkQuadricDecimation (volume preservation)", "vtk", v),
                                 ("PyMeshLab quadric edge collapse (topology, normals)",
                                  "pymeshlab", p)):
+            if args.measure == "medsurf" and key != "medsurf":
+                continue
             rows.append((name, statistics.median(times[key]), measure(args.input, path)))
     print("| method | faces | Hausdorff (mm) | mean (mm) | volume change | closed, manifold "
           "| self-intersecting faces | time (s) |")
