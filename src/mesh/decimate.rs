@@ -617,6 +617,23 @@ impl Tracker {
         true
     }
 
+    /// Whether an input point (one gathered by the last [`Tracker::gather`], or a corner of a
+    /// moved face other than the new vertex `a` still at its input position) lies within
+    /// `bound` of `q`: then the input surface does too.
+    fn input_point_within(&self, q: &Point3<f64>, bound: f64, a: u32, moved: &[MovedFace]) -> bool {
+        let b2 = bound * bound;
+        self.pool
+            .iter()
+            .any(|&i| (self.pts[i as usize] - q).norm_squared() <= b2)
+            || moved.iter().any(|(_, t, p)| {
+                (0..3).any(|j| {
+                    t[j] != a
+                        && self.vert_untracked[t[j] as usize]
+                        && (p[j] - q).norm_squared() <= b2
+                })
+            })
+    }
+
     /// Attaches the gathered points to their nearest new faces (after a successful
     /// [`Tracker::assign`] for the same collapse).
     fn commit(&mut self, a: u32, b: u32, moved: &[MovedFace]) {
@@ -721,6 +738,8 @@ struct State<'a> {
     track: Option<Tracker>,
     ring_a: Vec<u32>,
     ring_b: Vec<u32>,
+    /// Scratch of [`State::within_error`]: the spokes checked.
+    spokes: Vec<u32>,
     /// Scratch of [`State::no_intersection`]: the faces around the collapse (sorted), the
     /// faces the grid lists near it, those faces with their corners and boxes, the moved
     /// faces' boxes.
@@ -830,6 +849,7 @@ impl<'a> State<'a> {
             track: params.max_error_mm.map(|_| Tracker::new(mesh)),
             ring_a: Vec::new(),
             ring_b: Vec::new(),
+            spokes: Vec::new(),
             fan: Vec::new(),
             near_ids: Vec::new(),
             near: Vec::new(),
@@ -1052,19 +1072,34 @@ impl<'a> State<'a> {
     }
 
     /// The new vertex and the new faces' centroids and spoke midpoints lie within the bound.
-    fn within_error(&self, pos: &Point3<f64>, moved: &[MovedFace]) -> bool {
-        let (Some(bvh), Some(bound)) = (&self.input, self.params.max_error_mm) else {
+    /// (After [`State::tracked_within_error`] for the same collapse: its gathered input points
+    /// are the cheap first proof, an input point within the bound of a sample; the BVH query
+    /// decides the others. A spoke shared by two new faces is checked once.)
+    fn within_error(&mut self, a: u32, pos: &Point3<f64>, moved: &[MovedFace]) -> bool {
+        let (Some(bvh), Some(bound), Some(tr)) =
+            (&self.input, self.params.max_error_mm, &self.track)
+        else {
             return true;
         };
-        let near = |p: &Point3<f64>| bvh.nearest_within(p, bound).1 <= bound;
-        near(pos)
-            && moved.iter().all(|(_, _, p)| {
+        let near = |p: &Point3<f64>| {
+            tr.input_point_within(p, bound, a, moved) || bvh.nearest_within(p, bound).1 <= bound
+        };
+        let mut spokes = std::mem::take(&mut self.spokes);
+        spokes.clear();
+        let ok = near(pos)
+            && moved.iter().all(|(_, t, p)| {
                 let c = Point3::from((p[0].coords + p[1].coords + p[2].coords) / 3.0);
                 near(&c)
                     && (0..3).all(|j| {
-                        p[j] == *pos || near(&Point3::from((p[j].coords + pos.coords) * 0.5))
+                        if p[j] == *pos || t[j] == a || spokes.contains(&t[j]) {
+                            return true;
+                        }
+                        spokes.push(t[j]);
+                        near(&Point3::from((p[j].coords + pos.coords) * 0.5))
                     })
-            })
+            });
+        self.spokes = spokes;
+        ok
     }
 
     /// Every input point tracked by a face around the collapse (and those of the input's
@@ -1088,10 +1123,9 @@ impl<'a> State<'a> {
         if !self.no_flip(&moved) {
             return Err(Refusal::Flip);
         }
-        if !self.within_error(&plan.pos, &moved) {
-            return Err(Refusal::Error);
-        }
-        if !self.tracked_within_error(a, b, moved.as_slice()) {
+        if !self.tracked_within_error(a, b, moved.as_slice())
+            || !self.within_error(a, &plan.pos, &moved)
+        {
             return Err(Refusal::Error);
         }
         if !self.no_intersection(a, b, &moved) {
