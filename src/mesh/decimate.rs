@@ -536,6 +536,7 @@ struct Tracker {
     /// them and the index (into the moved faces) of each one's nearest new face.
     fan: Vec<u32>,
     pool: Vec<u32>,
+    pool_pos: Vec<Point3<f64>>,
     nearest: Vec<u32>,
     boxes: Vec<Aabb>,
 }
@@ -558,6 +559,7 @@ impl Tracker {
             face_untracked: vec![true; nf],
             fan: Vec::new(),
             pool: Vec::new(),
+            pool_pos: Vec::new(),
             nearest: Vec::new(),
             boxes: Vec::new(),
         }
@@ -589,6 +591,10 @@ impl Tracker {
                 self.pool.push(v);
             }
         }
+        // Their positions, contiguous for the distance loops.
+        self.pool_pos.clear();
+        self.pool_pos
+            .extend(self.pool.iter().map(|&p| self.pts[p as usize]));
     }
 
     /// Finds each gathered point's nearest moved face; false when one is further than `bound`.
@@ -597,14 +603,13 @@ impl Tracker {
         self.boxes.extend(moved.iter().map(|(_, _, p)| tri_box(p)));
         self.nearest.clear();
         let b2 = bound * bound;
-        for &pi in &self.pool {
-            let q = self.pts[pi as usize];
+        for q in &self.pool_pos {
             let (mut best, mut arg) = (f64::INFINITY, 0u32);
             for (i, (_, _, p)) in moved.iter().enumerate() {
-                if box_dist2(&self.boxes[i], &q) >= best {
+                if box_dist2(&self.boxes[i], q) >= best {
                     continue;
                 }
-                let d = point_triangle_dist2(&q, p);
+                let d = point_triangle_dist2(q, p);
                 if d < best {
                     (best, arg) = (d, i as u32);
                 }
@@ -622,9 +627,7 @@ impl Tracker {
     /// `bound` of `q`: then the input surface does too.
     fn input_point_within(&self, q: &Point3<f64>, bound: f64, a: u32, moved: &[MovedFace]) -> bool {
         let b2 = bound * bound;
-        self.pool
-            .iter()
-            .any(|&i| (self.pts[i as usize] - q).norm_squared() <= b2)
+        self.pool_pos.iter().any(|p| (p - q).norm_squared() <= b2)
             || moved.iter().any(|(_, t, p)| {
                 (0..3).any(|j| {
                     t[j] != a
