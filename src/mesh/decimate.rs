@@ -23,9 +23,13 @@
 //!   quadric, position or neighbourhood changes, and a candidate whose stamp (the sum of its
 //!   end points') is stale is skipped; when the heap holds more than two entries per live
 //!   edge, the stale ones are dropped in one linear pass (the candidates are totally ordered,
-//!   so this does not change the pop order). A popped candidate is re-evaluated; when its
-//!   cost has grown (its neighbourhood moved) it goes back into the heap. Costs are ordered
-//!   as `f32` (rounded up), ties broken by the edge's vertex indices, so the result does not
+//!   so this does not change the pop order). Candidates enter the heap with a cheap lower
+//!   bound of their cost (the quadric's minimum without the volume plane: no reads of the
+//!   faces around the edge); a popped candidate is evaluated exactly, and when its cost is
+//!   higher than its key (always, for a bound; or its neighbourhood moved) it goes back into
+//!   the heap with that cost, so collapses still happen in the order of their exact costs.
+//!   Costs are ordered as `f32` (exact costs rounded up, bounds down), ties broken by the
+//!   edge's vertex indices, so the result does not
 //!   depend on the thread count (only the initial costs are computed in parallel) or on hash
 //!   order.
 //! - Checks, per collapse: the link condition (the two end points share exactly the two
@@ -33,9 +37,15 @@
 //!   2-manifold; no face around the collapse turns by more than 90 degrees or becomes
 //!   degenerate; no face around the collapse intersects another face (exact predicates of
 //!   [`crate::mesh::intersect::triangles_intersect`] against the faces that a dynamic uniform
-//!   grid lists near the collapse, those whose boxes overlap a moved face's box); with `max_error_mm`, the new vertex and sample points of the new faces (centroids,
-//!   spoke midpoints) lie within `max_error_mm` of the input surface (an exact nearest-triangle
-//!   query on a BVH of the input).
+//!   grid lists near the collapse, those whose boxes overlap a moved face's box); with
+//!   `max_error_mm`, both directions of the distance: the new vertex and sample points of the
+//!   new faces (centroids, spoke midpoints) lie within `max_error_mm` of the input surface (an
+//!   exact nearest-triangle query on a BVH of the input), and every input vertex and input
+//!   face centroid that the faces around the collapse carry lies within `max_error_mm` of a
+//!   new face (exact point-triangle distances). The input's points are tracked as in Garland
+//!   and Heckbert's tracked variant: each removed or moved one is attached to its nearest new
+//!   face and re-attached at every later collapse around that face, so the bound holds for
+//!   all of them, not only for the points a collapse creates.
 //!
 //! The Hausdorff and mean distances between the result and the input are measured by
 //! [`distance_to_input`] (the report of `medsurf decimate` and of the pipeline stage).
@@ -72,15 +82,16 @@ impl Entry {
         }
     }
 
-    /// False only when the boxes are certainly apart.
+    /// False only when the boxes are certainly apart (`b` as made by [`Entry::new`]: both
+    /// rounded outward).
     #[inline]
-    fn may_overlap(&self, b: &Aabb) -> bool {
-        (self.lo[0] as f64) <= b.1.x
-            && b.0.x <= self.hi[0] as f64
-            && (self.lo[1] as f64) <= b.1.y
-            && b.0.y <= self.hi[1] as f64
-            && (self.lo[2] as f64) <= b.1.z
-            && b.0.z <= self.hi[2] as f64
+    fn may_overlap(&self, b: &Entry) -> bool {
+        self.lo[0] <= b.hi[0]
+            && b.lo[0] <= self.hi[0]
+            && self.lo[1] <= b.hi[1]
+            && b.lo[1] <= self.hi[1]
+            && self.lo[2] <= b.hi[2]
+            && b.lo[2] <= self.hi[2]
     }
 }
 
@@ -132,9 +143,11 @@ pub struct DecimateParams {
     pub ratio: Option<f64>,
     /// Number of faces to keep (instead of `ratio`).
     pub target_faces: Option<usize>,
-    /// Largest allowed distance, in mm, from the new vertices and new faces (sampled at their
-    /// centroids and spoke midpoints) to the input surface; collapses beyond it are refused.
-    /// Alone (no ratio or target), decimation goes on while collapses stay within the bound.
+    /// Largest allowed distance, in mm, between the result and the input; collapses beyond it
+    /// are refused. Every input vertex and input face centroid stays within it of the result
+    /// (exact, tracked through the collapses), and the new vertices and new faces (sampled at
+    /// their centroids and spoke midpoints) within it of the input. Alone (no ratio or
+    /// target), decimation goes on while collapses stay within the bound.
     pub max_error_mm: Option<f64>,
     /// Keep the enclosed volume: place each new vertex on the plane of positions that leave the
     /// volume around the collapse unchanged (default true).
@@ -261,15 +274,49 @@ impl Quadric {
 }
 
 /// A candidate collapse in the heap: cheapest first, ties by vertex indices. 16 bytes, so
-/// that the heap's sift stays within fewer cache lines: the cost is kept as `f32` (rounded
-/// up), and one stamp, `stamp[a] + stamp[b]`, stands for both (stamps only grow, so the sum is
-/// unchanged exactly when both are).
-#[derive(Debug, Clone, Copy)]
+/// that the heap's sift stays within fewer cache lines: the cost is kept as `f32`, and one
+/// stamp, `stamp[a] + stamp[b]`, stands for both (stamps only grow, so the sum is unchanged
+/// exactly when both are). Packed into one `u128` (cost in `f32` total order, a, b, stamps),
+/// so that a comparison is one integer comparison.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Cand {
-    cost: f32,
-    stamps: u32,
-    a: u32,
-    b: u32,
+    key: u128,
+}
+
+impl Cand {
+    fn new(cost: f32, stamps: u32, a: u32, b: u32) -> Cand {
+        let bits = cost.to_bits();
+        // The unsigned order of these bits is `f32::total_cmp`'s order.
+        let ord = bits ^ if bits >> 31 == 1 { u32::MAX } else { 1 << 31 };
+        Cand {
+            key: (ord as u128) << 96 | (a as u128) << 64 | (b as u128) << 32 | stamps as u128,
+        }
+    }
+
+    fn cost(&self) -> f32 {
+        let ord = (self.key >> 96) as u32;
+        f32::from_bits(if ord >> 31 == 1 {
+            ord ^ (1 << 31)
+        } else {
+            !ord
+        })
+    }
+
+    fn a(&self) -> u32 {
+        (self.key >> 64) as u32
+    }
+
+    fn b(&self) -> u32 {
+        (self.key >> 32) as u32
+    }
+
+    fn stamps(&self) -> u32 {
+        self.key as u32
+    }
+
+    fn with_cost(&self, cost: f32) -> Cand {
+        Cand::new(cost, self.stamps(), self.a(), self.b())
+    }
 }
 
 /// `x` as `f32`, rounded up (costs are >= 0).
@@ -278,12 +325,16 @@ fn cost32(x: f64) -> f32 {
     if (c as f64) < x { c.next_up() } else { c }
 }
 
-impl PartialEq for Cand {
-    fn eq(&self, o: &Self) -> bool {
-        self.cmp(o) == Ordering::Equal
+/// `x` as `f32`, rounded down, at least 0.
+fn cost32_down(x: f64) -> f32 {
+    let c = x.max(0.0) as f32;
+    if (c as f64) > x {
+        c.next_down().max(0.0)
+    } else {
+        c
     }
 }
-impl Eq for Cand {}
+
 impl PartialOrd for Cand {
     fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
         Some(self.cmp(o))
@@ -292,11 +343,7 @@ impl PartialOrd for Cand {
 impl Ord for Cand {
     fn cmp(&self, o: &Self) -> Ordering {
         // Reversed: the heap is a max-heap.
-        o.cost
-            .total_cmp(&self.cost)
-            .then(o.a.cmp(&self.a))
-            .then(o.b.cmp(&self.b))
-            .then(o.stamps.cmp(&self.stamps))
+        o.key.cmp(&self.key)
     }
 }
 
@@ -467,7 +514,212 @@ fn solve_on_plane(
     Some(x0 + t1 * y1 + t2 * y2)
 }
 
+/// No point in a tracker list.
+const NONE: u32 = u32::MAX;
+
+/// The input's points that `max_error_mm` keeps within the bound of the result: every input
+/// vertex (point `v`) and every input face's centroid (point `n_vertices + f`). A point is
+/// "untracked" while its vertex or face is still unchanged in the result (distance 0); the
+/// first collapse that moves it attaches it to the nearest new face, and every later collapse
+/// around that face re-attaches it to the nearest face of the new fan, after checking that it
+/// is within the bound of it (so the distance from every tracked point to the result never
+/// exceeds the bound: the faces outside a collapse's fan do not move). The lists are singly
+/// linked through `next`, headed per face.
+struct Tracker {
+    pts: Vec<Point3<f64>>,
+    n_vertices: usize,
+    head: Vec<u32>,
+    next: Vec<u32>,
+    vert_untracked: Vec<bool>,
+    face_untracked: Vec<bool>,
+    /// Scratch of the last check: the faces around the collapse, the points gathered from
+    /// them and the index (into the moved faces) of each one's nearest new face.
+    fan: Vec<u32>,
+    pool: Vec<u32>,
+    pool_pos: Vec<Point3<f64>>,
+    nearest: Vec<u32>,
+    boxes: Vec<Aabb>,
+}
+
+impl Tracker {
+    fn new(mesh: &TriMesh) -> Tracker {
+        let nv = mesh.n_vertices();
+        let nf = mesh.n_faces();
+        let mut pts = mesh.positions().to_vec();
+        pts.extend((0..nf).map(|f| {
+            let [a, b, c] = mesh.triangle(f);
+            Point3::from((a.coords + b.coords + c.coords) / 3.0)
+        }));
+        Tracker {
+            next: vec![NONE; pts.len()],
+            pts,
+            n_vertices: nv,
+            head: vec![NONE; nf],
+            vert_untracked: vec![true; nv],
+            face_untracked: vec![true; nf],
+            fan: Vec::new(),
+            pool: Vec::new(),
+            pool_pos: Vec::new(),
+            nearest: Vec::new(),
+            boxes: Vec::new(),
+        }
+    }
+
+    /// The faces around the collapse of (a, b) and the points they track, into the scratch.
+    fn gather(&mut self, vf: &[Vec<u32>], faces: &[[u32; 3]], a: u32, b: u32) {
+        self.fan.clear();
+        self.fan.extend_from_slice(&vf[a as usize]);
+        self.fan.extend(
+            vf[b as usize]
+                .iter()
+                .copied()
+                .filter(|&f| !faces[f as usize].contains(&a)),
+        );
+        self.pool.clear();
+        for &f in &self.fan {
+            let mut p = self.head[f as usize];
+            while p != NONE {
+                self.pool.push(p);
+                p = self.next[p as usize];
+            }
+            if self.face_untracked[f as usize] {
+                self.pool.push((self.n_vertices + f as usize) as u32);
+            }
+        }
+        for v in [a, b] {
+            if self.vert_untracked[v as usize] {
+                self.pool.push(v);
+            }
+        }
+        // Their positions, contiguous for the distance loops.
+        self.pool_pos.clear();
+        self.pool_pos
+            .extend(self.pool.iter().map(|&p| self.pts[p as usize]));
+    }
+
+    /// Finds each gathered point's nearest moved face; false when one is further than `bound`.
+    fn assign(&mut self, moved: &[MovedFace], bound: f64) -> bool {
+        self.boxes.clear();
+        self.boxes.extend(moved.iter().map(|(_, _, p)| tri_box(p)));
+        self.nearest.clear();
+        let b2 = bound * bound;
+        for q in &self.pool_pos {
+            let (mut best, mut arg) = (f64::INFINITY, 0u32);
+            for (i, (_, _, p)) in moved.iter().enumerate() {
+                if box_dist2(&self.boxes[i], q) >= best {
+                    continue;
+                }
+                let d = point_triangle_dist2(q, p);
+                if d < best {
+                    (best, arg) = (d, i as u32);
+                }
+            }
+            if best > b2 {
+                return false;
+            }
+            self.nearest.push(arg);
+        }
+        true
+    }
+
+    /// Whether an input point (one gathered by the last [`Tracker::gather`], or a corner of a
+    /// moved face other than the new vertex `a` still at its input position) lies within
+    /// `bound` of `q`: then the input surface does too.
+    fn input_point_within(&self, q: &Point3<f64>, bound: f64, a: u32, moved: &[MovedFace]) -> bool {
+        let b2 = bound * bound;
+        self.pool_pos.iter().any(|p| (p - q).norm_squared() <= b2)
+            || moved.iter().any(|(_, t, p)| {
+                (0..3).any(|j| {
+                    t[j] != a
+                        && self.vert_untracked[t[j] as usize]
+                        && (p[j] - q).norm_squared() <= b2
+                })
+            })
+    }
+
+    /// Attaches the gathered points to their nearest new faces (after a successful
+    /// [`Tracker::assign`] for the same collapse).
+    fn commit(&mut self, a: u32, b: u32, moved: &[MovedFace]) {
+        for &f in &self.fan {
+            self.head[f as usize] = NONE;
+            self.face_untracked[f as usize] = false;
+        }
+        self.vert_untracked[a as usize] = false;
+        self.vert_untracked[b as usize] = false;
+        for (&pi, &i) in self.pool.iter().zip(&self.nearest) {
+            let f = moved[i as usize].0 as usize;
+            self.next[pi as usize] = self.head[f];
+            self.head[f] = pi;
+        }
+    }
+}
+
+/// Squared distance from `q` to the box `b` (0 inside).
+#[inline]
+fn box_dist2(b: &Aabb, q: &Point3<f64>) -> f64 {
+    let mut d = 0.0;
+    for k in 0..3 {
+        let e = (b.0[k] - q[k]).max(q[k] - b.1[k]).max(0.0);
+        d += e * e;
+    }
+    d
+}
+
+/// Squared distance from `q` to the triangle `t` (its closest point by Voronoi region, as in
+/// Ericson, "Real-Time Collision Detection", 5.1.5).
+pub(crate) fn point_triangle_dist2(q: &Point3<f64>, t: &[Point3<f64>; 3]) -> f64 {
+    let [a, b, c] = t;
+    let (ab, ac, ap) = (b - a, c - a, q - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return ap.norm_squared();
+    }
+    let bp = q - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return bp.norm_squared();
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        let v = d1 / (d1 - d3);
+        return (ap - ab * v).norm_squared();
+    }
+    let cp = q - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return cp.norm_squared();
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        let w = d2 / (d2 - d6);
+        return (ap - ac * w).norm_squared();
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return (bp - (c - b) * w).norm_squared();
+    }
+    let denom = va + vb + vc;
+    if !(denom.abs() > 0.0 && denom.is_finite()) {
+        // Degenerate triangle: the nearest of its edges.
+        let seg = |p: &Point3<f64>, r: &Point3<f64>| {
+            let d = r - p;
+            let l = d.norm_squared();
+            let t = if l > 0.0 {
+                ((q - p).dot(&d) / l).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (q - (p + d * t)).norm_squared()
+        };
+        return seg(a, b).min(seg(b, c)).min(seg(c, a));
+    }
+    let (v, w) = (vb / denom, vc / denom);
+    (ap - ab * v - ac * w).norm_squared()
+}
+
 /// A planned collapse of edge (a, b) into a at `pos`.
+#[derive(Debug, Clone, Copy)]
 struct Plan {
     pos: Point3<f64>,
     cost: f64,
@@ -485,8 +737,12 @@ struct State<'a> {
     grid: DynGrid,
     params: &'a DecimateParams,
     input: Option<NearestTriangle>,
+    /// With `max_error_mm`: the input's points attached to the faces near which they lie.
+    track: Option<Tracker>,
     ring_a: Vec<u32>,
     ring_b: Vec<u32>,
+    /// Scratch of [`State::within_error`]: the spokes checked.
+    spokes: Vec<u32>,
     /// Scratch of [`State::no_intersection`]: the faces around the collapse (sorted), the
     /// faces the grid lists near it, those faces with their corners and boxes, the moved
     /// faces' boxes.
@@ -494,6 +750,52 @@ struct State<'a> {
     near_ids: Vec<u32>,
     near: Vec<NearFace>,
     fboxes: Vec<Aabb>,
+}
+
+/// A face's plane for [`Plane::separates`]: a corner, the (unnormalised) normal and the
+/// error bound of the side test per unit of `|q - p0|_inf`.
+struct Plane {
+    p0: Point3<f64>,
+    n: Vector3<f64>,
+    err: f64,
+}
+
+impl Plane {
+    fn of(p: &[Point3<f64>; 3]) -> Plane {
+        let (u, v) = (p[1] - p[0], p[2] - p[0]);
+        // The rounding error of n.(q - p0), all differences and products in f64, is below
+        // 7 eps times its permanent (Shewchuk's orient3d bound), and the permanent is below
+        // 6 |u|_inf |v|_inf |q - p0|_inf: 1e-13 leaves a margin of more than 20.
+        Plane {
+            p0: p[0],
+            n: u.cross(&v),
+            err: 1e-13 * u.amax() * v.amax(),
+        }
+    }
+
+    /// True only when the corners of the face `tg` at `pg` that it does not share with the
+    /// face `tf` of this plane (at least one) lie strictly on one side of the plane, proven in
+    /// floating point: then the exact [`triangles_intersect`] finds the faces apart too (its
+    /// first decision, from the same signs). False when it proves nothing. The plane's face
+    /// must not be degenerate (the moved faces are not: [`State::no_flip`]), or the exact
+    /// test would take them as coplanar.
+    #[inline]
+    fn separates(&self, tf: [u32; 3], tg: [u32; 3], pg: &[Point3<f64>; 3]) -> bool {
+        let mut side = 0.0f64;
+        for (t, q) in tg.iter().zip(pg) {
+            if tf.contains(t) {
+                continue;
+            }
+            let w = q - self.p0;
+            let s = self.n.dot(&w);
+            let e = self.err * w.amax();
+            if !(s.abs() > e && s * side >= 0.0) {
+                return false;
+            }
+            side = s;
+        }
+        side != 0.0
+    }
 }
 
 /// A face near a collapse: its corners' ids and positions and its bounding box.
@@ -547,8 +849,10 @@ impl<'a> State<'a> {
             grid,
             params,
             input,
+            track: params.max_error_mm.map(|_| Tracker::new(mesh)),
             ring_a: Vec::new(),
             ring_b: Vec::new(),
+            spokes: Vec::new(),
             fan: Vec::new(),
             near_ids: Vec::new(),
             near: Vec::new(),
@@ -712,6 +1016,7 @@ impl<'a> State<'a> {
             .fold(fboxes[0], |u, b| (u.0.inf(&b.0), u.1.sup(&b.1)));
         let mut ids = std::mem::take(&mut self.near_ids);
         ids.clear();
+        let union32 = Entry::new(0, &union);
         let (ka, kb) = self.grid.range(&union);
         for x in ka[0]..=kb[0] {
             for y in ka[1]..=kb[1] {
@@ -719,7 +1024,7 @@ impl<'a> State<'a> {
                     if let Some(list) = self.grid.cells.get(&[x, y, z]) {
                         ids.extend(
                             list.iter()
-                                .filter(|e| e.may_overlap(&union))
+                                .filter(|e| e.may_overlap(&union32))
                                 .map(|e| e.face),
                         );
                     }
@@ -737,17 +1042,29 @@ impl<'a> State<'a> {
                 near.push((t, p, tri_box(&p)));
             }
         }
+        // Before the exact test, a floating-point proof (with a safe error bound) that one
+        // face lies on one side of the other's plane: `triangles_intersect` would say no too.
+        let apart = |tf: [u32; 3], pf: &[Point3<f64>; 3], pl: &Plane, tg, pg: &_| {
+            pl.separates(tf, tg, pg) || Plane::of(pg).separates(tg, tf, pf)
+        };
         let mut ok = true;
         'faces: for (i, (_, tf, pf)) in moved.iter().enumerate() {
             let bf = &fboxes[i];
+            let pl = Plane::of(pf);
             for (tg, pg, bg) in &near {
-                if boxes_overlap(bf, bg) && triangles_intersect(*tf, pf, *tg, pg) {
+                if boxes_overlap(bf, bg)
+                    && !apart(*tf, pf, &pl, *tg, pg)
+                    && triangles_intersect(*tf, pf, *tg, pg)
+                {
                     ok = false;
                     break 'faces;
                 }
             }
             for (j, (_, tg, pg)) in moved.iter().enumerate().skip(i + 1) {
-                if boxes_overlap(bf, &fboxes[j]) && triangles_intersect(*tf, pf, *tg, pg) {
+                if boxes_overlap(bf, &fboxes[j])
+                    && !apart(*tf, pf, &pl, *tg, pg)
+                    && triangles_intersect(*tf, pf, *tg, pg)
+                {
                     ok = false;
                     break 'faces;
                 }
@@ -758,19 +1075,46 @@ impl<'a> State<'a> {
     }
 
     /// The new vertex and the new faces' centroids and spoke midpoints lie within the bound.
-    fn within_error(&self, pos: &Point3<f64>, moved: &[MovedFace]) -> bool {
-        let (Some(bvh), Some(bound)) = (&self.input, self.params.max_error_mm) else {
+    /// (After [`State::tracked_within_error`] for the same collapse: its gathered input points
+    /// are the cheap first proof, an input point within the bound of a sample; the BVH query
+    /// decides the others. A spoke shared by two new faces is checked once.)
+    fn within_error(&mut self, a: u32, pos: &Point3<f64>, moved: &[MovedFace]) -> bool {
+        let (Some(bvh), Some(bound), Some(tr)) =
+            (&self.input, self.params.max_error_mm, &self.track)
+        else {
             return true;
         };
-        let near = |p: &Point3<f64>| bvh.nearest_within(p, bound).1 <= bound;
-        near(pos)
-            && moved.iter().all(|(_, _, p)| {
+        let near = |p: &Point3<f64>| {
+            tr.input_point_within(p, bound, a, moved) || bvh.nearest_within(p, bound).1 <= bound
+        };
+        let mut spokes = std::mem::take(&mut self.spokes);
+        spokes.clear();
+        let ok = near(pos)
+            && moved.iter().all(|(_, t, p)| {
                 let c = Point3::from((p[0].coords + p[1].coords + p[2].coords) / 3.0);
                 near(&c)
                     && (0..3).all(|j| {
-                        p[j] == *pos || near(&Point3::from((p[j].coords + pos.coords) * 0.5))
+                        if p[j] == *pos || t[j] == a || spokes.contains(&t[j]) {
+                            return true;
+                        }
+                        spokes.push(t[j]);
+                        near(&Point3::from((p[j].coords + pos.coords) * 0.5))
                     })
-            })
+            });
+        self.spokes = spokes;
+        ok
+    }
+
+    /// Every input point tracked by a face around the collapse (and those of the input's
+    /// vertices and faces that the collapse moves for the first time) lies within the bound of
+    /// a new face; each is attached to its nearest new face (kept in the tracker's scratch for
+    /// [`State::apply`]).
+    fn tracked_within_error(&mut self, a: u32, b: u32, moved: &[MovedFace]) -> bool {
+        let (Some(tr), Some(bound)) = (&mut self.track, self.params.max_error_mm) else {
+            return true;
+        };
+        tr.gather(&self.vf, &self.faces, a, b);
+        tr.assign(moved, bound)
     }
 
     /// Checks the collapse of (a, b) to `plan`; `Ok` with the moved faces when it may be done.
@@ -782,7 +1126,9 @@ impl<'a> State<'a> {
         if !self.no_flip(&moved) {
             return Err(Refusal::Flip);
         }
-        if !self.within_error(&plan.pos, &moved) {
+        if !self.tracked_within_error(a, b, moved.as_slice())
+            || !self.within_error(a, &plan.pos, &moved)
+        {
             return Err(Refusal::Error);
         }
         if !self.no_intersection(a, b, &moved) {
@@ -794,6 +1140,9 @@ impl<'a> State<'a> {
     /// Collapses b into a at `plan.pos`; returns the number of faces removed (2).
     fn apply(&mut self, a: u32, b: u32, plan: &Plan, moved: &[MovedFace]) -> usize {
         let (ai, bi) = (a as usize, b as usize);
+        if let Some(tr) = &mut self.track {
+            tr.commit(a, b, moved);
+        }
         let dying: Vec<u32> = self.vf[ai]
             .iter()
             .copied()
@@ -826,21 +1175,41 @@ impl<'a> State<'a> {
 
     /// Whether a heap candidate still stands for a live edge at its end points' stamps.
     fn is_current(&self, c: &Cand) -> bool {
-        let (a, b) = (c.a as usize, c.b as usize);
+        let (a, b) = (c.a() as usize, c.b() as usize);
         self.vert_alive[a]
             && self.vert_alive[b]
-            && self.stamp[a].wrapping_add(self.stamp[b]) == c.stamps
+            && self.stamp[a].wrapping_add(self.stamp[b]) == c.stamps()
     }
 
-    /// A heap candidate for the edge (a, b) at the current stamps.
+    /// A lower bound of the cost of [`State::plan`] for (a, b), from the two quadrics alone:
+    /// the minimum of the regularised quadric without the volume plane (no constraint can
+    /// lower it), less the regularisation's share at the furthest placement (two edge
+    /// lengths). Cheap: no reads of the faces around the edge.
+    fn cost_bound(&self, a: u32, b: u32) -> f64 {
+        let (pa, pb) = (self.pos[a as usize], self.pos[b as usize]);
+        let q = self.quadric[a as usize].add(&self.quadric[b as usize]);
+        let o = Point3::from((pa.coords + pb.coords) * 0.5);
+        let m = q.matrix();
+        let g = m * o.coords + Vector3::from(q.b);
+        let lambda = REGULARISATION * m.trace() + f64::MIN_POSITIVE;
+        match solve_regularised(&m, &g) {
+            Some(x) if x.iter().all(|c| c.is_finite()) => {
+                q.eval(&o) + g.dot(&x) - lambda * 4.0 * (pb - pa).norm_squared()
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// A heap candidate for the edge (a, b) at the current stamps, with the lower bound of its
+    /// cost ([`State::cost_bound`]; the exact cost is computed when it is popped).
     fn candidate(&self, a: u32, b: u32) -> Cand {
         let (a, b) = (a.min(b), a.max(b));
-        Cand {
-            cost: cost32(self.plan(a, b).cost),
-            stamps: self.stamp[a as usize].wrapping_add(self.stamp[b as usize]),
+        Cand::new(
+            cost32_down(self.cost_bound(a, b)),
+            self.stamp[a as usize].wrapping_add(self.stamp[b as usize]),
             a,
             b,
-        }
+        )
     }
 }
 
@@ -896,6 +1265,7 @@ pub fn decimate(
         volume_change: 0.0,
     };
     let mut ring = Vec::new();
+    let mut last: Option<(Cand, usize, Plan)> = None;
     let mut n_faces = n0;
     let mut next_rebuild = n0 / 2;
     while n_faces > target {
@@ -910,14 +1280,21 @@ pub fn decimate(
             heap = v.into();
         }
         let Some(c) = heap.pop() else { break };
-        let (a, b) = (c.a, c.b);
+        let (a, b) = (c.a(), c.b());
         if !st.is_current(&c) {
             continue;
         }
-        let plan = st.plan(a, b);
+        // A candidate pushed back with its exact cost and popped again before any collapse
+        // has the same plan (nothing around it moved).
+        let plan = match last {
+            Some((lc, n, p)) if lc == c && n == report.collapses => p,
+            _ => st.plan(a, b),
+        };
         let cost = cost32(plan.cost);
-        if cost > c.cost {
-            heap.push(Cand { cost, ..c });
+        if cost > c.cost() {
+            let exact = c.with_cost(cost);
+            heap.push(exact);
+            last = Some((exact, report.collapses, plan));
             continue;
         }
         match st.check(a, b, &plan) {
