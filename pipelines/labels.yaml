@@ -10,8 +10,8 @@
 # moves it).
 # Marching tetrahedra over the label map (medsurf::surface::labels), then the staircase and
 # noise passes run jointly over all interfaces (medsurf::denoise::joint): every vertex moves once
-# for all the labels that use it, the seams where three labels meet stay still, and each label's
-# volume is restored; the volume check holds for every label.
+# for all the labels that use it, the seams where three labels meet are smoothed along
+# themselves first and then held, and each label's volume is restored; the volume check holds for every label.
 # The default input is the bundled MNI tissue classes (three labels, 2 mm; several minutes).
 name: labels
 input: ../samples/mni_tissue_labels_2mm.nii.gz

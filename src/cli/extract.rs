@@ -54,8 +54,8 @@ pub struct Args {
     #[arg(long, value_name = "all|N,M,...")]
     pub labels: Option<String>,
     /// With --labels: run the staircase and noise passes of the denoiser jointly over all
-    /// labels (interfaces stay shared, seams where three labels meet stay still, each label's
-    /// volume is kept).
+    /// labels (interfaces stay shared, the seams where three labels meet are smoothed along
+    /// themselves, each label's volume is kept).
     #[arg(long, requires = "labels")]
     pub smooth: bool,
     /// With --labels: also draw a PNG picture sheet of the labels in colour (seen from outside

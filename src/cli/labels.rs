@@ -59,7 +59,8 @@ struct LabelEntry {
 struct StageEntry {
     stage: &'static str,
     seconds: f64,
-    /// Vertices held still because three or more labels meet there (joint passes).
+    /// Vertices where three or more labels meet (joint passes: smoothed along their curves, then
+    /// held still by the pass).
     #[serde(skip_serializing_if = "Option::is_none")]
     seam_vertices: Option<usize>,
     /// The smoothing of the seam curves before the joint pass.

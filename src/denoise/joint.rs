@@ -45,7 +45,7 @@ use std::collections::BTreeMap;
 pub struct JointReport {
     /// The denoiser's report of the complex.
     pub pass: DenoiseReport,
-    /// Vertices held still because three or more labels meet there.
+    /// Vertices where three or more labels meet (held still by the pass itself).
     pub seam_vertices: usize,
     /// Per label: volume before the pass, after the denoiser, after the per-label correction
     /// (mesh units cubed).

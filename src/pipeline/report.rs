@@ -127,7 +127,8 @@ pub struct StageReport {
     /// faces, closed / manifold, self-intersections, neighbours), increasing.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub labels: Option<Vec<crate::surface::labels::LabelStats>>,
-    /// Label mode, denoise stages: vertices held still because three or more labels meet there.
+    /// Label mode, denoise stages: vertices where three or more labels meet (the seams: smoothed
+    /// along their curves before the pass, then held still by it).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub seam_vertices: Option<usize>,
     /// Label mode, denoise stages: the smoothing of the seam curves before the pass.
