@@ -862,13 +862,13 @@ fn guard_warning(
             .map(|p| format!(" (first at {:.1}, {:.1}, {:.1} mm)", p[0], p[1], p[2]))
             .unwrap_or_default();
         let w = format!(
-            "stage `{name}`: the fold guard held back {} vertices whose steps would \
-             have created {} self-intersecting face pairs and turned {} faces by more \
-             than {} degrees{at}; the surface is free of both",
+            "stage `{name}`: the fold guard held back {} vertices{at}: their steps would \
+             have created {} self-intersecting face pairs and turned faces by more than {} \
+             degrees {} times (summed over the iterations); the surface is free of both",
             g.vertices_held_back,
             g.prevented_intersections,
-            g.prevented_flips,
-            params.guard.max_turn_degrees
+            params.guard.max_turn_degrees,
+            g.prevented_flips
         );
         tracing::warn!("{w}");
         report.warnings.push(w);
