@@ -19,8 +19,11 @@
 //! # How
 //! A move takes every vertex from `from` (a state that satisfies both conditions) to `to`. The
 //! faces that fail are found (locally for the normal test; through a [`FaceGrid`] for
-//! intersections), and the steps of their vertices are halved, up to four times, then undone;
-//! the faces around the shortened steps are checked again, until none fails. Undoing every step
+//! intersections), and the steps of their vertices are shortened: for the normal test halved,
+//! up to four times, then undone; for intersections by sixteenths of the step (15/16, 14/16,
+//! ... of it, then undone: a whole pass is judged at once, and a crossing usually needs only a
+//! little of a long step taken back); the faces around the shortened steps are checked again,
+//! until none fails. Undoing every step
 //! gives back `from`, so this ends, and it only shortens the steps that would have folded
 //! something. Every decision is per face and per vertex in index order, so the result is the same
 //! for any number of threads.
@@ -79,6 +82,15 @@ impl GuardReport {
     }
 }
 
+/// Halvings of a vertex step that turns a face too far before the step is undone.
+const TURN_HALVINGS: u8 = 4;
+
+/// Steps of a move that creates a crossing are shortened by this fraction of their length at a
+/// time (1/16), down to undone. Measured on the thesis' Fandisk protocol (a noisy input with
+/// crossings of its own): MSAE 3.217 degrees with halving (1/2, 1/4, 1/8, undone), 3.125 in
+/// eighths, 3.121 in sixteenths, 3.126 in 32nds, where the unguarded fit gives 3.130.
+const CROSSING_LEVELS: u8 = 16;
+
 /// Unit face normals of the reference surface and of the pass input.
 type NormalPair = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
 
@@ -99,6 +111,25 @@ pub struct FoldGuard<'a> {
 
 fn raw_normal(p: &[Point3<f64>; 3]) -> Vector3<f64> {
     (p[1] - p[0]).cross(&(p[2] - p[0]))
+}
+
+/// The step `from -> to` of a vertex shortened for the `level`-th time: for a crossing
+/// (`intersections`) from `(m - level + 1) / m` of its first length to `(m - level) / m`
+/// ([`CROSSING_LEVELS`] = m), for a turned face halved; undone at the last level.
+fn shortened(from: Point3<f64>, to: Point3<f64>, level: u8, intersections: bool) -> Point3<f64> {
+    let levels = if intersections {
+        CROSSING_LEVELS
+    } else {
+        TURN_HALVINGS
+    };
+    if level >= levels {
+        from
+    } else if intersections {
+        let left = f64::from(levels - level);
+        from + (to - from) * (left / (left + 1.0))
+    } else {
+        from + (to - from) * 0.5
+    }
 }
 
 impl<'a> FoldGuard<'a> {
@@ -299,11 +330,7 @@ impl<'a> FoldGuard<'a> {
                 let v = v as usize;
                 level[v] += 1;
                 self.held[v] = true;
-                to[v] = if level[v] >= 4 {
-                    from[v]
-                } else {
-                    from[v] + (to[v] - from[v]) * 0.5
-                };
+                to[v] = shortened(from[v], to[v], level[v], intersections);
             }
             check.iter().for_each(|&f| in_check[f as usize] = false);
             check = self.faces_of(&w);
@@ -490,6 +517,28 @@ mod tests {
             }
         }
         assert!(rearranged > 0 && held > 0, "{rearranged} {held}");
+    }
+
+    #[test]
+    fn a_crossing_step_is_shortened_not_undone() {
+        let m = shapes::icosphere(3, 1.0);
+        let topo = Topology::build(&m);
+        let from = m.positions().to_vec();
+        // Vertex 0 pushed just through the far side: most of the step is harmless.
+        let mut to = from.clone();
+        let q = from[0];
+        to[0] = Point3::from(-q.coords * 1.05);
+        let want = to[0];
+        let mut g = FoldGuard::new(m.faces(), &topo, &from, None, &GuardParams::default());
+        g.enforce(&from, &mut to, true);
+        let after = TriMesh::new(to.clone(), m.faces().to_vec()).unwrap();
+        assert_eq!(crate::mesh::intersect::self_intersections(&after).pairs, 0);
+        // Kept at k/16 of the step for some k in 1..16: shortened, not held at `from`.
+        let k = (to[0] - from[0]).norm() / (want - from[0]).norm() * 16.0;
+        assert!(
+            (k - k.round()).abs() < 1e-9 && (12.0..16.0).contains(&k.round()),
+            "{k}"
+        );
     }
 
     #[test]
