@@ -421,14 +421,21 @@ mod tests {
     use super::*;
     use crate::mesh::{TriMesh, shapes};
 
-    #[test]
-    fn a_vertex_pushed_through_the_far_side_is_held_back() {
+    /// An icosphere, its topology, its positions, and the move pushing vertex 0 through the far
+    /// side to `-scale` times its position.
+    fn pushed_through(scale: f64) -> (TriMesh, Topology, Vec<Point3<f64>>, Vec<Point3<f64>>) {
         let m = shapes::icosphere(3, 1.0);
         let topo = Topology::build(&m);
         let from = m.positions().to_vec();
         let mut to = from.clone();
-        let q = to[0];
-        to[0] = Point3::from(-q.coords * 1.5);
+        to[0] = Point3::from(-from[0].coords * scale);
+        (m, topo, from, to)
+    }
+
+    #[test]
+    fn a_vertex_pushed_through_the_far_side_is_held_back() {
+        let (m, topo, from, mut to) = pushed_through(1.5);
+        let q = from[0];
         // A harmless move elsewhere stays.
         to[5] = from[5] + (from[5].coords * 0.01);
         let mut g = FoldGuard::new(m.faces(), &topo, &from, None, &GuardParams::default());
@@ -521,13 +528,8 @@ mod tests {
 
     #[test]
     fn a_crossing_step_is_shortened_not_undone() {
-        let m = shapes::icosphere(3, 1.0);
-        let topo = Topology::build(&m);
-        let from = m.positions().to_vec();
         // Vertex 0 pushed just through the far side: most of the step is harmless.
-        let mut to = from.clone();
-        let q = from[0];
-        to[0] = Point3::from(-q.coords * 1.05);
+        let (m, topo, from, mut to) = pushed_through(1.05);
         let want = to[0];
         let mut g = FoldGuard::new(m.faces(), &topo, &from, None, &GuardParams::default());
         g.enforce(&from, &mut to, true);
