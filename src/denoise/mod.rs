@@ -204,6 +204,9 @@ pub fn denoise_fixed(
         still: &still,
         params,
     };
+    if let Some(g) = fold_guard.as_mut() {
+        g.untangle(&mut pos, &still);
+    }
     report.prefilter_seconds = pass.prefilter(&mut pos, fold_guard.as_mut());
     let mut all_stats: Vec<patches::FaceQpStat> = Vec::new();
     let mut previous: Option<(patches::Neighborhoods, Vec<f64>)> = None;
