@@ -23,14 +23,13 @@
 //! up to four times, then undone; for intersections by sixteenths of the step (15/16, 14/16,
 //! ... of it, then undone: a whole pass is judged at once, and a crossing usually needs only a
 //! little of a long step taken back); the faces around the shortened steps are checked again,
-//! until none fails.
+//! until none fails. Undoing every step gives back `from`, so this ends, and it only shortens the
+//! steps that would have folded something. Every decision is per face and per vertex in index
+//! order, so the result is the same for any number of threads.
 //!
 //! Before a pass's first vertex step, [`FoldGuard::untangle`] gives the corners of the input's
 //! crossing faces one guarded umbrella step (a noisy input's spikes), so that the pass starts from
-//! a surface with fewer crossings of its own. Undoing every step
-//! gives back `from`, so this ends, and it only shortens the steps that would have folded
-//! something. Every decision is per face and per vertex in index order, so the result is the same
-//! for any number of threads.
+//! a surface with fewer crossings of its own.
 
 use crate::mesh::Topology;
 use crate::mesh::intersect::{FaceGrid, corners, tri_box, triangles_intersect};
