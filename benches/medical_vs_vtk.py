@@ -47,6 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from eval import cases as C  # noqa: E402
 from eval.common import (  # noqa: E402
+    use_medsurf,
     DEFAULT_MEDSURF,
     DEFAULT_SCRATCH,
     Medsurf,
@@ -232,6 +233,7 @@ def main():
     ap.add_argument("--json", help="also write all rows as JSON")
     ap.add_argument("--list", action="store_true", help="list every known case (default ones marked *) and exit")
     a = ap.parse_args()
+    use_medsurf(a.medsurf)
     if a.list:
         print("volume cases:", ", ".join(c + ("*" if c in VOLUME_DEFAULT else "") for c in VOLUME_CASES))
         print("noisy cases:", ", ".join(c + ("*" if c in NOISY_DEFAULT else "") for c in NOISY_CASES))

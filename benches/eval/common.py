@@ -59,6 +59,17 @@ def log(*a):
 # --------------------------------------------------------------------------------------------
 
 
+# The binary that making a case's truth mesh runs (the MNI cortex is extracted by medsurf);
+# the scripts' `--medsurf` sets it through `use_medsurf`.
+CASE_MEDSURF = DEFAULT_MEDSURF
+
+
+def use_medsurf(path) -> None:
+    """Makes the case library run `path` instead of target/release/medsurf."""
+    global CASE_MEDSURF
+    CASE_MEDSURF = Path(path)
+
+
 def wait_for_binary(path: Path, timeout_s: float = 900.0) -> Path:
     """The release binary may be (re)built under us: wait until it exists and is executable."""
     path = Path(path)
@@ -836,7 +847,7 @@ def mni_cortex(size_mm=70.0) -> Mesh:
     DEFAULT_SCRATCH.mkdir(parents=True, exist_ok=True)
     vol = DEFAULT_SCRATCH / "mni_wm_ball.nii.gz"
     nib.save(nib.Nifti1Image(a.astype(np.float32), img.affine), str(vol))
-    out = Medsurf(DEFAULT_MEDSURF).extract(vol, DEFAULT_SCRATCH / "mni_wm_ball_mc.ply", 0.5, surface="scalar")
+    out = Medsurf(CASE_MEDSURF).extract(vol, DEFAULT_SCRATCH / "mni_wm_ball_mc.ply", 0.5, surface="scalar")
     return normalize_mesh(load_mesh(out), size_mm)
 
 def mesh_library(size_mm=50.0) -> dict:
