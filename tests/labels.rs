@@ -469,6 +469,54 @@ mod cli {
     }
 
     #[test]
+    fn extract_labels_sheet_is_a_png_of_the_labels_and_a_bad_path_writes_nothing() {
+        let dir = Dir::new("labels-cli-sheet");
+        let input = write_sectors(&dir);
+        let out = dir.join("out");
+        std::fs::create_dir(&out).unwrap();
+        let sheet = dir.join("sheet.png");
+        let args = |sheet: &std::path::Path| {
+            medsurf([
+                "extract".as_ref(),
+                input.as_os_str(),
+                "--labels".as_ref(),
+                "all".as_ref(),
+                "-o".as_ref(),
+                out.as_os_str(),
+                "--sheet".as_ref(),
+                sheet.as_os_str(),
+            ])
+        };
+        // A sheet path in a missing folder: refused before any surface is made or written.
+        let o = args(&dir.join("missing").join("sheet.png"));
+        assert_exit(&o, 1);
+        assert!(
+            stderr(&o).contains("picture sheet") && stderr(&o).contains("does not exist"),
+            "{}",
+            stderr(&o)
+        );
+        assert_eq!(std::fs::read_dir(&out).unwrap().count(), 0);
+        let o = args(&sheet);
+        assert_exit(&o, 0);
+        let dec = png::Decoder::new(std::io::Cursor::new(std::fs::read(&sheet).unwrap()));
+        let mut reader = dec.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        buf.truncate(info.buffer_size());
+        assert!(info.width > info.height && info.height > 0, "{info:?}");
+        // Every label's colour is on the sheet (the three sectors all reach the outside).
+        assert_eq!(info.color_type, png::ColorType::Rgb);
+        for rank in 0..3 {
+            let c = medsurf::render::labels::label_colour(rank, 3);
+            let n = buf
+                .chunks(3)
+                .filter(|p| super::sheet::same_hue([p[0], p[1], p[2]], c))
+                .count();
+            assert!(n > 50, "label rank {rank}: {n} pixels");
+        }
+    }
+
+    #[test]
     fn extract_labels_bad_input_gives_clear_errors() {
         let dir = Dir::new("labels-cli-bad");
         let input = write_sectors(&dir);
