@@ -340,6 +340,25 @@ mod cli {
         p
     }
 
+    /// `medsurf extract INPUT --labels LABELS -o OUT`, then `extra`.
+    fn extract_labels(
+        input: &std::path::Path,
+        labels: &str,
+        out: &std::path::Path,
+        extra: &[&std::ffi::OsStr],
+    ) -> std::process::Output {
+        let mut a: Vec<&std::ffi::OsStr> = vec![
+            "extract".as_ref(),
+            input.as_os_str(),
+            "--labels".as_ref(),
+            labels.as_ref(),
+            "-o".as_ref(),
+            out.as_os_str(),
+        ];
+        a.extend_from_slice(extra);
+        medsurf(a)
+    }
+
     #[test]
     fn extract_labels_writes_one_closed_surface_per_label_and_a_report() {
         let dir = Dir::new("labels-cli");
@@ -347,16 +366,12 @@ mod cli {
         let out = dir.join("out");
         std::fs::create_dir(&out).unwrap();
         let report = dir.join("r.json");
-        let o = medsurf([
-            "extract".as_ref(),
-            input.as_os_str(),
-            "--labels".as_ref(),
-            "all".as_ref(),
-            "-o".as_ref(),
-            out.as_os_str(),
-            "--report".as_ref(),
-            report.as_os_str(),
-        ]);
+        let o = extract_labels(
+            &input,
+            "all",
+            &out,
+            &["--report".as_ref(), report.as_os_str()],
+        );
         assert_exit(&o, 0);
         let mut files: Vec<String> = std::fs::read_dir(&out)
             .unwrap()
@@ -389,17 +404,12 @@ mod cli {
         let dir = Dir::new("labels-cli-smooth");
         let input = write_sectors(&dir);
         let report = dir.join("r.json");
-        let o = medsurf([
-            "extract".as_ref(),
-            input.as_os_str(),
-            "--labels".as_ref(),
-            "all".as_ref(),
-            "--smooth".as_ref(),
-            "-o".as_ref(),
-            dir.path.as_os_str(),
-            "--report".as_ref(),
-            report.as_os_str(),
-        ]);
+        let o = extract_labels(
+            &input,
+            "all",
+            &dir.path,
+            &["--smooth".as_ref(), "--report".as_ref(), report.as_os_str()],
+        );
         assert_exit(&o, 0);
         let r: serde_json::Value =
             serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
@@ -441,16 +451,12 @@ mod cli {
         let input = write_sectors(&dir);
         let pattern = dir.join("s_{label}.obj");
         let report = dir.join("r.json");
-        let o = medsurf([
-            "extract".as_ref(),
-            input.as_os_str(),
-            "--labels".as_ref(),
-            "3,9".as_ref(),
-            "-o".as_ref(),
-            pattern.as_os_str(),
-            "--report".as_ref(),
-            report.as_os_str(),
-        ]);
+        let o = extract_labels(
+            &input,
+            "3,9",
+            &pattern,
+            &["--report".as_ref(), report.as_os_str()],
+        );
         assert_exit(&o, 0);
         assert!(
             stderr(&o).contains("label 9 has no voxel"),
@@ -476,16 +482,12 @@ mod cli {
         std::fs::create_dir(&out).unwrap();
         let sheet = dir.join("sheet.png");
         let args = |sheet: &std::path::Path| {
-            medsurf([
-                "extract".as_ref(),
-                input.as_os_str(),
-                "--labels".as_ref(),
-                "all".as_ref(),
-                "-o".as_ref(),
-                out.as_os_str(),
-                "--sheet".as_ref(),
-                sheet.as_os_str(),
-            ])
+            extract_labels(
+                &input,
+                "all",
+                &out,
+                &["--sheet".as_ref(), sheet.as_os_str()],
+            )
         };
         // A sheet path in a missing folder: refused before any surface is made or written.
         let o = args(&dir.join("missing").join("sheet.png"));
