@@ -20,8 +20,9 @@
 //! volumes by the requested amounts, to first order), `lambda` from the `K x K` system
 //! `sum_v g_Mv . g_Lv lambda_L = dV_M` over the `K` labels (a vertex inside an interface touches
 //! two labels, one on a seam curve three or more; the system is a graph Laplacian of the label
-//! adjacency grounded at the background), a few Newton rounds. The move goes through the fold guard (no new intersection among all faces of
-//! all labels, no face turned beyond the guard's limit against the reference).
+//! adjacency grounded at the background), a few Newton rounds. The move goes through the fold
+//! guard (no new intersection among all faces of all labels, no face turned beyond the guard's
+//! limit against the reference).
 //!
 //! # Guarantees
 //! - Every label's surface keeps its connectivity (closed, manifold, outward as it was) and the
@@ -113,13 +114,15 @@ pub fn smooth_seams(
     guard: &super::guard::GuardParams,
 ) -> SeamSmoothing {
     let graph = seam_graph(complex.faces(), complex.n_vertices());
-    smooth_seam_curves(complex, &graph, reference, guard)
+    let topo = Topology::build(complex);
+    smooth_seam_curves(complex, &graph, &topo, reference, guard)
 }
 
-/// [`smooth_seams`] with the seam graph given.
+/// [`smooth_seams`] with the seam graph and the complex's topology given.
 fn smooth_seam_curves(
     complex: &mut crate::mesh::TriMesh,
     graph: &[Vec<u32>],
+    topo: &Topology,
     reference: Option<&[Point3<f64>]>,
     guard: &super::guard::GuardParams,
 ) -> SeamSmoothing {
@@ -154,8 +157,7 @@ fn smooth_seam_curves(
         }
     }
     if guard.enabled {
-        let topo = Topology::build(complex);
-        let mut g = FoldGuard::new(complex.faces(), &topo, &from, reference, guard);
+        let mut g = FoldGuard::new(complex.faces(), topo, &from, reference, guard);
         g.enforce(&from, &mut to, true);
         report.held_back = g.finish(&to, |p| *p).vertices_held_back;
     }
@@ -328,6 +330,7 @@ const CORRECTION_ROUNDS: usize = 2;
 fn restore_label_volumes(
     s: &LabelSurfaces,
     complex: &crate::mesh::TriMesh,
+    topo: &Topology,
     mut fixed: Vec<bool>,
     target: &BTreeMap<u32, f64>,
     reference: Option<&[Point3<f64>]>,
@@ -337,12 +340,11 @@ fn restore_label_volumes(
     if !params.guard.enabled {
         return (correct_volumes(s, &cur, &fixed, target, 8), 0);
     }
-    let topo = Topology::build(complex);
     let mut first_held = 0;
     for round in 0..CORRECTION_ROUNDS {
         let wanted = correct_volumes(s, &cur, &fixed, target, 8);
         let mut to = wanted.clone();
-        let mut guard = FoldGuard::new(complex.faces(), &topo, &cur, reference, &params.guard);
+        let mut guard = FoldGuard::new(complex.faces(), topo, &cur, reference, &params.guard);
         guard.enforce(&cur, &mut to, true);
         let held = guard.finish(&to, |p| *p).vertices_held_back;
         if round == 0 {
@@ -375,7 +377,8 @@ pub fn denoise_labels(
     let before = label_volumes(s, &s.positions);
     let (mut complex, _) = s.complex();
     let graph = seam_graph(complex.faces(), complex.n_vertices());
-    let seams = smooth_seam_curves(&mut complex, &graph, reference, &params.guard);
+    let topo = Topology::build(&complex);
+    let seams = smooth_seam_curves(&mut complex, &graph, &topo, reference, &params.guard);
     let pass = denoise_fixed(&mut complex, params, reference, Some(&fixed))?;
     // The volume correction may move the seam curves too (on the same faces); only the
     // junctions stay.
@@ -387,7 +390,8 @@ pub fn denoise_labels(
     let after_pass = label_volumes(s, complex.positions());
     let mut correction_vertices_held = 0;
     let pos: Vec<Point3<f64>> = if params.volume.mode != super::volume::VolumeMode::Off {
-        let (pos, held) = restore_label_volumes(s, &complex, junction, &before, reference, params);
+        let (pos, held) =
+            restore_label_volumes(s, &complex, &topo, junction, &before, reference, params);
         correction_vertices_held = held;
         pos
     } else {
