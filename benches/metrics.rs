@@ -1,4 +1,5 @@
-//! `compare` (the nine metrics) on a ~1.3 M-face pair: icosphere(8) against a noisy copy.
+//! `compare` (the nine metrics), the nearest-point searches and the exact self-intersection count
+//! on a ~1.3 M-face pair: icosphere(8) against a noisy copy.
 //! Run: `cargo bench --bench metrics`.
 
 use divan::Bencher;
@@ -54,4 +55,10 @@ fn build_bvh_1m(b: Bencher) {
 fn build_kdtree_1m(b: Bencher) {
     let (clean, _) = &*PAIR;
     b.bench(|| medsurf::metrics::NearestVertex::new(divan::black_box(clean.positions())).unwrap());
+}
+
+#[divan::bench(sample_count = 3, sample_size = 1)]
+fn self_intersections_1m(b: Bencher) {
+    let (_, noisy) = &*PAIR;
+    b.bench(|| medsurf::mesh::intersect::self_intersections(divan::black_box(noisy)));
 }

@@ -194,6 +194,12 @@ impl<'a> FoldGuard<'a> {
         step_ok && reference_ok
     }
 
+    /// Records that the pass input has no self-intersections (counted exactly by the caller), so
+    /// that [`FoldGuard::untangle`] and the crossing test need not count them again.
+    pub fn assume_crossing_free(&mut self) {
+        let _ = self.tangled.set(vec![false; self.faces.len()]);
+    }
+
     /// Per face: does it cross another face in the pass input.
     fn tangled(&self) -> &[bool] {
         self.tangled.get_or_init(|| {
@@ -270,6 +276,9 @@ impl<'a> FoldGuard<'a> {
         loop {
             check.iter().for_each(|&f| in_check[f as usize] = true);
             let in_check_now = &in_check;
+            // When every face is checked, each pair is tested from its lower face, so the
+            // grid need not even list the faces below it.
+            let all_checked = check.len() == self.faces.len();
             let pos = &*to;
             let verdicts: Vec<(u32, bool, Vec<u32>)> = check
                 .par_iter()
@@ -280,7 +289,8 @@ impl<'a> FoldGuard<'a> {
                     if let Some(grid) = &grid {
                         let tf = self.faces[fu];
                         let pf = corners(pos, tf);
-                        grid.for_each_overlap(&boxes[fu], &boxes, |g| {
+                        let first = if all_checked { f + 1 } else { 0 };
+                        grid.for_each_overlap(&boxes[fu], &boxes, first, |g| {
                             let tg = self.faces[g as usize];
                             // Only new crossings: a pair that crosses in `from` already (noisy
                             // input) is the denoiser's to straighten, not the guard's to freeze;

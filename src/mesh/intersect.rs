@@ -314,20 +314,11 @@ pub struct FaceGrid {
     lo: Point3<f64>,
     cell: f64,
     /// Per cell: the range of `faces` listing its faces (in increasing face order).
-    cells: HashMap<[i64; 3], (u32, u32)>,
+    cells: HashMap<[i64; 3], (u32, u32), foldhash::fast::FixedState>,
     faces: Vec<u32>,
 }
 
 impl FaceGrid {
-    /// Builds the grid of `faces` at `positions`.
-    pub fn build(positions: &[Point3<f64>], faces: &[[u32; 3]]) -> FaceGrid {
-        let boxes: Vec<(Point3<f64>, Point3<f64>)> = faces
-            .par_iter()
-            .map(|&t| tri_box(&corners(positions, t)))
-            .collect();
-        FaceGrid::from_boxes(&boxes)
-    }
-
     /// Builds the grid of boxes `boxes[f]` (each must contain face f wherever it is queried, e.g.
     /// the union of its boxes before and after a move).
     pub fn from_boxes(boxes: &[(Point3<f64>, Point3<f64>)]) -> FaceGrid {
@@ -350,7 +341,7 @@ impl FaceGrid {
         let mut grid = FaceGrid {
             lo,
             cell,
-            cells: HashMap::new(),
+            cells: HashMap::with_hasher(foldhash::fast::FixedState::with_seed(3)),
             faces: Vec::new(),
         };
         let mut entries: Vec<([i64; 3], u32)> = Vec::with_capacity(boxes.len() * 2);
@@ -380,7 +371,10 @@ impl FaceGrid {
     #[inline]
     fn key(&self, p: &Point3<f64>) -> [i64; 3] {
         let r = (p - self.lo) / self.cell;
-        [r.x.floor() as i64, r.y.floor() as i64, r.z.floor() as i64]
+        // Truncation is the floor for the points inside the grid's box (all but the queries of
+        // a caller whose boxes left it), and much cheaper than a call of `floor`.
+        let cell = |x: f64| if x >= 0.0 { x as i64 } else { x.floor() as i64 };
+        [cell(r.x), cell(r.y), cell(r.z)]
     }
 
     /// Faces listed in cell `k`.
@@ -391,19 +385,28 @@ impl FaceGrid {
         }
     }
 
-    /// Calls `visit(g)` once for every face `g` whose current box overlaps `bbox` (`boxes` are
-    /// the current boxes of all faces). Each pair is reported in one cell only.
+    /// Calls `visit(g)` once for every face `g >= first` whose current box overlaps `bbox`
+    /// (`boxes` are the current boxes of all faces). Each pair is reported in one cell only.
+    /// (The cells list their faces in increasing order, so the faces below `first` are skipped
+    /// without being looked at: a search for all pairs asks only for the faces after each.)
     pub fn for_each_overlap(
         &self,
         bbox: &(Point3<f64>, Point3<f64>),
         boxes: &[(Point3<f64>, Point3<f64>)],
+        first: u32,
         mut visit: impl FnMut(u32),
     ) {
         let (ka, kb) = (self.key(&bbox.0), self.key(&bbox.1));
         for x in ka[0]..=kb[0] {
             for y in ka[1]..=kb[1] {
                 for z in ka[2]..=kb[2] {
-                    for &g in self.cell(&[x, y, z]) {
+                    let cell = self.cell(&[x, y, z]);
+                    let from = if first == 0 {
+                        0
+                    } else {
+                        cell.partition_point(|&g| g < first)
+                    };
+                    for &g in &cell[from..] {
                         let bg = &boxes[g as usize];
                         if !boxes_overlap(bbox, bg) {
                             continue;
@@ -436,21 +439,19 @@ pub fn intersecting_pairs(positions: &[Point3<f64>], faces: &[[u32; 3]]) -> Vec<
     if faces.len() < 2 {
         return Vec::new();
     }
-    let grid = FaceGrid::build(positions, faces);
     let boxes: Vec<_> = faces
         .par_iter()
         .map(|&t| tri_box(&corners(positions, t)))
         .collect();
+    let grid = FaceGrid::from_boxes(&boxes);
     let mut found: Vec<(u32, u32)> = (0..faces.len())
         .into_par_iter()
         .flat_map_iter(|f| {
             let mut hits = Vec::new();
             let pf = corners(positions, faces[f]);
-            grid.for_each_overlap(&boxes[f], &boxes, |g| {
+            grid.for_each_overlap(&boxes[f], &boxes, f as u32 + 1, |g| {
                 let g = g as usize;
-                if g > f
-                    && triangles_intersect(faces[f], &pf, faces[g], &corners(positions, faces[g]))
-                {
+                if triangles_intersect(faces[f], &pf, faces[g], &corners(positions, faces[g])) {
                     hits.push((f as u32, g as u32));
                 }
             });
