@@ -19,7 +19,8 @@ struct Fixture {
     normals: Vec<Vector3<f64>>,
     neighbors: Vec<[u32; 3]>,
     edge_lengths: Vec<[f64; 3]>,
-    rings: (Vec<u32>, Vec<u32>),
+    faces: Vec<[u32; 3]>,
+    topo: Topology,
 }
 
 static FIX: LazyLock<Fixture> = LazyLock::new(|| {
@@ -50,15 +51,17 @@ static FIX: LazyLock<Fixture> = LazyLock::new(|| {
                 ]
             })
             .collect(),
-        rings: topo.face_vertex_rings(&m),
-        neighbors: topo.face_neighbors,
+        neighbors: topo.face_neighbors.clone(),
+        faces: m.faces().to_vec(),
+        topo,
     }
 });
 
 fn neighborhoods(max_vars: usize) -> Neighborhoods {
     let f = &*FIX;
     let md = if max_vars <= 20 { 2.0 } else { 5.0 };
-    patches::build_neighborhoods(&f.rings.0, &f.rings.1, &f.centroids, md, max_vars, 10)
+    let adj = patches::FaceAdjacency::new(&f.faces, &f.topo);
+    patches::build_neighborhoods(&adj, &f.centroids, md, max_vars, 10)
 }
 
 fn main() {

@@ -538,7 +538,8 @@ fn qp_throughput() {
     let mel = mesh::mean_edge_length(&m);
     m.scale(1.0 / mel);
     let topo = medsurf::Topology::build(&m);
-    let (ro, rl) = topo.face_vertex_rings(&m);
+    let faces = m.faces().to_vec();
+    let adj = patches::FaceAdjacency::new(&faces, &topo);
     let areas = mesh::face_areas(&m);
     let centroids = mesh::face_centroids(&m);
     let normals = mesh::face_normals(&m);
@@ -560,7 +561,7 @@ fn qp_throughput() {
         edge_lengths: &el,
     };
     for (mv, md) in [(20usize, 2.0f64), (40, 5.0), (100, 5.0)] {
-        let nb = patches::build_neighborhoods(&ro, &rl, &centroids, md, mv, 10);
+        let nb = patches::build_neighborhoods(&adj, &centroids, md, mv, 10);
         let params = DenoiseParams::from_preset(Preset::ThesisDragon).patches;
         let cpu = || -> f64 {
             // Process CPU time (utime + stime, clock ticks of 10 ms).

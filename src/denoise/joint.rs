@@ -2,7 +2,7 @@
 //! that every vertex moves once for all the labels that use it and the interfaces stay shared.
 //!
 //! # What it computes
-//! [`denoise_labels`] runs the denoiser ([`super::denoise_fixed`]) on the complex of all
+//! [`denoise_labels`] runs the denoiser ([`super::denoise_with`]) on the complex of all
 //! interfaces of a [`LabelSurfaces`] (one mesh over the shared vertex array; not a manifold
 //! where three or more labels meet), with the *seam* vertices held at their input positions: the
 //! vertices that lie on faces of three or more labels (background included), i.e. on the lines
@@ -34,7 +34,7 @@
 //! - Each label's volume is restored to the pass input's (to the guard's limits).
 
 use super::guard::FoldGuard;
-use super::{DenoiseError, DenoiseParams, DenoiseReport, denoise_fixed};
+use super::{DenoiseError, DenoiseParams, DenoiseReport, PassInput, denoise_with};
 use crate::mesh::{Topology, signed_volume_of};
 use crate::surface::labels::LabelSurfaces;
 use nalgebra::{DMatrix, DVector, Point3, Vector3};
@@ -379,7 +379,12 @@ pub fn denoise_labels(
     let graph = seam_graph(complex.faces(), complex.n_vertices());
     let topo = Topology::build(&complex);
     let seams = smooth_seam_curves(&mut complex, &graph, &topo, reference, &params.guard);
-    let pass = denoise_fixed(&mut complex, params, reference, Some(&fixed))?;
+    let input = PassInput {
+        reference,
+        extra_fixed: Some(&fixed),
+        crossing_free: false,
+    };
+    let pass = denoise_with(&mut complex, params, &input)?;
     // The volume correction may move the seam curves too (on the same faces); only the
     // junctions stay.
     let junction: Vec<bool> = fixed

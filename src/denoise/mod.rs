@@ -128,24 +128,50 @@ pub fn denoise_against(
     params: &DenoiseParams,
     reference: Option<&[Point3<f64>]>,
 ) -> Result<DenoiseReport, DenoiseError> {
-    denoise_fixed(mesh, params, reference, None)
+    denoise_with(
+        mesh,
+        params,
+        &PassInput {
+            reference,
+            ..PassInput::default()
+        },
+    )
 }
 
-/// [`denoise_against`] with the vertices flagged in `extra_fixed` (one flag per vertex) held at
-/// their input positions like the boundary vertices (the seams of a label complex, [`joint`]).
+/// What a pass knows about its input besides the mesh, for [`denoise_with`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PassInput<'a> {
+    /// Positions of a mesh with the same faces against which the fold guard's normal test is
+    /// measured too (see [`denoise_against`]).
+    pub reference: Option<&'a [Point3<f64>]>,
+    /// One flag per vertex: held at its input position like the boundary vertices (the seams
+    /// of a label complex, [`joint`]).
+    pub extra_fixed: Option<&'a [bool]>,
+    /// The caller has counted the input's self-intersections exactly and found none (a
+    /// pipeline counts every stage's output): the fold guard then skips its own count of the
+    /// input's crossings, which only the untangling and the "tangled in the input" exemption
+    /// read. Setting it for an input that does cross itself would let the guard freeze those
+    /// crossings instead of undoing them; it never lets a new one through.
+    pub crossing_free: bool,
+}
+
+/// [`denoise`] with what the caller knows about the input ([`PassInput`]).
 ///
 /// # Errors
 /// As [`denoise_against`]; a mask of another length is an invalid parameter.
-pub fn denoise_fixed(
+pub fn denoise_with(
     mesh: &mut TriMesh,
     params: &DenoiseParams,
-    reference: Option<&[Point3<f64>]>,
-    extra_fixed: Option<&[bool]>,
+    input: &PassInput,
 ) -> Result<DenoiseReport, DenoiseError> {
+    let PassInput {
+        reference,
+        extra_fixed,
+        crossing_free,
+    } = *input;
     let t_start = Instant::now();
     let mel = check_input(mesh, params, reference, extra_fixed)?;
     let topo = Topology::build(mesh);
-    let (ring_offsets, ring_list) = topo.face_vertex_rings(mesh);
     let mut fixed = topo.boundary_vertices(mesh.n_vertices());
     for (f, &x) in fixed.iter_mut().zip(extra_fixed.unwrap_or(&[])) {
         *f |= x;
@@ -197,10 +223,12 @@ pub fn denoise_fixed(
         .guard
         .enabled
         .then(|| guard::FoldGuard::new(&faces, &topo, &pos, reference, &params.guard));
+    if let (Some(g), true) = (fold_guard.as_mut(), crossing_free) {
+        g.assume_crossing_free();
+    }
     let pass = Pass {
         faces: &faces,
         topo: &topo,
-        rings: (&ring_offsets, &ring_list),
         still: &still,
         params,
     };
@@ -244,7 +272,7 @@ pub fn denoise_fixed(
     Ok(report)
 }
 
-/// Checks the arguments of [`denoise_fixed`]; returns the mean edge length.
+/// Checks the arguments of [`denoise_with`]; returns the mean edge length.
 fn check_input(
     mesh: &TriMesh,
     params: &DenoiseParams,
@@ -278,12 +306,11 @@ fn check_input(
     Ok(mel)
 }
 
-/// One pass's fixed data: the faces, their topology and vertex-adjacent face rings, the
-/// vertices that stay still, the parameters.
+/// One pass's fixed data: the faces, their topology, the vertices that stay still, the
+/// parameters.
 struct Pass<'a> {
     faces: &'a [[u32; 3]],
     topo: &'a Topology,
-    rings: (&'a [u32], &'a [u32]),
     still: &'a [bool],
     params: &'a DenoiseParams,
 }
@@ -292,8 +319,7 @@ impl Pass<'_> {
     fn neighborhoods(&self, centroids: &[Point3<f64>]) -> patches::Neighborhoods {
         let nbp = self.params.neighborhood;
         patches::build_neighborhoods(
-            self.rings.0,
-            self.rings.1,
+            &patches::FaceAdjacency::new(self.faces, self.topo),
             centroids,
             nbp.max_distance,
             nbp.max_vars,

@@ -95,28 +95,60 @@ impl Scratch {
     }
 }
 
+/// The mesh connectivity that [`build_neighborhoods`] walks: the faces and, per vertex, its
+/// faces (CSR, as in [`crate::mesh::Topology`]).
+#[derive(Debug, Clone, Copy)]
+pub struct FaceAdjacency<'a> {
+    pub faces: &'a [[u32; 3]],
+    pub vertex_face_offsets: &'a [u32],
+    pub vertex_face_list: &'a [u32],
+}
+
+impl<'a> FaceAdjacency<'a> {
+    /// The adjacency of `faces` from their topology.
+    pub fn new(faces: &'a [[u32; 3]], topo: &'a crate::mesh::Topology) -> FaceAdjacency<'a> {
+        FaceAdjacency {
+            faces,
+            vertex_face_offsets: &topo.vertex_face_offsets,
+            vertex_face_list: &topo.vertex_face_list,
+        }
+    }
+
+    #[inline]
+    fn vertex_faces(&self, v: u32) -> &[u32] {
+        let (s, t) = (
+            self.vertex_face_offsets[v as usize] as usize,
+            self.vertex_face_offsets[v as usize + 1] as usize,
+        );
+        &self.vertex_face_list[s..t]
+    }
+}
+
 /// Builds the neighbourhoods (thesis Algorithm 2 as the author's code runs it).
 ///
 /// # What it computes
 /// For each face `k`: a breadth-first search over vertex-adjacent faces, starting at `k` and
 /// expanding from every admitted face; a face `j` is admitted when `|c_j - c_k| <= max_distance`.
 /// When fewer than `min_faces` faces are admitted, the neighbourhood is `k` plus its 1-ring
-/// N_f(k). Only the `max_vars` nearest faces are kept.
+/// N_f(k). Only the `max_vars` nearest faces are kept (ties by face index).
+///
+/// The search expands vertices, not faces: the faces vertex-adjacent to an admitted face are the
+/// faces of its corners, so each vertex is expanded once (the first time an admitted face has
+/// it), which visits every candidate about three times instead of once per admitted
+/// neighbour; the admitted set, and so the result, is the same.
 ///
 /// # Parameters
-/// - `ring_offsets`, `ring_list`: the vertex-adjacent face rings (CSR, see
-///   [`crate::mesh::Topology::face_vertex_rings`]);
+/// - `adj`: the faces and their vertex-face incidence;
 /// - `centroids`: face centroids (in normalised units: mean edge length 1).
 pub fn build_neighborhoods(
-    ring_offsets: &[u32],
-    ring_list: &[u32],
+    adj: &FaceAdjacency,
     centroids: &[Point3<f64>],
     max_distance: f64,
     max_vars: usize,
     min_faces: usize,
 ) -> Neighborhoods {
     let nf = centroids.len();
-    let ring = |f: usize| &ring_list[ring_offsets[f] as usize..ring_offsets[f + 1] as usize];
+    let nv = adj.vertex_face_offsets.len().saturating_sub(1);
     let n_chunks = nf.div_ceil(CHUNK);
     let parts: Vec<(Vec<u32>, Vec<u32>)> = (0..n_chunks)
         .into_par_iter()
@@ -125,10 +157,12 @@ pub fn build_neighborhoods(
             let mut list = Vec::with_capacity(CHUNK * max_vars.min(64));
             for k in c * CHUNK..((c + 1) * CHUNK).min(nf) {
                 s.next_generation(nf);
-                let generation = s.generation;
+                s.next_warm_generation(nv);
+                let (generation, vgen) = (s.generation, s.wgen);
                 let ck = centroids[k];
                 // Breadth-first search; `cand` holds the admitted faces with their distances
-                // (face `k` first, at -1 so that it sorts first).
+                // (face `k` first, at -1 so that it sorts first); `wstamp` marks the expanded
+                // vertices.
                 s.cand.clear();
                 s.cand.push((-1.0, k as u32));
                 s.stamp[k] = generation;
@@ -136,21 +170,36 @@ pub fn build_neighborhoods(
                 while head < s.cand.len() {
                     let fc = s.cand[head].1 as usize;
                     head += 1;
-                    for &fj in ring(fc) {
-                        let j = fj as usize;
-                        if s.stamp[j] != generation {
-                            s.stamp[j] = generation;
-                            let d = (centroids[j] - ck).norm();
-                            if d <= max_distance {
-                                s.cand.push((d, fj));
+                    for v in adj.faces[fc] {
+                        if s.wstamp[v as usize] == vgen {
+                            continue;
+                        }
+                        s.wstamp[v as usize] = vgen;
+                        for &fj in adj.vertex_faces(v) {
+                            let j = fj as usize;
+                            if s.stamp[j] != generation {
+                                s.stamp[j] = generation;
+                                let d = (centroids[j] - ck).norm();
+                                if d <= max_distance {
+                                    s.cand.push((d, fj));
+                                }
                             }
                         }
                     }
                 }
                 if s.cand.len() < min_faces {
+                    // The 1-ring N_f(k): the faces of k's corners (each once).
                     s.cand.truncate(1);
-                    for &f in ring(k) {
-                        s.cand.push(((centroids[f as usize] - ck).norm(), f));
+                    s.next_generation(nf);
+                    let generation = s.generation;
+                    s.stamp[k] = generation;
+                    for v in adj.faces[k] {
+                        for &f in adj.vertex_faces(v) {
+                            if s.stamp[f as usize] != generation {
+                                s.stamp[f as usize] = generation;
+                                s.cand.push(((centroids[f as usize] - ck).norm(), f));
+                            }
+                        }
                     }
                 }
                 // The `max_vars` nearest (ties by index), in order: select, then sort those.
@@ -518,5 +567,82 @@ pub fn patch_filter(
             *out = normalize_or(s, cur[k]);
         });
         std::mem::swap(normals, &mut next);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::{self, Topology, shapes};
+
+    /// Algorithm 2 the plain way: a breadth-first search over the face rings, every admitted
+    /// face sorted by (distance, index), the first `max_vars` kept.
+    fn by_rings(m: &crate::TriMesh, r: f64, max_vars: usize, min_faces: usize) -> Vec<Vec<u32>> {
+        let topo = Topology::build(m);
+        let (off, list) = topo.face_vertex_rings(m);
+        let ring = |f: usize| &list[off[f] as usize..off[f + 1] as usize];
+        let c = mesh::face_centroids(m);
+        (0..m.n_faces())
+            .map(|k| {
+                let mut seen = vec![false; m.n_faces()];
+                seen[k] = true;
+                let mut adm = vec![k as u32];
+                let mut head = 0;
+                while head < adm.len() {
+                    let f = adm[head] as usize;
+                    head += 1;
+                    for &g in ring(f) {
+                        if !seen[g as usize] {
+                            seen[g as usize] = true;
+                            if (c[g as usize] - c[k]).norm() <= r {
+                                adm.push(g);
+                            }
+                        }
+                    }
+                }
+                if adm.len() < min_faces {
+                    adm = std::iter::once(k as u32)
+                        .chain(ring(k).iter().copied())
+                        .collect();
+                }
+                let d = |f: u32| {
+                    if f as usize == k {
+                        -1.0
+                    } else {
+                        (c[f as usize] - c[k]).norm()
+                    }
+                };
+                adm.sort_by(|&a, &b| d(a).total_cmp(&d(b)).then(a.cmp(&b)));
+                adm.truncate(max_vars);
+                adm
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_vertex_search_admits_what_the_face_rings_admit() {
+        // A noisy torus (uneven centroid distances, many ties broken by index) in edge units.
+        let clean = shapes::torus(2.0, 0.7, 40, 16);
+        let noise = crate::mesh::noise::NoiseParams {
+            sigma: 0.2,
+            seed: 4,
+            ..Default::default()
+        };
+        let mut m = crate::mesh::noise::add_noise(&clean, &noise).expect("noise");
+        m.scale(1.0 / mesh::mean_edge_length(&m));
+        let topo = Topology::build(&m);
+        let faces = m.faces().to_vec();
+        let adj = FaceAdjacency::new(&faces, &topo);
+        let c = mesh::face_centroids(&m);
+        // (radius, max_vars, min_faces): the main job's, a wide one, and one where most faces
+        // fall back to their 1-ring.
+        for (r, mv, mf) in [(2.0, 20, 10), (5.0, 100, 10), (0.9, 20, 10)] {
+            let nb = build_neighborhoods(&adj, &c, r, mv, mf);
+            let want = by_rings(&m, r, mv, mf);
+            assert_eq!(nb.len(), want.len());
+            for (k, w) in want.iter().enumerate() {
+                assert_eq!(nb.row(k), &w[..], "face {k}, radius {r}, max_vars {mv}");
+            }
+        }
     }
 }

@@ -254,6 +254,28 @@ impl DistanceStats {
         let d = nearest_distances(mesh.positions(), reference)?;
         Ok(DistanceStats::weighted(&d, &vertex_areas(mesh)))
     }
+
+    /// [`DistanceStats::of_mesh`] against a reference whose BVH is built already (a pipeline
+    /// measures every stage against the same marching-cubes surface). With `matching`, the
+    /// reference's positions of a mesh with the same vertices (a denoised surface and the one
+    /// it was smoothed from), each vertex's distance to its own counterpart bounds its search,
+    /// which prunes the BVH without changing the result.
+    pub fn of_mesh_to(
+        mesh: &TriMesh,
+        reference: &NearestTriangle,
+        matching: Option<&[Point3<f64>]>,
+    ) -> DistanceStats {
+        let p = mesh.positions();
+        let d: Vec<f64> = match matching.filter(|q| q.len() == p.len()) {
+            Some(q) => p
+                .par_iter()
+                .zip(q)
+                .map(|(a, b)| reference.nearest_within(a, (a - b).norm()).1)
+                .collect(),
+            None => p.par_iter().map(|a| reference.nearest(a).1).collect(),
+        };
+        DistanceStats::weighted(&d, &vertex_areas(mesh))
+    }
 }
 
 /// Faces around each vertex as CSR `(offsets, faces)`, faces in increasing order.

@@ -232,6 +232,11 @@ struct State {
     mc: Option<TriMesh>,
     mc_volume: Option<f64>,
     voxel_volume: Option<f64>,
+    /// The BVH of `mc` for the distances of every later stage (built at the first).
+    mc_nearest: Option<crate::metrics::NearestTriangle>,
+    /// The exact count of self-intersecting face pairs of `mesh`, made by the stage that last
+    /// changed it (the next denoise pass's fold guard need not count them again).
+    crossings: Option<usize>,
     /// Surfaces after each mesh-producing stage, for `render`.
     snapshots: Vec<(String, TriMesh)>,
     staged: Vec<Staged>,
@@ -552,6 +557,7 @@ impl Pipeline {
             .mesh
             .as_ref()
             .map(|m| mesh::intersect::self_intersections(m).pairs);
+        st.crossings = sr.self_intersections;
         // The raw surface is the reference, so these are its own deviations.
         sr.relative_to_voxels = st.voxel_volume.and_then(|vv| rel(v, vv));
         // Free what later stages do not need.
@@ -576,12 +582,16 @@ impl Pipeline {
         // No face may turn by more than 90 degrees against the pass input (a marching-cubes
         // riser laid flat over two passes is a smoothed staircase, not a fold).
         let input = before.positions().to_vec();
-        let mut rep = denoise::denoise_against(m, &params, Some(&input)).map_err(|source| {
-            RunError::Denoise {
+        let pass_input = denoise::PassInput {
+            reference: Some(&input),
+            extra_fixed: None,
+            crossing_free: st.crossings == Some(0),
+        };
+        let mut rep =
+            denoise::denoise_with(m, &params, &pass_input).map_err(|source| RunError::Denoise {
                 stage: name.clone(),
                 source,
-            }
-        })?;
+            })?;
         rep.auto = auto;
         if s.params.restore_volume {
             let t = checks::restore_volume(m, v_in).ok_or(RunError::RestoreVolume {
@@ -595,17 +605,23 @@ impl Pipeline {
         sr.denoise = Some(denoise_summary(&rep));
         guard_warning(&name, &rep, &params, report);
         let mc = st.mc.as_ref().expect("checked order");
-        let d = DistanceStats::of_mesh(m, mc).map_err(|e| RunError::Measure {
-            stage: name.clone(),
-            kind: "denoise".into(),
-            message: e.to_string(),
-        })?;
+        if st.mc_nearest.is_none() {
+            let bvh = crate::metrics::NearestTriangle::new(mc).map_err(|e| RunError::Measure {
+                stage: name.clone(),
+                kind: "denoise".into(),
+                message: e.to_string(),
+            })?;
+            st.mc_nearest = Some(bvh);
+        }
+        let bvh = st.mc_nearest.as_ref().expect("built above");
+        let d = DistanceStats::of_mesh_to(m, bvh, Some(mc.positions()));
         sr.distance_to_mc_mm = Some(DistanceSummary {
             mean: d.mean,
             p95: d.p95,
             max: d.max,
         });
         sr.self_intersections = Some(mesh::intersect::self_intersections(m).pairs);
+        st.crossings = sr.self_intersections;
         let prev = Some(v_in);
         st.snapshots.push((name.clone(), m.clone()));
         self.describe_mesh(st, sr, prev);
@@ -637,6 +653,7 @@ impl Pipeline {
             distance_to_input_mm: d,
         });
         sr.self_intersections = Some(mesh::intersect::self_intersections(&out).pairs);
+        st.crossings = sr.self_intersections;
         *m = out;
         st.snapshots.push((name, m.clone()));
         self.describe_mesh(st, sr, Some(v_in));
