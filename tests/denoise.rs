@@ -577,13 +577,12 @@ fn qp_throughput() {
         let c0 = cpu();
         let (_, st) = patches::solve_patches(&data, &nb, &params, None, 1, false, &|_| {}).unwrap();
         let s = cpu() - c0;
-        let mean_n = st.iter().map(|x| x.n as f64).sum::<f64>() / st.len() as f64;
-        let mean_it = st.iter().map(|x| x.iterations as f64).sum::<f64>() / st.len() as f64;
-        let mean_nt = st.iter().map(|x| x.newton_steps as f64).sum::<f64>() / st.len() as f64;
+        let q = st.stats(false);
+        let (mean_n, mean_it, mean_nt) = (q.mean_n, q.mean_iterations, q.mean_newton_steps);
         eprintln!(
             "max_vars {mv}: {} QPs, mean n {mean_n:.1}, mean it {mean_it:.1}, newton {mean_nt:.2}, {:.0} QPs/s per core (process CPU time; {} threads)",
-            st.len(),
-            st.len() as f64 / s,
+            q.count,
+            q.count as f64 / s,
             rayon::current_num_threads()
         );
     }

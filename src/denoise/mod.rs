@@ -236,7 +236,7 @@ pub fn denoise_with(
         g.untangle(&mut pos, &still);
     }
     report.prefilter_seconds = pass.prefilter(&mut pos, fold_guard.as_mut());
-    let mut all_stats: Vec<patches::FaceQpStat> = Vec::new();
+    let mut all_stats = QpTally::default();
     let mut previous: Option<(patches::Neighborhoods, Vec<f64>)> = None;
     for it in 0..params.external_iterations {
         let ir = pass.external_iteration(
@@ -267,7 +267,7 @@ pub fn denoise_with(
             Point3::from(pos[v].coords * mel + center.coords)
         };
     }
-    report.qp = QpStats::from_faces(&all_stats, params.report_convexity);
+    report.qp = all_stats.stats(params.report_convexity);
     report.total_seconds = t_start.elapsed().as_secs_f64();
     Ok(report)
 }
@@ -376,7 +376,7 @@ impl Pass<'_> {
         pos: &mut Vec<Point3<f64>>,
         fold_guard: Option<&mut guard::FoldGuard>,
         previous: &mut Option<(patches::Neighborhoods, Vec<f64>)>,
-        all_stats: &mut Vec<patches::FaceQpStat>,
+        all_stats: &mut QpTally,
     ) -> Result<IterationReport, DenoiseError> {
         let (faces, topo, params) = (self.faces, self.topo, self.params);
         let mut ir = IterationReport::default();
@@ -418,7 +418,7 @@ impl Pass<'_> {
         )?;
         bar.finish_and_clear();
         ir.qp_seconds = t.elapsed().as_secs_f64();
-        ir.qp = QpStats::from_faces(&stats, params.report_convexity);
+        ir.qp = stats.stats(params.report_convexity);
         tracing::info!(
             iteration = it + 1,
             qps = ir.qp.count,
@@ -427,7 +427,7 @@ impl Pass<'_> {
             seconds = ir.qp_seconds,
             "adaptive patches"
         );
-        all_stats.extend_from_slice(&stats);
+        all_stats.merge(&stats);
 
         let t = Instant::now();
         patches::patch_filter(

@@ -262,7 +262,7 @@ pub struct WarmStart<'a> {
 
 /// Assembles and solves the QP (eq. 4-17) of every face.
 ///
-/// Returns the memberships `u` aligned with `nb.faces` and per-face statistics. The work is
+/// Returns the memberships `u` aligned with `nb.faces` and the tally of the QPs' statistics. The work is
 /// split into fixed chunks of faces, so the result does not depend on the number of threads.
 #[allow(clippy::too_many_arguments)]
 pub fn solve_patches(
@@ -273,7 +273,7 @@ pub fn solve_patches(
     seed: u64,
     check_convexity: bool,
     on_chunk: &(dyn Fn(u64) + Sync),
-) -> Result<(Vec<f64>, Vec<FaceQpStat>), qp::QpError> {
+) -> Result<(Vec<f64>, super::QpTally), qp::QpError> {
     let nf = nb.len();
     let mut memberships = vec![0.0f64; nb.faces.len()];
     // Split the output into the slices of each chunk.
@@ -287,16 +287,16 @@ pub fn solve_patches(
         slices.push((c, head));
         rest = tail;
     }
-    let stats: Vec<Result<Vec<FaceQpStat>, qp::QpError>> = slices
+    let stats: Vec<Result<super::QpTally, qp::QpError>> = slices
         .into_par_iter()
         .map_init(Scratch::default, |s, (c, out)| {
             let base = nb.offsets[c * CHUNK] as usize;
-            let mut st = Vec::with_capacity(CHUNK);
+            let mut st = super::QpTally::default();
             for k in c * CHUNK..((c + 1) * CHUNK).min(nf) {
                 let o = nb.offsets[k] as usize - base;
                 let row = nb.row(k);
                 let dst = &mut out[o..o + row.len()];
-                st.push(solve_face(
+                st.add(&solve_face(
                     data,
                     k,
                     row,
@@ -308,13 +308,13 @@ pub fn solve_patches(
                     dst,
                 )?);
             }
-            on_chunk(st.len() as u64);
+            on_chunk(st.count() as u64);
             Ok(st)
         })
         .collect();
-    let mut all = Vec::with_capacity(nf);
+    let mut all = super::QpTally::default();
     for s in stats {
-        all.extend(s?);
+        all.merge(&s?);
     }
     Ok((memberships, all))
 }
