@@ -225,14 +225,7 @@ struct Weights<'a> {
 fn project_with(wt: &Weights, v: &[f64], a0: f64, out: &mut [f64], hint: f64) -> f64 {
     let n = v.len();
     let (a, inv, a2, total) = (wt.a, wt.inv, wt.a2, wt.total);
-    let mut lo = f64::INFINITY;
-    let mut hi = f64::NEG_INFINITY;
-    for i in 0..n {
-        if a[i] > 0.0 {
-            lo = lo.min((v[i] - 1.0) * inv[i]);
-            hi = hi.max(v[i] * inv[i]);
-        }
-    }
+    let (mut lo, mut hi) = breakpoint_range(v, a, inv);
     let eval = |lambda: f64, out: &mut [f64]| phi_and_slope(lambda, &v[..n], a, a2, &mut out[..n]);
     if total <= 0.0 {
         eval(0.0, out);
@@ -316,6 +309,39 @@ fn project_with(wt: &Weights, v: &[f64], a0: f64, out: &mut [f64], hint: f64) ->
     lambda
 }
 
+/// The smallest `(v_i - 1) / a_i` and the largest `v_i / a_i` over the positive `a_i` (the
+/// range of `lambda` where `phi` is not constant), in four branch-free lanes (min and max are
+/// exact, so the lanes give the sequential answer).
+#[inline]
+fn breakpoint_range(v: &[f64], a: &[f64], inv: &[f64]) -> (f64, f64) {
+    let n = v.len();
+    let (a, inv) = (&a[..n], &inv[..n]);
+    let mut lo = [f64::INFINITY; 4];
+    let mut hi = [f64::NEG_INFINITY; 4];
+    let lane = |vi: f64, ai: f64, invi: f64, lo: &mut f64, hi: &mut f64| {
+        let pos = ai > 0.0;
+        let l = (vi - 1.0) * invi;
+        let h = vi * invi;
+        *lo = if pos && l < *lo { l } else { *lo };
+        *hi = if pos && h > *hi { h } else { *hi };
+    };
+    let chunks = v
+        .chunks_exact(4)
+        .zip(a.chunks_exact(4))
+        .zip(inv.chunks_exact(4));
+    for ((vc, ac), ic) in chunks {
+        for l in 0..4 {
+            lane(vc[l], ac[l], ic[l], &mut lo[l], &mut hi[l]);
+        }
+    }
+    let mut l0 = lo[0].min(lo[1]).min(lo[2].min(lo[3]));
+    let mut h0 = hi[0].max(hi[1]).max(hi[2].max(hi[3]));
+    for i in n - n % 4..n {
+        lane(v[i], a[i], inv[i], &mut l0, &mut h0);
+    }
+    (l0, h0)
+}
+
 /// `phi(lambda) = sum a_i u_i(lambda)` and its slope `sum a_i^2` over the unclipped `i`, with
 /// `u_i = clip(v_i - lambda a_i, 0, 1)` written to `out` (four lanes, fixed summation order).
 #[inline]
@@ -324,26 +350,30 @@ fn phi_and_slope(lambda: f64, v: &[f64], a: &[f64], a2: &[f64], out: &mut [f64])
     let (a, a2, out) = (&a[..n], &a2[..n], &mut out[..n]);
     let mut phi = [0.0f64; 4];
     let mut slope = [0.0f64; 4];
-    let head = n - n % 4;
-    let lane = |i: usize, out: &mut [f64]| -> (f64, f64) {
-        let w = v[i] - lambda * a[i];
-        let u = w.clamp(0.0, 1.0);
-        out[i] = u;
-        (a[i] * u, if u == w { a2[i] } else { 0.0 })
-    };
-    for c in (0..head).step_by(4) {
+    // Branch-free lanes (select, not jump): `u == w` exactly when `0 <= w <= 1`.
+    let chunks = v
+        .chunks_exact(4)
+        .zip(a.chunks_exact(4))
+        .zip(a2.chunks_exact(4))
+        .zip(out.chunks_exact_mut(4));
+    for (((vc, ac), a2c), oc) in chunks {
         for l in 0..4 {
-            let (p, q) = lane(c + l, out);
-            phi[l] += p;
-            slope[l] += q;
+            let w = vc[l] - lambda * ac[l];
+            let u = w.clamp(0.0, 1.0);
+            oc[l] = u;
+            phi[l] += ac[l] * u;
+            slope[l] += if u == w { a2c[l] } else { 0.0 };
         }
     }
     let mut p_sum = (phi[0] + phi[1]) + (phi[2] + phi[3]);
     let mut s_sum = (slope[0] + slope[1]) + (slope[2] + slope[3]);
+    let head = n - n % 4;
     for i in head..n {
-        let (p, q) = lane(i, out);
-        p_sum += p;
-        s_sum += q;
+        let w = v[i] - lambda * a[i];
+        let u = w.clamp(0.0, 1.0);
+        out[i] = u;
+        p_sum += a[i] * u;
+        s_sum += if u == w { a2[i] } else { 0.0 };
     }
     (p_sum, s_sum)
 }
@@ -465,12 +495,14 @@ pub fn solve_qp(
     set_state(u, &mut ws.prev_state);
 
     let mut k = 0usize;
+    // `it.f`, `ws.g` and `it.r` are exact (just recomputed) at the current `u`.
+    let mut fresh = true;
     while it.r > params.tolerance && k < params.max_iterations {
         k += 1;
         match spg_step(p, &wt, u, ws, &mut it, memory, params.tolerance) {
             SpgStep::Stalled | SpgStep::Converged => break,
             SpgStep::Retry => continue,
-            SpgStep::Moved => {}
+            SpgStep::Moved => fresh = false,
         }
         if k.is_multiple_of(32) {
             it.f = refresh(p, u, &mut ws.g);
@@ -485,14 +517,17 @@ pub fn solve_qp(
                 out.newton_steps += newton_refinement(p, u, ws);
                 it.f = refresh(p, u, &mut ws.g);
                 it.r = residual(&wt, p.a0, u, ws, &mut it.lambda_r);
+                fresh = true;
                 set_state(u, &mut ws.prev_state);
                 ws.fhist.clear();
                 ws.fhist.push(it.f);
             }
         }
     }
-    it.f = refresh(p, u, &mut ws.g);
-    it.r = residual(&wt, p.a0, u, ws, &mut it.lambda_r);
+    if !fresh {
+        it.f = refresh(p, u, &mut ws.g);
+        it.r = residual(&wt, p.a0, u, ws, &mut it.lambda_r);
+    }
     ws.inv = inv;
     ws.a2 = a2;
     out.iterations = k as u32;
