@@ -681,16 +681,29 @@ fn spg_step(
 
 /// Active-set refinement: Newton steps on the face of the current active set, repeated while
 /// a step is cut by a bound (at most `n`). Returns the number of steps taken.
+///
+/// The reduced Hessian is factorised once; a step cut by a bound other than the eliminated
+/// pivot removes one reduced variable, and the factor follows by deleting its row and column
+/// (a rank-one update of the trailing block, O(m^2)) instead of a new factorisation.
 fn newton_refinement(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> u32 {
     let mut steps = 0;
+    let mut face: Option<Face> = None;
     for _ in 0..p.n {
-        match newton_face(p, u, ws) {
+        let f = match face.take() {
+            Some(f) => f,
+            None => match factor_face(p, u, ws) {
+                Some(f) => f,
+                None => break,
+            },
+        };
+        match newton_step(p, u, ws, &f) {
             NewtonStep::Full => {
                 steps += 1;
                 break;
             }
-            NewtonStep::Blocked => {
+            NewtonStep::Blocked(block) => {
                 steps += 1;
+                face = drop_variable(u, ws, f, block);
             }
             NewtonStep::Failed => break,
         }
@@ -715,15 +728,29 @@ fn set_state(u: &[f64], s: &mut [i8]) {
 enum NewtonStep {
     /// Full step to the stationary point of the face.
     Full,
-    /// Step cut at a bound (that variable is now fixed).
-    Blocked,
-    /// Reduced Hessian not positive definite, or nothing to do.
+    /// Step cut at a bound by this variable (now fixed there).
+    Blocked(usize),
+    /// Not a descent direction.
     Failed,
 }
 
-/// One Newton step on the face `{u_i fixed for i at a bound, a^T u = a0}`.
-/// Uses `ws.free`, `ws.red`, `ws.rg`, `ws.d`, `ws.hd`, `ws.ratio`; updates `u` and `ws.g`.
-fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep {
+/// The face of a Newton step: the free variables `ws.free`, the reduced ones `ws.ridx` (the
+/// free ones but the eliminated pivot) with their ratios `ws.ratio = a_j / a_piv` and pivot
+/// row `ws.hp = H_{piv j}`, and the Cholesky factor of the reduced Hessian in `ws.red`
+/// (lower, row-major, `m x m`).
+struct Face {
+    piv: usize,
+    eliminate: bool,
+    m: usize,
+    /// Smallest pivot the factorisation accepted (`1e-11 max|diag|`).
+    min_pivot: f64,
+}
+
+/// Builds and factorises the reduced Hessian of the face `{u_i fixed for i at a bound,
+/// a^T u = a0}`: null-space elimination of the free variable with the largest `a_i`,
+/// `u_piv = (c - sum r_j u_j)`, so `d_piv = -sum r_j d_j`, `r_j = a_j / a_piv`. `None` when
+/// nothing is free or the reduced Hessian is not clearly positive definite.
+fn factor_face(p: &QpProblem, u: &[f64], ws: &mut QpWorkspace) -> Option<Face> {
     let n = p.n;
     let (h, a) = (p.h, p.a);
     ws.free.clear();
@@ -739,21 +766,18 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
         }
     }
     if piv == usize::MAX {
-        return NewtonStep::Failed;
+        return None;
     }
-    // Reduced variables: free minus the pivot (if it carries the equality), with
-    // u_piv = (c - sum r_j u_j) so d_piv = -sum r_j d_j, r_j = a_j / a_piv.
     let eliminate = amax > 0.0;
     ws.ridx.clear();
     ws.ridx
         .extend(ws.free.iter().copied().filter(|&i| !eliminate || i != piv));
     let m = ws.ridx.len();
     if m == 0 {
-        return NewtonStep::Failed;
+        return None;
     }
     let ridx = &ws.ridx;
     let hpp = if eliminate { h[piv * n + piv] } else { 0.0 };
-    let gp = if eliminate { ws.g[piv] } else { 0.0 };
     ws.hp.clear();
     for (jj, &j) in ridx.iter().enumerate() {
         ws.ratio[jj] = if eliminate { a[j] / amax } else { 0.0 };
@@ -763,7 +787,6 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
     let red = &mut ws.red[..m * m];
     for (jj, &j) in ridx.iter().enumerate() {
         let (rj, hjp) = (ratio[jj], hp[jj]);
-        ws.rg[jj] = -(ws.g[j] - rj * gp);
         let hrow = &h[j * n..(j + 1) * n];
         let out = &mut red[jj * m..jj * m + jj + 1];
         for (kk, o) in out.iter_mut().enumerate() {
@@ -771,11 +794,102 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
             *o = hrow[ridx[kk]] - rj * hp[kk] - rk * hjp + rj * rk * hpp;
         }
     }
+    let mut dmax: f64 = 0.0;
+    for j in 0..m {
+        dmax = dmax.max(red[j * m + j].abs());
+    }
     // Cholesky (lower) in place; fail when not clearly positive definite.
     if !cholesky(red, m, 1e-11, 0.0) {
-        return NewtonStep::Failed;
+        return None;
+    }
+    Some(Face {
+        piv,
+        eliminate,
+        m,
+        min_pivot: 1e-11 * dmax.max(1e-300),
+    })
+}
+
+/// After a step blocked by `block`: the face without it, its factor updated in place
+/// (row and column of `block` deleted), or `None` (refactorise) when `block` is the pivot,
+/// another variable reached a bound too, or the updated factor has a pivot below the
+/// factorisation's threshold.
+fn drop_variable(u: &[f64], ws: &mut QpWorkspace, f: Face, block: usize) -> Option<Face> {
+    if f.eliminate && block == f.piv {
+        return None;
+    }
+    let still_free = ws
+        .free
+        .iter()
+        .filter(|&&i| u[i] > 0.0 && u[i] < 1.0)
+        .count();
+    if still_free + 1 != ws.free.len() || f.m < 2 {
+        return None;
+    }
+    let k = ws.ridx.iter().position(|&j| j == block)?;
+    let m = f.m;
+    if !cholesky_delete(&mut ws.red[..m * m], m, k, f.min_pivot) {
+        return None;
+    }
+    ws.free.retain(|&i| i != block);
+    ws.ridx.remove(k);
+    ws.hp.remove(k);
+    ws.ratio.copy_within(k + 1..m, k);
+    Some(Face { m: m - 1, ..f })
+}
+
+/// Deletes row and column `k` of the matrix `A = L L^T` from its lower Cholesky factor `l`
+/// (row-major `m x m`), leaving the factor of the `(m-1) x (m-1)` matrix in `l` (row-major
+/// `(m-1) x (m-1)`): the trailing block gets the rank-one update `L33 L33^T + l32 l32^T`
+/// (Givens-like rotations, Golub & Van Loan 6.5.4). False (and `l` undefined) when a new
+/// diagonal entry is `<= min_pivot`.
+fn cholesky_delete(l: &mut [f64], m: usize, k: usize, min_pivot: f64) -> bool {
+    // Rank-one update of the trailing block (rows and columns k+1..m), x = L[k+1.., k].
+    for i in k + 1..m {
+        let lii = l[i * m + i];
+        let xi = l[i * m + k];
+        let r = (lii * lii + xi * xi).sqrt();
+        if !(r > min_pivot) {
+            return false;
+        }
+        let (c, s) = (r / lii, xi / lii);
+        l[i * m + i] = r;
+        for j in i + 1..m {
+            let lji = (l[j * m + i] + s * l[j * m + k]) / c;
+            l[j * m + k] = c * l[j * m + k] - s * lji;
+            l[j * m + i] = lji;
+        }
+    }
+    // Compact to (m-1) x (m-1), row k and column k left out (destinations never pass sources).
+    let m1 = m - 1;
+    for i in 0..m {
+        if i == k {
+            continue;
+        }
+        let ii = if i < k { i } else { i - 1 };
+        for j in 0..=i {
+            if j == k {
+                continue;
+            }
+            let jj = if j < k { j } else { j - 1 };
+            l[ii * m1 + jj] = l[i * m + j];
+        }
+    }
+    true
+}
+
+/// One Newton step on the factorised face `f`: the reduced gradient, the direction from the
+/// factor, the ratio test against the bounds, `u` and `ws.g` updated.
+/// Uses `ws.rg`, `ws.d`, `ws.hd`.
+fn newton_step(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace, f: &Face) -> NewtonStep {
+    let n = p.n;
+    let m = f.m;
+    let gp = if f.eliminate { ws.g[f.piv] } else { 0.0 };
+    for (jj, &j) in ws.ridx.iter().enumerate() {
+        ws.rg[jj] = -(ws.g[j] - ws.ratio[jj] * gp);
     }
     // Solve L L^T dy = rg (rg holds -reduced gradient).
+    let red = &ws.red[..m * m];
     let y = &mut ws.rg[..m];
     for ii in 0..m {
         let s = y[ii] - dot4(&red[ii * m..ii * m + ii], &y[..ii]);
@@ -795,8 +909,8 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
         ws.d[ws.ridx[jj]] = y[jj];
         dp -= ws.ratio[jj] * y[jj];
     }
-    if eliminate {
-        ws.d[piv] = dp;
+    if f.eliminate {
+        ws.d[f.piv] = dp;
     }
     // Ratio test.
     let free = &ws.free;
@@ -821,7 +935,7 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
         return NewtonStep::Failed;
     }
     // H d (d is zero off the free set, which the product skips).
-    matvec(h, &ws.d, &mut ws.hd);
+    matvec(p.h, &ws.d, &mut ws.hd);
     let t = tmax.max(0.0);
     for &i in free.iter() {
         u[i] = (u[i] + t * ws.d[i]).clamp(0.0, 1.0);
@@ -835,7 +949,7 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
     if block == usize::MAX {
         NewtonStep::Full
     } else {
-        NewtonStep::Blocked
+        NewtonStep::Blocked(block)
     }
 }
 
@@ -995,6 +1109,42 @@ mod tests {
         project(&u, &a, a0, &mut w, 0.0);
         for i in 0..5 {
             assert!((u[i] - w[i]).abs() < 1e-13);
+        }
+    }
+
+    #[test]
+    fn cholesky_delete_matches_a_new_factorisation() {
+        // A = B B^T + I for a fixed B: positive definite.
+        let m = 7;
+        let b: Vec<f64> = (0..m * m)
+            .map(|i| ((i * 37 % 11) as f64 - 5.0) / 3.0)
+            .collect();
+        let mut a = vec![0.0; m * m];
+        for i in 0..m {
+            for j in 0..m {
+                a[i * m + j] = (0..m).map(|k| b[i * m + k] * b[j * m + k]).sum::<f64>();
+            }
+            a[i * m + i] += 1.0;
+        }
+        for k in 0..m {
+            let mut l = a.clone();
+            assert!(cholesky(&mut l, m, 1e-11, 0.0));
+            assert!(cholesky_delete(&mut l, m, k, 0.0));
+            let keep: Vec<usize> = (0..m).filter(|&i| i != k).collect();
+            let m1 = m - 1;
+            let mut r = vec![0.0; m1 * m1];
+            for (ii, &i) in keep.iter().enumerate() {
+                for (jj, &j) in keep.iter().enumerate() {
+                    r[ii * m1 + jj] = a[i * m + j];
+                }
+            }
+            assert!(cholesky(&mut r, m1, 1e-11, 0.0));
+            for ii in 0..m1 {
+                for jj in 0..=ii {
+                    let (x, y) = (l[ii * m1 + jj], r[ii * m1 + jj]);
+                    assert!((x - y).abs() < 1e-12 * (1.0 + y.abs()), "k {k}: {x} vs {y}");
+                }
+            }
         }
     }
 
