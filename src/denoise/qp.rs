@@ -343,14 +343,91 @@ fn breakpoint_range(v: &[f64], a: &[f64], inv: &[f64]) -> (f64, f64) {
 }
 
 /// `phi(lambda) = sum a_i u_i(lambda)` and its slope `sum a_i^2` over the unclipped `i`, with
-/// `u_i = clip(v_i - lambda a_i, 0, 1)` written to `out` (four lanes, fixed summation order).
+/// `u_i = clip(v_i - lambda a_i, 0, 1)` written to `out` (four lanes, fixed summation order;
+/// on x86-64 two SSE2 registers of two lanes, with the same operations as the scalar lanes,
+/// so both give the same bits).
 #[inline]
 fn phi_and_slope(lambda: f64, v: &[f64], a: &[f64], a2: &[f64], out: &mut [f64]) -> (f64, f64) {
     let n = v.len();
     let (a, a2, out) = (&a[..n], &a2[..n], &mut out[..n]);
+    let (phi, slope) = phi_lanes(lambda, v, a, a2, out);
+    let mut p_sum = (phi[0] + phi[1]) + (phi[2] + phi[3]);
+    let mut s_sum = (slope[0] + slope[1]) + (slope[2] + slope[3]);
+    let head = n - n % 4;
+    for i in head..n {
+        let w = v[i] - lambda * a[i];
+        let u = w.clamp(0.0, 1.0);
+        out[i] = u;
+        p_sum += a[i] * u;
+        s_sum += if u == w { a2[i] } else { 0.0 };
+    }
+    (p_sum, s_sum)
+}
+
+/// The four-lane sums of [`phi_and_slope`] over the first `4 * (n / 4)` entries (SSE2).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn phi_lanes(
+    lambda: f64,
+    v: &[f64],
+    a: &[f64],
+    a2: &[f64],
+    out: &mut [f64],
+) -> ([f64; 4], [f64; 4]) {
+    use std::arch::x86_64::*;
+    let n = v.len();
+    let (a, a2, out) = (&a[..n], &a2[..n], &mut out[..n]);
+    // SAFETY: SSE2 is part of the x86-64 baseline.
+    let (lam, zero, one) = unsafe { (_mm_set1_pd(lambda), _mm_setzero_pd(), _mm_set1_pd(1.0)) };
+    let (mut p01, mut p23, mut s01, mut s23) = (zero, zero, zero, zero);
+    let chunks = v
+        .chunks_exact(4)
+        .zip(a.chunks_exact(4))
+        .zip(a2.chunks_exact(4))
+        .zip(out.chunks_exact_mut(4));
+    for (((vc, ac), a2c), oc) in chunks {
+        // SAFETY: every chunk has exactly four elements, so the unaligned two-element loads
+        // and stores at offsets 0 and 2 stay inside it.
+        unsafe {
+            let lane = |off: usize, p: &mut __m128d, s: &mut __m128d, oc: *mut f64| {
+                let av = _mm_loadu_pd(ac.as_ptr().add(off));
+                let w = _mm_sub_pd(_mm_loadu_pd(vc.as_ptr().add(off)), _mm_mul_pd(lam, av));
+                // max(0, w) then min(1, .): `clamp`'s results, -0 and NaN included.
+                let u = _mm_min_pd(one, _mm_max_pd(zero, w));
+                _mm_storeu_pd(oc.add(off), u);
+                *p = _mm_add_pd(*p, _mm_mul_pd(av, u));
+                let inside = _mm_cmpeq_pd(u, w);
+                *s = _mm_add_pd(*s, _mm_and_pd(inside, _mm_loadu_pd(a2c.as_ptr().add(off))));
+            };
+            let op = oc.as_mut_ptr();
+            lane(0, &mut p01, &mut s01, op);
+            lane(2, &mut p23, &mut s23, op);
+        }
+    }
     let mut phi = [0.0f64; 4];
     let mut slope = [0.0f64; 4];
-    // Branch-free lanes (select, not jump): `u == w` exactly when `0 <= w <= 1`.
+    // SAFETY: each store writes two elements of a four-element array.
+    unsafe {
+        _mm_storeu_pd(phi.as_mut_ptr(), p01);
+        _mm_storeu_pd(phi.as_mut_ptr().add(2), p23);
+        _mm_storeu_pd(slope.as_mut_ptr(), s01);
+        _mm_storeu_pd(slope.as_mut_ptr().add(2), s23);
+    }
+    (phi, slope)
+}
+
+/// The four-lane sums of [`phi_and_slope`] over the first `4 * (n / 4)` entries.
+#[cfg(not(target_arch = "x86_64"))]
+#[inline]
+fn phi_lanes(
+    lambda: f64,
+    v: &[f64],
+    a: &[f64],
+    a2: &[f64],
+    out: &mut [f64],
+) -> ([f64; 4], [f64; 4]) {
+    let mut phi = [0.0f64; 4];
+    let mut slope = [0.0f64; 4];
     let chunks = v
         .chunks_exact(4)
         .zip(a.chunks_exact(4))
@@ -365,17 +442,7 @@ fn phi_and_slope(lambda: f64, v: &[f64], a: &[f64], a2: &[f64], out: &mut [f64])
             slope[l] += if u == w { a2c[l] } else { 0.0 };
         }
     }
-    let mut p_sum = (phi[0] + phi[1]) + (phi[2] + phi[3]);
-    let mut s_sum = (slope[0] + slope[1]) + (slope[2] + slope[3]);
-    let head = n - n % 4;
-    for i in head..n {
-        let w = v[i] - lambda * a[i];
-        let u = w.clamp(0.0, 1.0);
-        out[i] = u;
-        p_sum += a[i] * u;
-        s_sum += if u == w { a2[i] } else { 0.0 };
-    }
-    (p_sum, s_sum)
+    (phi, slope)
 }
 
 /// `out = H x` for symmetric `H`, as the sum of the rows `x_j H_j` over the non-zero `x_j`
@@ -879,7 +946,8 @@ fn cholesky_delete(l: &mut [f64], m: usize, k: usize, min_pivot: f64) -> bool {
 }
 
 /// One Newton step on the factorised face `f`: the reduced gradient, the direction from the
-/// factor, the ratio test against the bounds, `u` and `ws.g` updated.
+/// factor, the ratio test against the bounds, `u` updated, and `ws.g` too unless the step
+/// was full (the caller then recomputes it).
 /// Uses `ws.rg`, `ws.d`, `ws.hd`.
 fn newton_step(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace, f: &Face) -> NewtonStep {
     let n = p.n;
@@ -934,23 +1002,21 @@ fn newton_step(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace, f: &Face) -> 
     if !(gd < 0.0) {
         return NewtonStep::Failed;
     }
-    // H d (d is zero off the free set, which the product skips).
-    matvec(p.h, &ws.d, &mut ws.hd);
     let t = tmax.max(0.0);
     for &i in free.iter() {
         u[i] = (u[i] + t * ws.d[i]).clamp(0.0, 1.0);
     }
-    if block != usize::MAX {
-        u[block] = if ws.d[block] > 0.0 { 1.0 } else { 0.0 };
+    if block == usize::MAX {
+        // The refinement ends here and its caller recomputes the gradient from `u`.
+        return NewtonStep::Full;
     }
+    u[block] = if ws.d[block] > 0.0 { 1.0 } else { 0.0 };
+    // g += t H d for the next step (d is zero off the free set, which the product skips).
+    matvec(p.h, &ws.d, &mut ws.hd);
     for i in 0..n {
         ws.g[i] += t * ws.hd[i];
     }
-    if block == usize::MAX {
-        NewtonStep::Full
-    } else {
-        NewtonStep::Blocked(block)
-    }
+    NewtonStep::Blocked(block)
 }
 
 /// True when `H` restricted to the plane `a^T u = 0` is positive semidefinite (tested by a
