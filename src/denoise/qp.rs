@@ -24,13 +24,15 @@
 //!    consecutive iterations, the equality-constrained QP on the free variables is solved by
 //!    null-space elimination of the variable with the largest `a_i` and a Cholesky factorisation
 //!    of the reduced Hessian (when it is positive definite); the step is cut at the first bound
-//!    it meets (that variable is fixed and the refinement repeats). A face whose reduced Hessian
-//!    is not positive definite is left to SPG.
+//!    it meets (that variable is fixed and the refinement repeats, its row and column deleted
+//!    from the factor by a rank-one update, O(m^2), unless it was the eliminated variable). A
+//!    face whose reduced Hessian is not positive definite is left to SPG.
 //! 3. **Projection** onto `{0 <= u <= 1, a^T u = a0}`: `u_i = clip(v_i - lambda a_i, 0, 1)` with
 //!    `lambda` the root of the monotone piecewise-linear `phi(lambda) = sum a_i u_i(lambda) - a0`,
 //!    found by a bracketed Newton iteration with secant / bisection safeguards (Cominetti, Mascarenhas
 //!    & Silva 2014, "A Newton's method for the continuous quadratic knapsack problem", Math. Prog.
-//!    Comp. 6). Exact up to rounding; typically 2-4 evaluations of `phi`.
+//!    Comp. 6). Exact up to rounding; typically 2-4 evaluations of `phi` (in SSE2 lanes on
+//!    x86-64, with the scalar code's operations and summation order).
 //!
 //! # Termination and tolerance
 //! The KKT residual is `r(u) = || P(u - grad f(u)) - u ||_inf` (zero exactly at KKT points). The
