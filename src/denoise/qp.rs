@@ -24,13 +24,15 @@
 //!    consecutive iterations, the equality-constrained QP on the free variables is solved by
 //!    null-space elimination of the variable with the largest `a_i` and a Cholesky factorisation
 //!    of the reduced Hessian (when it is positive definite); the step is cut at the first bound
-//!    it meets (that variable is fixed and the refinement repeats). A face whose reduced Hessian
-//!    is not positive definite is left to SPG.
+//!    it meets (that variable is fixed and the refinement repeats, its row and column deleted
+//!    from the factor by a rank-one update, O(m^2), unless it was the eliminated variable). A
+//!    face whose reduced Hessian is not positive definite is left to SPG.
 //! 3. **Projection** onto `{0 <= u <= 1, a^T u = a0}`: `u_i = clip(v_i - lambda a_i, 0, 1)` with
 //!    `lambda` the root of the monotone piecewise-linear `phi(lambda) = sum a_i u_i(lambda) - a0`,
 //!    found by a bracketed Newton iteration with secant / bisection safeguards (Cominetti, Mascarenhas
 //!    & Silva 2014, "A Newton's method for the continuous quadratic knapsack problem", Math. Prog.
-//!    Comp. 6). Exact up to rounding; typically 2-4 evaluations of `phi`.
+//!    Comp. 6). Exact up to rounding; typically 2-4 evaluations of `phi` (in SSE2 lanes on
+//!    x86-64, with the scalar code's operations and summation order).
 //!
 //! # Termination and tolerance
 //! The KKT residual is `r(u) = || P(u - grad f(u)) - u ||_inf` (zero exactly at KKT points). The
@@ -225,14 +227,7 @@ struct Weights<'a> {
 fn project_with(wt: &Weights, v: &[f64], a0: f64, out: &mut [f64], hint: f64) -> f64 {
     let n = v.len();
     let (a, inv, a2, total) = (wt.a, wt.inv, wt.a2, wt.total);
-    let mut lo = f64::INFINITY;
-    let mut hi = f64::NEG_INFINITY;
-    for i in 0..n {
-        if a[i] > 0.0 {
-            lo = lo.min((v[i] - 1.0) * inv[i]);
-            hi = hi.max(v[i] * inv[i]);
-        }
-    }
+    let (mut lo, mut hi) = breakpoint_range(v, a, inv);
     let eval = |lambda: f64, out: &mut [f64]| phi_and_slope(lambda, &v[..n], a, a2, &mut out[..n]);
     if total <= 0.0 {
         eval(0.0, out);
@@ -316,36 +311,140 @@ fn project_with(wt: &Weights, v: &[f64], a0: f64, out: &mut [f64], hint: f64) ->
     lambda
 }
 
+/// The smallest `(v_i - 1) / a_i` and the largest `v_i / a_i` over the positive `a_i` (the
+/// range of `lambda` where `phi` is not constant), in four branch-free lanes (min and max are
+/// exact, so the lanes give the sequential answer).
+#[inline]
+fn breakpoint_range(v: &[f64], a: &[f64], inv: &[f64]) -> (f64, f64) {
+    let n = v.len();
+    let (a, inv) = (&a[..n], &inv[..n]);
+    let mut lo = [f64::INFINITY; 4];
+    let mut hi = [f64::NEG_INFINITY; 4];
+    let lane = |vi: f64, ai: f64, invi: f64, lo: &mut f64, hi: &mut f64| {
+        let pos = ai > 0.0;
+        let l = (vi - 1.0) * invi;
+        let h = vi * invi;
+        *lo = if pos && l < *lo { l } else { *lo };
+        *hi = if pos && h > *hi { h } else { *hi };
+    };
+    let chunks = v
+        .chunks_exact(4)
+        .zip(a.chunks_exact(4))
+        .zip(inv.chunks_exact(4));
+    for ((vc, ac), ic) in chunks {
+        for l in 0..4 {
+            lane(vc[l], ac[l], ic[l], &mut lo[l], &mut hi[l]);
+        }
+    }
+    let mut l0 = lo[0].min(lo[1]).min(lo[2].min(lo[3]));
+    let mut h0 = hi[0].max(hi[1]).max(hi[2].max(hi[3]));
+    for i in n - n % 4..n {
+        lane(v[i], a[i], inv[i], &mut l0, &mut h0);
+    }
+    (l0, h0)
+}
+
 /// `phi(lambda) = sum a_i u_i(lambda)` and its slope `sum a_i^2` over the unclipped `i`, with
-/// `u_i = clip(v_i - lambda a_i, 0, 1)` written to `out` (four lanes, fixed summation order).
+/// `u_i = clip(v_i - lambda a_i, 0, 1)` written to `out` (four lanes, fixed summation order;
+/// on x86-64 two SSE2 registers of two lanes, with the same operations as the scalar lanes,
+/// so both give the same bits).
 #[inline]
 fn phi_and_slope(lambda: f64, v: &[f64], a: &[f64], a2: &[f64], out: &mut [f64]) -> (f64, f64) {
     let n = v.len();
     let (a, a2, out) = (&a[..n], &a2[..n], &mut out[..n]);
-    let mut phi = [0.0f64; 4];
-    let mut slope = [0.0f64; 4];
+    let (phi, slope) = phi_lanes(lambda, v, a, a2, out);
+    let mut p_sum = (phi[0] + phi[1]) + (phi[2] + phi[3]);
+    let mut s_sum = (slope[0] + slope[1]) + (slope[2] + slope[3]);
     let head = n - n % 4;
-    let lane = |i: usize, out: &mut [f64]| -> (f64, f64) {
+    for i in head..n {
         let w = v[i] - lambda * a[i];
         let u = w.clamp(0.0, 1.0);
         out[i] = u;
-        (a[i] * u, if u == w { a2[i] } else { 0.0 })
-    };
-    for c in (0..head).step_by(4) {
-        for l in 0..4 {
-            let (p, q) = lane(c + l, out);
-            phi[l] += p;
-            slope[l] += q;
-        }
-    }
-    let mut p_sum = (phi[0] + phi[1]) + (phi[2] + phi[3]);
-    let mut s_sum = (slope[0] + slope[1]) + (slope[2] + slope[3]);
-    for i in head..n {
-        let (p, q) = lane(i, out);
-        p_sum += p;
-        s_sum += q;
+        p_sum += a[i] * u;
+        s_sum += if u == w { a2[i] } else { 0.0 };
     }
     (p_sum, s_sum)
+}
+
+/// The four-lane sums of [`phi_and_slope`] over the first `4 * (n / 4)` entries (SSE2).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn phi_lanes(
+    lambda: f64,
+    v: &[f64],
+    a: &[f64],
+    a2: &[f64],
+    out: &mut [f64],
+) -> ([f64; 4], [f64; 4]) {
+    use std::arch::x86_64::*;
+    let n = v.len();
+    let (a, a2, out) = (&a[..n], &a2[..n], &mut out[..n]);
+    // SAFETY: SSE2 is part of the x86-64 baseline.
+    let (lam, zero, one) = unsafe { (_mm_set1_pd(lambda), _mm_setzero_pd(), _mm_set1_pd(1.0)) };
+    let (mut p01, mut p23, mut s01, mut s23) = (zero, zero, zero, zero);
+    let chunks = v
+        .chunks_exact(4)
+        .zip(a.chunks_exact(4))
+        .zip(a2.chunks_exact(4))
+        .zip(out.chunks_exact_mut(4));
+    for (((vc, ac), a2c), oc) in chunks {
+        // SAFETY: every chunk has exactly four elements, so the unaligned two-element loads
+        // and stores at offsets 0 and 2 stay inside it.
+        unsafe {
+            let lane = |off: usize, p: &mut __m128d, s: &mut __m128d, oc: *mut f64| {
+                let av = _mm_loadu_pd(ac.as_ptr().add(off));
+                let w = _mm_sub_pd(_mm_loadu_pd(vc.as_ptr().add(off)), _mm_mul_pd(lam, av));
+                // max(0, w) then min(1, .): `clamp`'s results, -0 and NaN included.
+                let u = _mm_min_pd(one, _mm_max_pd(zero, w));
+                _mm_storeu_pd(oc.add(off), u);
+                *p = _mm_add_pd(*p, _mm_mul_pd(av, u));
+                let inside = _mm_cmpeq_pd(u, w);
+                *s = _mm_add_pd(*s, _mm_and_pd(inside, _mm_loadu_pd(a2c.as_ptr().add(off))));
+            };
+            let op = oc.as_mut_ptr();
+            lane(0, &mut p01, &mut s01, op);
+            lane(2, &mut p23, &mut s23, op);
+        }
+    }
+    let mut phi = [0.0f64; 4];
+    let mut slope = [0.0f64; 4];
+    // SAFETY: each store writes two elements of a four-element array.
+    unsafe {
+        _mm_storeu_pd(phi.as_mut_ptr(), p01);
+        _mm_storeu_pd(phi.as_mut_ptr().add(2), p23);
+        _mm_storeu_pd(slope.as_mut_ptr(), s01);
+        _mm_storeu_pd(slope.as_mut_ptr().add(2), s23);
+    }
+    (phi, slope)
+}
+
+/// The four-lane sums of [`phi_and_slope`] over the first `4 * (n / 4)` entries.
+#[cfg(not(target_arch = "x86_64"))]
+#[inline]
+fn phi_lanes(
+    lambda: f64,
+    v: &[f64],
+    a: &[f64],
+    a2: &[f64],
+    out: &mut [f64],
+) -> ([f64; 4], [f64; 4]) {
+    let mut phi = [0.0f64; 4];
+    let mut slope = [0.0f64; 4];
+    let chunks = v
+        .chunks_exact(4)
+        .zip(a.chunks_exact(4))
+        .zip(a2.chunks_exact(4))
+        .zip(out.chunks_exact_mut(4));
+    for (((vc, ac), a2c), oc) in chunks {
+        for l in 0..4 {
+            let w = vc[l] - lambda * ac[l];
+            let u = w.clamp(0.0, 1.0);
+            oc[l] = u;
+            phi[l] += ac[l] * u;
+            slope[l] += if u == w { a2c[l] } else { 0.0 };
+        }
+    }
+    (phi, slope)
 }
 
 /// `out = H x` for symmetric `H`, as the sum of the rows `x_j H_j` over the non-zero `x_j`
@@ -465,12 +564,14 @@ pub fn solve_qp(
     set_state(u, &mut ws.prev_state);
 
     let mut k = 0usize;
+    // `it.f`, `ws.g` and `it.r` are exact (just recomputed) at the current `u`.
+    let mut fresh = true;
     while it.r > params.tolerance && k < params.max_iterations {
         k += 1;
         match spg_step(p, &wt, u, ws, &mut it, memory, params.tolerance) {
             SpgStep::Stalled | SpgStep::Converged => break,
             SpgStep::Retry => continue,
-            SpgStep::Moved => {}
+            SpgStep::Moved => fresh = false,
         }
         if k.is_multiple_of(32) {
             it.f = refresh(p, u, &mut ws.g);
@@ -485,14 +586,17 @@ pub fn solve_qp(
                 out.newton_steps += newton_refinement(p, u, ws);
                 it.f = refresh(p, u, &mut ws.g);
                 it.r = residual(&wt, p.a0, u, ws, &mut it.lambda_r);
+                fresh = true;
                 set_state(u, &mut ws.prev_state);
                 ws.fhist.clear();
                 ws.fhist.push(it.f);
             }
         }
     }
-    it.f = refresh(p, u, &mut ws.g);
-    it.r = residual(&wt, p.a0, u, ws, &mut it.lambda_r);
+    if !fresh {
+        it.f = refresh(p, u, &mut ws.g);
+        it.r = residual(&wt, p.a0, u, ws, &mut it.lambda_r);
+    }
     ws.inv = inv;
     ws.a2 = a2;
     out.iterations = k as u32;
@@ -646,16 +750,29 @@ fn spg_step(
 
 /// Active-set refinement: Newton steps on the face of the current active set, repeated while
 /// a step is cut by a bound (at most `n`). Returns the number of steps taken.
+///
+/// The reduced Hessian is factorised once; a step cut by a bound other than the eliminated
+/// pivot removes one reduced variable, and the factor follows by deleting its row and column
+/// (a rank-one update of the trailing block, O(m^2)) instead of a new factorisation.
 fn newton_refinement(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> u32 {
     let mut steps = 0;
+    let mut face: Option<Face> = None;
     for _ in 0..p.n {
-        match newton_face(p, u, ws) {
+        let f = match face.take() {
+            Some(f) => f,
+            None => match factor_face(p, u, ws) {
+                Some(f) => f,
+                None => break,
+            },
+        };
+        match newton_step(p, u, ws, &f) {
             NewtonStep::Full => {
                 steps += 1;
                 break;
             }
-            NewtonStep::Blocked => {
+            NewtonStep::Blocked(block) => {
                 steps += 1;
+                face = drop_variable(u, ws, f, block);
             }
             NewtonStep::Failed => break,
         }
@@ -680,15 +797,29 @@ fn set_state(u: &[f64], s: &mut [i8]) {
 enum NewtonStep {
     /// Full step to the stationary point of the face.
     Full,
-    /// Step cut at a bound (that variable is now fixed).
-    Blocked,
-    /// Reduced Hessian not positive definite, or nothing to do.
+    /// Step cut at a bound by this variable (now fixed there).
+    Blocked(usize),
+    /// Not a descent direction.
     Failed,
 }
 
-/// One Newton step on the face `{u_i fixed for i at a bound, a^T u = a0}`.
-/// Uses `ws.free`, `ws.red`, `ws.rg`, `ws.d`, `ws.hd`, `ws.ratio`; updates `u` and `ws.g`.
-fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep {
+/// The face of a Newton step: the free variables `ws.free`, the reduced ones `ws.ridx` (the
+/// free ones but the eliminated pivot) with their ratios `ws.ratio = a_j / a_piv` and pivot
+/// row `ws.hp = H_{piv j}`, and the Cholesky factor of the reduced Hessian in `ws.red`
+/// (lower, row-major, `m x m`).
+struct Face {
+    piv: usize,
+    eliminate: bool,
+    m: usize,
+    /// Smallest pivot the factorisation accepted (`1e-11 max|diag|`).
+    min_pivot: f64,
+}
+
+/// Builds and factorises the reduced Hessian of the face `{u_i fixed for i at a bound,
+/// a^T u = a0}`: null-space elimination of the free variable with the largest `a_i`,
+/// `u_piv = (c - sum r_j u_j)`, so `d_piv = -sum r_j d_j`, `r_j = a_j / a_piv`. `None` when
+/// nothing is free or the reduced Hessian is not clearly positive definite.
+fn factor_face(p: &QpProblem, u: &[f64], ws: &mut QpWorkspace) -> Option<Face> {
     let n = p.n;
     let (h, a) = (p.h, p.a);
     ws.free.clear();
@@ -704,21 +835,18 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
         }
     }
     if piv == usize::MAX {
-        return NewtonStep::Failed;
+        return None;
     }
-    // Reduced variables: free minus the pivot (if it carries the equality), with
-    // u_piv = (c - sum r_j u_j) so d_piv = -sum r_j d_j, r_j = a_j / a_piv.
     let eliminate = amax > 0.0;
     ws.ridx.clear();
     ws.ridx
         .extend(ws.free.iter().copied().filter(|&i| !eliminate || i != piv));
     let m = ws.ridx.len();
     if m == 0 {
-        return NewtonStep::Failed;
+        return None;
     }
     let ridx = &ws.ridx;
     let hpp = if eliminate { h[piv * n + piv] } else { 0.0 };
-    let gp = if eliminate { ws.g[piv] } else { 0.0 };
     ws.hp.clear();
     for (jj, &j) in ridx.iter().enumerate() {
         ws.ratio[jj] = if eliminate { a[j] / amax } else { 0.0 };
@@ -728,7 +856,6 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
     let red = &mut ws.red[..m * m];
     for (jj, &j) in ridx.iter().enumerate() {
         let (rj, hjp) = (ratio[jj], hp[jj]);
-        ws.rg[jj] = -(ws.g[j] - rj * gp);
         let hrow = &h[j * n..(j + 1) * n];
         let out = &mut red[jj * m..jj * m + jj + 1];
         for (kk, o) in out.iter_mut().enumerate() {
@@ -736,11 +863,103 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
             *o = hrow[ridx[kk]] - rj * hp[kk] - rk * hjp + rj * rk * hpp;
         }
     }
+    let mut dmax: f64 = 0.0;
+    for j in 0..m {
+        dmax = dmax.max(red[j * m + j].abs());
+    }
     // Cholesky (lower) in place; fail when not clearly positive definite.
     if !cholesky(red, m, 1e-11, 0.0) {
-        return NewtonStep::Failed;
+        return None;
+    }
+    Some(Face {
+        piv,
+        eliminate,
+        m,
+        min_pivot: 1e-11 * dmax.max(1e-300),
+    })
+}
+
+/// After a step blocked by `block`: the face without it, its factor updated in place
+/// (row and column of `block` deleted), or `None` (refactorise) when `block` is the pivot,
+/// another variable reached a bound too, or the updated factor has a pivot below the
+/// factorisation's threshold.
+fn drop_variable(u: &[f64], ws: &mut QpWorkspace, f: Face, block: usize) -> Option<Face> {
+    if f.eliminate && block == f.piv {
+        return None;
+    }
+    let still_free = ws
+        .free
+        .iter()
+        .filter(|&&i| u[i] > 0.0 && u[i] < 1.0)
+        .count();
+    if still_free + 1 != ws.free.len() || f.m < 2 {
+        return None;
+    }
+    let k = ws.ridx.iter().position(|&j| j == block)?;
+    let m = f.m;
+    if !cholesky_delete(&mut ws.red[..m * m], m, k, f.min_pivot) {
+        return None;
+    }
+    ws.free.retain(|&i| i != block);
+    ws.ridx.remove(k);
+    ws.hp.remove(k);
+    ws.ratio.copy_within(k + 1..m, k);
+    Some(Face { m: m - 1, ..f })
+}
+
+/// Deletes row and column `k` of the matrix `A = L L^T` from its lower Cholesky factor `l`
+/// (row-major `m x m`), leaving the factor of the `(m-1) x (m-1)` matrix in `l` (row-major
+/// `(m-1) x (m-1)`): the trailing block gets the rank-one update `L33 L33^T + l32 l32^T`
+/// (Givens-like rotations, Golub & Van Loan 6.5.4). False (and `l` undefined) when a new
+/// diagonal entry is `<= min_pivot`.
+fn cholesky_delete(l: &mut [f64], m: usize, k: usize, min_pivot: f64) -> bool {
+    // Rank-one update of the trailing block (rows and columns k+1..m), x = L[k+1.., k].
+    for i in k + 1..m {
+        let lii = l[i * m + i];
+        let xi = l[i * m + k];
+        let r = (lii * lii + xi * xi).sqrt();
+        if !(r > min_pivot) {
+            return false;
+        }
+        let (c, s) = (r / lii, xi / lii);
+        l[i * m + i] = r;
+        for j in i + 1..m {
+            let lji = (l[j * m + i] + s * l[j * m + k]) / c;
+            l[j * m + k] = c * l[j * m + k] - s * lji;
+            l[j * m + i] = lji;
+        }
+    }
+    // Compact to (m-1) x (m-1), row k and column k left out (destinations never pass sources).
+    let m1 = m - 1;
+    for i in 0..m {
+        if i == k {
+            continue;
+        }
+        let ii = if i < k { i } else { i - 1 };
+        for j in 0..=i {
+            if j == k {
+                continue;
+            }
+            let jj = if j < k { j } else { j - 1 };
+            l[ii * m1 + jj] = l[i * m + j];
+        }
+    }
+    true
+}
+
+/// One Newton step on the factorised face `f`: the reduced gradient, the direction from the
+/// factor, the ratio test against the bounds, `u` updated, and `ws.g` too unless the step
+/// was full (the caller then recomputes it).
+/// Uses `ws.rg`, `ws.d`, `ws.hd`.
+fn newton_step(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace, f: &Face) -> NewtonStep {
+    let n = p.n;
+    let m = f.m;
+    let gp = if f.eliminate { ws.g[f.piv] } else { 0.0 };
+    for (jj, &j) in ws.ridx.iter().enumerate() {
+        ws.rg[jj] = -(ws.g[j] - ws.ratio[jj] * gp);
     }
     // Solve L L^T dy = rg (rg holds -reduced gradient).
+    let red = &ws.red[..m * m];
     let y = &mut ws.rg[..m];
     for ii in 0..m {
         let s = y[ii] - dot4(&red[ii * m..ii * m + ii], &y[..ii]);
@@ -760,8 +979,8 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
         ws.d[ws.ridx[jj]] = y[jj];
         dp -= ws.ratio[jj] * y[jj];
     }
-    if eliminate {
-        ws.d[piv] = dp;
+    if f.eliminate {
+        ws.d[f.piv] = dp;
     }
     // Ratio test.
     let free = &ws.free;
@@ -785,23 +1004,21 @@ fn newton_face(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace) -> NewtonStep
     if !(gd < 0.0) {
         return NewtonStep::Failed;
     }
-    // H d (d is zero off the free set, which the product skips).
-    matvec(h, &ws.d, &mut ws.hd);
     let t = tmax.max(0.0);
     for &i in free.iter() {
         u[i] = (u[i] + t * ws.d[i]).clamp(0.0, 1.0);
     }
-    if block != usize::MAX {
-        u[block] = if ws.d[block] > 0.0 { 1.0 } else { 0.0 };
+    if block == usize::MAX {
+        // The refinement ends here and its caller recomputes the gradient from `u`.
+        return NewtonStep::Full;
     }
+    u[block] = if ws.d[block] > 0.0 { 1.0 } else { 0.0 };
+    // g += t H d for the next step (d is zero off the free set, which the product skips).
+    matvec(p.h, &ws.d, &mut ws.hd);
     for i in 0..n {
         ws.g[i] += t * ws.hd[i];
     }
-    if block == usize::MAX {
-        NewtonStep::Full
-    } else {
-        NewtonStep::Blocked
-    }
+    NewtonStep::Blocked(block)
 }
 
 /// True when `H` restricted to the plane `a^T u = 0` is positive semidefinite (tested by a
@@ -960,6 +1177,42 @@ mod tests {
         project(&u, &a, a0, &mut w, 0.0);
         for i in 0..5 {
             assert!((u[i] - w[i]).abs() < 1e-13);
+        }
+    }
+
+    #[test]
+    fn cholesky_delete_matches_a_new_factorisation() {
+        // A = B B^T + I for a fixed B: positive definite.
+        let m = 7;
+        let b: Vec<f64> = (0..m * m)
+            .map(|i| ((i * 37 % 11) as f64 - 5.0) / 3.0)
+            .collect();
+        let mut a = vec![0.0; m * m];
+        for i in 0..m {
+            for j in 0..m {
+                a[i * m + j] = (0..m).map(|k| b[i * m + k] * b[j * m + k]).sum::<f64>();
+            }
+            a[i * m + i] += 1.0;
+        }
+        for k in 0..m {
+            let mut l = a.clone();
+            assert!(cholesky(&mut l, m, 1e-11, 0.0));
+            assert!(cholesky_delete(&mut l, m, k, 0.0));
+            let keep: Vec<usize> = (0..m).filter(|&i| i != k).collect();
+            let m1 = m - 1;
+            let mut r = vec![0.0; m1 * m1];
+            for (ii, &i) in keep.iter().enumerate() {
+                for (jj, &j) in keep.iter().enumerate() {
+                    r[ii * m1 + jj] = a[i * m + j];
+                }
+            }
+            assert!(cholesky(&mut r, m1, 1e-11, 0.0));
+            for ii in 0..m1 {
+                for jj in 0..=ii {
+                    let (x, y) = (l[ii * m1 + jj], r[ii * m1 + jj]);
+                    assert!((x - y).abs() < 1e-12 * (1.0 + y.abs()), "k {k}: {x} vs {y}");
+                }
+            }
         }
     }
 
