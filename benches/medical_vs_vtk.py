@@ -30,13 +30,18 @@ Each table is followed by the ratio medsurf / best peer (windowed sinc or Taubin
 for medsurf) per row and its mean.
 
 Usage: python3 benches/medical_vs_vtk.py [--mode volume|noisy|both] [--cases all|a,b]
-       [--simulator python|cli] [--out-dir DIR] [--medsurf PATH] [--json FILE] [--list]
+       [--simulator python|cli] [--seed N] [--denoise-args ARGS] [--out-dir DIR] [--medsurf PATH]
+       [--json FILE] [--list]
+
+A noisy case is MESH@SIGMA (noise seed 1, or --seed) or MESH@SIGMA@SEED; any sigma > 0 can be
+named (--list shows the meshes at the two default levels).
 
 --simulator cli makes the mesh volumes with `medsurf phantom --from-mesh` (the same model in
 Rust, its own grid placement and random stream) instead of eval/common.py's simulator.
 """
 
 import argparse
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -95,7 +100,15 @@ NOISY_MESHES = {
 NOISY_SIGMAS = (0.2, 0.5)
 NOISY_DEFAULT = [f"{m}@{s:g}" for m in ["metaballs", "torusknot", "sharpsphere", "fandisk", "sphere"] for s in NOISY_SIGMAS]
 NOISY_CASES = [f"{m}@{s:g}" for m in NOISY_MESHES for s in NOISY_SIGMAS]
+# the case sets of docs/results.md: set A = every mesh at 0.2 and 0.5 with seed 1 (22 cases), set B =
+# every mesh at 0.2, 0.35 and 0.5 with seeds 2 and 3 (66 cases, other draws and a level between)
+NOISY_SETS = {
+    "set-a": NOISY_CASES,
+    "set-b": [f"{m}@{s}@{seed}" for seed in (2, 3) for m in NOISY_MESHES for s in ("0.2", "0.35", "0.5")],
+}
 
+# the two classes of docs/results.md's summaries of the noisy cases
+ORGANIC_MESHES = ("metaballs", "metaballs2", "gyri", "mni_cortex", "sphere", "torusknot")
 PEERS_VOLUME = ("windowed sinc (Slicer)", "taubin")
 PEERS_NOISY = ("taubin", "windowed sinc pb 0.01", "windowed sinc pb 0.1")
 
@@ -146,21 +159,39 @@ def volume_mode(ms, names, out, simulator="python"):
     return rows, infos
 
 
-def noisy_mode(ms, names, out):
+def parse_noisy_case(name, default_seed=1):
+    """MESH@SIGMA[@SEED] -> (mesh, sigma, seed), or None if it is not a noisy case."""
+    parts = name.split("@")
+    if len(parts) not in (2, 3) or parts[0] not in NOISY_MESHES:
+        return None
+    try:
+        sigma = float(parts[1])
+        seed = int(parts[2]) if len(parts) == 3 else default_seed
+    except ValueError:
+        return None
+    if not (sigma > 0 and seed >= 0):
+        return None
+    return parts[0], parts[1], seed
+
+
+def noisy_mode(ms, names, out, seed=1, denoise_args=()):
     rows, infos = [], []
     work = out / "noisy"
     work.mkdir(parents=True, exist_ok=True)
     for n in names:
+        mname, sigma, s = parse_noisy_case(n, seed)
+        # a case with its own seed keeps its name; the default seed is named only if it is not 1
+        if len(n.split("@")) == 2 and s != 1:
+            n = f"{n}@{s}"
         log(f"== noisy {n}")
         t0 = time.perf_counter()
-        mname, sigma = n.rsplit("@", 1)
         clean = NOISY_MESHES[mname]()
         tag = n.replace("@", "_s")
         clean_p = save_mesh(work / f"{mname}_clean.ply", clean)
-        noisy_p = ms.noise(clean_p, work / f"{tag}_noisy.ply", sigma, seed=1)
+        noisy_p = ms.noise(clean_p, work / f"{tag}_noisy.ply", sigma, seed=s)
         noisy = load_mesh(noisy_p)
         results = {"noisy (input)": (noisy, 0.0, noisy_p)}
-        p, dt = ms.denoise(noisy_p, work / f"{tag}_medsurf.ply")
+        p, dt = ms.denoise(noisy_p, work / f"{tag}_medsurf.ply", *denoise_args)
         results["medsurf"] = (load_mesh(p), dt, p)
         t = time.perf_counter()
         results["taubin"] = (pml_taubin(noisy), time.perf_counter() - t, None)
@@ -223,13 +254,19 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mode", choices=["volume", "noisy", "both"], default="both")
     ap.add_argument("--cases", default="all",
-                    help="comma-separated case names (volume: SHAPE@SPACING or mni_wm_thick; noisy: MESH@SIGMA), or 'all' "
-                         "(the default list of each mode); see --list")
+                    help="comma-separated case names (volume: SHAPE@SPACING or mni_wm_thick; noisy: MESH@SIGMA[@SEED], "
+                         "or the sets set-a, set-b of docs/results.md), or 'all' (the default list of each mode); "
+                         "see --list")
     ap.add_argument("--out-dir", default=str(DEFAULT_SCRATCH / "medical"))
     ap.add_argument("--medsurf", default=str(DEFAULT_MEDSURF))
     ap.add_argument("--simulator", choices=["python", "cli"], default="python",
                     help="acquisition simulator of the mesh volume cases: eval/common.py's simulate_acquisition "
                          "(default) or `medsurf phantom --from-mesh`")
+    ap.add_argument("--seed", type=int, default=1,
+                    help="noise seed of the noisy cases that do not name one (MESH@SIGMA@SEED does; default 1)")
+    ap.add_argument("--denoise-args", default="",
+                    help="extra arguments of `medsurf denoise` in the noisy mode, one string, e.g. "
+                         "'--param sigma_s=0.5' (for experiments; the tables use none)")
     ap.add_argument("--json", help="also write all rows as JSON")
     ap.add_argument("--list", action="store_true", help="list every known case (default ones marked *) and exit")
     a = ap.parse_args()
@@ -237,15 +274,17 @@ def main():
     if a.list:
         print("volume cases:", ", ".join(c + ("*" if c in VOLUME_DEFAULT else "") for c in VOLUME_CASES))
         print("noisy cases:", ", ".join(c + ("*" if c in NOISY_DEFAULT else "") for c in NOISY_CASES))
+        print("noisy case sets:", ", ".join(f"{k} ({len(v)} cases)" for k, v in NOISY_SETS.items()))
         return
     if a.cases == "all":
         vol_names = VOLUME_DEFAULT if a.mode in ("volume", "both") else []
         noisy_names = NOISY_DEFAULT if a.mode in ("noisy", "both") else []
     else:
         names = [c.strip() for c in a.cases.split(",") if c.strip()]
+        names = [n for c in names for n in NOISY_SETS.get(c, [c])]
         vol_names = [c for c in names if c in VOLUME_CASES and a.mode != "noisy"]
-        noisy_names = [c for c in names if c in NOISY_CASES and a.mode != "volume"]
-        unknown = [c for c in names if c not in VOLUME_CASES and c not in NOISY_CASES]
+        noisy_names = [c for c in names if parse_noisy_case(c) and a.mode != "volume"]
+        unknown = [c for c in names if c not in VOLUME_CASES and not parse_noisy_case(c)]
         if unknown:
             sys.exit(f"unknown case(s) {unknown}; see --list")
     out = Path(a.out_dir)
@@ -253,8 +292,11 @@ def main():
     ms = Medsurf(a.medsurf)
     fp0 = ms.fingerprint()
     print(f"medsurf binary: {ms.path} ({fp0['version']}, built {fp0['mtime']}, sha256 {fp0['sha256_16']})")
-    print(f"acquisition simulator: {a.simulator}\n")
-    result = {"medsurf": str(ms.path)}
+    print(f"acquisition simulator: {a.simulator}")
+    if a.denoise_args:
+        print(f"extra denoise arguments (noisy mode): {a.denoise_args}")
+    print()
+    result = {"medsurf": str(ms.path), "denoise_args": a.denoise_args}
     t_all = time.perf_counter()
     if vol_names:
         t = time.perf_counter()
@@ -283,7 +325,7 @@ def main():
         result["volume"] = {"rows": rows, "ratios": rt, "cases": infos, "seconds": dt}
     if noisy_names:
         t = time.perf_counter()
-        rows, infos = noisy_mode(ms, noisy_names, out)
+        rows, infos = noisy_mode(ms, noisy_names, out, a.seed, shlex.split(a.denoise_args))
         print("## noisy mode: against the clean mesh\n")
         print(markdown_table(rows, [
             ("case (mesh@sigma)", "case", 0), ("method", "method", 0), ("MSAE deg (face i)", "msae_deg", 2),
@@ -293,6 +335,12 @@ def main():
         rt = ratios(rows, PEERS_NOISY, keys)
         print("\nmedsurf / best of (taubin, windowed sinc pb 0.01, pb 0.1):\n")
         print(markdown_table(rt, ratio_columns(keys, ("MSAE deg", "dist mean mm"))))
+        print()
+        for label, pick in (("organic", True), ("CAD", False)):
+            sel = [r["msae_deg_ratio"] for r in rt
+                   if not r["case"].startswith("**") and (r["case"].split("@")[0] in ORGANIC_MESHES) == pick]
+            if sel:
+                print(f"- MSAE ratio, {label} ({len(sel)} cases): mean {np.mean(sel):.3f}, worst {max(sel):.3f}")
         dt = time.perf_counter() - t
         print(f"\nnoisy mode: {dt:.0f} s")
         result["noisy"] = {"rows": rows, "ratios": rt, "cases": infos, "seconds": dt}
