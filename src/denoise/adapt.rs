@@ -1,4 +1,5 @@
-//! The `auto` preset: the noise pass with its prefilter chosen from the noise it meets.
+//! The `auto` preset: the noise pass with its prefilter and range kernel chosen from the noise
+//! it meets.
 //!
 //! # What it measures
 //! The noise level of the input, in mean edge lengths: for every vertex `v` the offset
@@ -21,16 +22,31 @@
 //!   the noise has not tipped over (torus knot at 0.5: 1.38 -> 0.54 x the best peer);
 //! - for weak noise 2 tangential relaxation steps instead of 5: weak noise distorts the
 //!   triangles little, and relaxing them further slides the faces along the surface (UV sphere
-//!   at 0.2: 1.10 -> 0.98 x the best peer); strong noise keeps 5.
+//!   at 0.2: 1.10 -> 0.98 x the best peer); strong noise keeps 5;
+//! - for weak noise on a creased surface the narrow range kernel (`sigma_s` 0.5 instead of
+//!   0.7): creased when [`crease_tails`], the standard deviation of the umbrella offsets after
+//!   20 Taubin steps over their robust spread, is 1.2 or more (block, fandisk, twelve and
+//!   SharpSphere at 0.2 read 1.27-1.56, the organic meshes 0.76-1.09; twelve at 0.2:
+//!   1.09 -> 0.74 x the best peer). Strong noise keeps 0.7: there the narrow kernel keeps
+//!   noise as creases (torus knot at 0.5: 0.54 -> 2.02) and the tails of creased and smooth
+//!   surfaces overlap.
 //!
 //! Parameters the user sets explicitly are applied after this choice and win.
 
 use super::{DenoiseParams, Preset};
 use crate::mesh::{Topology, TriMesh};
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// The noise level at and above which the `auto` preset runs the prefilter, in mean edge lengths.
 pub const STRONG_NOISE: f64 = 0.27;
+
+/// The [`crease_tails`] at and above which weak noise gets the narrow range kernel.
+pub const CREASE_TAILS: f64 = 1.2;
+
+/// The narrow range kernel width `sigma_s` for weak noise on a creased surface (the `noise`
+/// preset's is 0.7).
+pub const NARROW_SIGMA_S: f64 = 0.5;
 
 /// What the `auto` preset measured on its input and chose (recorded in the report).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -45,6 +61,10 @@ pub struct AutoChoice {
     pub prefilter_vertex_iterations: usize,
     /// Tangential relaxation steps chosen.
     pub tangential_iterations: usize,
+    /// [`crease_tails`] of the input (measured for weak noise only; 1 otherwise).
+    pub crease_tails: f64,
+    /// The bilateral range kernel width chosen.
+    pub sigma_s: f64,
 }
 
 /// The robust noise level of `mesh` along its normals, in mean edge lengths (module docs);
@@ -55,10 +75,29 @@ pub fn estimate_noise(mesh: &TriMesh) -> f64 {
         return 0.0;
     }
     let topo = Topology::build(mesh);
-    let pos = mesh.positions();
-    let (off, ring) = super::vertex_update::vertex_rings(mesh.faces(), &topo, pos.len());
-    let normals = crate::mesh::vertex_normals(mesh);
-    let mut d: Vec<f64> = (0..pos.len())
+    let (off, ring) = super::vertex_update::vertex_rings(mesh.faces(), &topo, mesh.n_vertices());
+    let mut d: Vec<f64> = umbrella_offsets(mesh.positions(), mesh.faces(), (&off, &ring))
+        .into_iter()
+        .map(|x| x / l)
+        .filter(|x| x.is_finite())
+        .collect();
+    if d.is_empty() {
+        return 0.0;
+    }
+    robust_sigma(&mut d)
+}
+
+/// The offsets `n_v · (p_v - c_v)` of every vertex with neighbours and a normal from the
+/// centroid of its neighbours (`rings` as [`super::vertex_update::vertex_rings`]), along its
+/// area-weighted normal; only finite values.
+fn umbrella_offsets(
+    pos: &[nalgebra::Point3<f64>],
+    faces: &[[u32; 3]],
+    rings: (&[u32], &[u32]),
+) -> Vec<f64> {
+    let (off, ring) = rings;
+    let normals = crate::mesh::vertex_normals_of(pos, faces);
+    (0..pos.len())
         .filter_map(|v| {
             let r = &ring[off[v] as usize..off[v + 1] as usize];
             let n = normals[v];
@@ -68,17 +107,69 @@ pub fn estimate_noise(mesh: &TriMesh) -> f64 {
             let c = r.iter().fold(nalgebra::Vector3::zeros(), |s, &u| {
                 s + pos[u as usize].coords
             }) / r.len() as f64;
-            Some(n.dot(&(pos[v].coords - c)) / l)
+            Some(n.dot(&(pos[v].coords - c)))
         })
         .filter(|x| x.is_finite())
-        .collect();
-    if d.is_empty() {
-        return 0.0;
-    }
-    let med = median(&mut d);
-    let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
+        .collect()
+}
+
+/// `1.4826 · median |x - median x|` of a non-empty slice (reordered).
+fn robust_sigma(x: &mut [f64]) -> f64 {
+    let med = median(x);
+    let mut dev: Vec<f64> = x.iter().map(|v| (v - med).abs()).collect();
     1.4826 * median(&mut dev)
 }
+
+/// How heavy the tails of the surface's umbrella offsets are once the noise is smoothed away:
+/// 20 Taubin steps (lambda 0.5, mu -0.53, uniform weights) of `mesh`, then the standard
+/// deviation of the umbrella offsets over their robust spread (module docs). About 1 on a
+/// smooth surface, whatever the noise was; well above 1 where creases (a few vertices with
+/// large offsets) remain; infinite when every offset but a few is 0 (a clean CAD mesh);
+/// 1 for a mesh without faces.
+pub fn crease_tails(mesh: &TriMesh) -> f64 {
+    if mesh.n_faces() == 0 {
+        return 1.0;
+    }
+    let faces = mesh.faces();
+    let topo = Topology::build(mesh);
+    let (off, ring) = super::vertex_update::vertex_rings(faces, &topo, mesh.n_vertices());
+    let mut pos = mesh.positions().to_vec();
+    let mut next = pos.clone();
+    for _ in 0..TAUBIN_STEPS {
+        for f in [0.5, -0.53] {
+            let cur = &pos;
+            next.par_iter_mut().enumerate().for_each(|(v, out)| {
+                let r = &ring[off[v] as usize..off[v + 1] as usize];
+                if r.is_empty() {
+                    *out = cur[v];
+                    return;
+                }
+                let c = r.iter().fold(nalgebra::Vector3::zeros(), |s, &u| {
+                    s + cur[u as usize].coords
+                }) / r.len() as f64;
+                *out = cur[v] + (c - cur[v].coords) * f;
+            });
+            std::mem::swap(&mut pos, &mut next);
+        }
+    }
+    let mut d = umbrella_offsets(&pos, faces, (&off, &ring));
+    if d.is_empty() {
+        return 1.0;
+    }
+    let mean = d.iter().sum::<f64>() / d.len() as f64;
+    let std = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / d.len() as f64).sqrt();
+    let rs = robust_sigma(&mut d);
+    if rs > 0.0 {
+        std / rs
+    } else if std > 0.0 {
+        f64::INFINITY
+    } else {
+        1.0
+    }
+}
+
+/// The Taubin steps of [`crease_tails`].
+const TAUBIN_STEPS: usize = 20;
 
 /// The median of a non-empty slice (reordered; the upper median for even lengths).
 fn median(x: &mut [f64]) -> f64 {
@@ -97,12 +188,18 @@ pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
     } else {
         p.vertex_update.tangential_iterations = 2;
     }
+    let tails = if strong { 1.0 } else { crease_tails(mesh) };
+    if tails >= CREASE_TAILS {
+        p.bilateral.sigma_s = NARROW_SIGMA_S;
+    }
     let choice = AutoChoice {
         noise_sigma: sigma,
         strong_noise: strong,
         prefilter_normal_iterations: p.prefilter.normal_iterations,
         prefilter_vertex_iterations: p.prefilter.vertex_iterations,
         tangential_iterations: p.vertex_update.tangential_iterations,
+        crease_tails: tails,
+        sigma_s: p.bilateral.sigma_s,
     };
     (p, choice)
 }
@@ -156,6 +253,37 @@ mod tests {
             );
             last = e;
         }
+    }
+
+    #[test]
+    fn weak_noise_on_creases_gets_the_narrow_range_kernel() {
+        // A cube keeps heavy-tailed offsets along its edges after the Taubin steps (4.7 clean,
+        // 2.1 at 0.2); a torus does not (0.76 / 0.98), nor a noisy icosphere (1.02). (A clean
+        // icosphere reads 1.3, its twelve valence-5 vertices; on a clean mesh the range kernel
+        // hardly matters.)
+        for (m, noise, creased) in [
+            (shapes::cube_grid(30, 10.0), [0.0, 0.2], true),
+            (shapes::torus(10.0, 3.0, 96, 32), [0.0, 0.2], false),
+            (shapes::icosphere(4, 10.0), [0.1, 0.2], false),
+        ] {
+            for s in noise {
+                let noisy = if s > 0.0 {
+                    with_noise(&m, s, 5)
+                } else {
+                    m.clone()
+                };
+                let t = crease_tails(&noisy);
+                assert_eq!(t >= CREASE_TAILS, creased, "noise {s}: tails {t}");
+                let (p, c) = Preset::Auto.params_for(&noisy);
+                let c = c.unwrap();
+                assert!(!c.strong_noise);
+                let want = if creased { NARROW_SIGMA_S } else { 0.7 };
+                assert_eq!((p.bilateral.sigma_s, c.sigma_s), (want, want));
+            }
+        }
+        // Strong noise keeps the wide kernel and does not measure the tails.
+        let (p, c) = Preset::Auto.params_for(&with_noise(&shapes::cube_grid(30, 10.0), 0.5, 5));
+        assert_eq!((p.bilateral.sigma_s, c.unwrap().crease_tails), (0.7, 1.0));
     }
 
     #[test]
