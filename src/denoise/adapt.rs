@@ -23,7 +23,8 @@
 //! - for weak noise 2 tangential relaxation steps instead of 5: weak noise distorts the
 //!   triangles little, and relaxing them further slides the faces along the surface (UV sphere
 //!   at 0.2: 1.10 -> 0.98 x the best peer); strong noise keeps 5;
-//! - for weak noise on a creased surface the narrow range kernel (`sigma_s` 0.5 instead of
+//! - for weak noise (from 0.16 edge lengths, [`CREASE_NOISE_FLOOR`]: not the residue of a
+//!   staircase pass) on a creased surface the narrow range kernel (`sigma_s` 0.5 instead of
 //!   0.7): creased when [`crease_tails`], the standard deviation of the umbrella offsets after
 //!   20 Taubin steps over their robust spread, is 1.2 or more (block, fandisk, twelve and
 //!   SharpSphere at 0.2 read 1.27-1.56, the organic meshes 0.76-1.09; twelve at 0.2:
@@ -40,6 +41,12 @@ use serde::Serialize;
 
 /// The noise level at and above which the `auto` preset runs the prefilter, in mean edge lengths.
 pub const STRONG_NOISE: f64 = 0.27;
+
+/// The noise estimate below which the range kernel is left alone: what a staircase pass leaves
+/// on a marching-cubes surface reads 0.05-0.12, noise of 0.2 edge lengths 0.20-0.26 (the
+/// surfaces after a staircase pass read 0.96-1.26 in [`crease_tails`], around its threshold, and
+/// the narrow kernel did nothing for them: metaballs +0.5 % and +2.8 % MSAE, fandisk -0.4 %).
+pub const CREASE_NOISE_FLOOR: f64 = 0.16;
 
 /// The [`crease_tails`] at and above which weak noise gets the narrow range kernel.
 pub const CREASE_TAILS: f64 = 1.2;
@@ -61,7 +68,8 @@ pub struct AutoChoice {
     pub prefilter_vertex_iterations: usize,
     /// Tangential relaxation steps chosen.
     pub tangential_iterations: usize,
-    /// [`crease_tails`] of the input (measured for weak noise only; 1 otherwise).
+    /// [`crease_tails`] of the input (measured for weak noise at or above
+    /// [`CREASE_NOISE_FLOOR`] only; 1 otherwise).
     pub crease_tails: f64,
     /// The bilateral range kernel width chosen.
     pub sigma_s: f64,
@@ -188,7 +196,11 @@ pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
     } else {
         p.vertex_update.tangential_iterations = 2;
     }
-    let tails = if strong { 1.0 } else { crease_tails(mesh) };
+    let tails = if !strong && sigma >= CREASE_NOISE_FLOOR {
+        crease_tails(mesh)
+    } else {
+        1.0
+    };
     if tails >= CREASE_TAILS {
         p.bilateral.sigma_s = NARROW_SIGMA_S;
     }
@@ -265,6 +277,7 @@ mod tests {
             (shapes::cube_grid(30, 10.0), [0.0, 0.2], true),
             (shapes::torus(10.0, 3.0, 96, 32), [0.0, 0.2], false),
             (shapes::icosphere(4, 10.0), [0.1, 0.2], false),
+            (shapes::cube_grid(30, 10.0), [0.1, 0.12], true),
         ] {
             for s in noise {
                 let noisy = if s > 0.0 {
@@ -277,7 +290,15 @@ mod tests {
                 let (p, c) = Preset::Auto.params_for(&noisy);
                 let c = c.unwrap();
                 assert!(!c.strong_noise);
-                let want = if creased { NARROW_SIGMA_S } else { 0.7 };
+                // Below the floor (a clean mesh, or what a staircase pass leaves) the kernel
+                // stays wide and the tails are not measured.
+                let above = c.noise_sigma >= CREASE_NOISE_FLOOR;
+                assert_eq!(c.crease_tails == 1.0, !above || t == 1.0, "noise {s}");
+                let want = if creased && above {
+                    NARROW_SIGMA_S
+                } else {
+                    0.7
+                };
                 assert_eq!((p.bilateral.sigma_s, c.sigma_s), (want, want));
             }
         }
