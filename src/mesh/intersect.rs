@@ -314,7 +314,8 @@ pub struct FaceGrid {
     lo: Point3<f64>,
     cell: f64,
     /// Per cell: the range of `faces` listing its faces (in increasing face order).
-    cells: HashMap<[i64; 3], (u32, u32), foldhash::fast::FixedState>,
+    /// Keyed by the cell's packed coordinates ([`FaceGrid::pack`]).
+    cells: HashMap<u64, (u32, u32), foldhash::fast::FixedState>,
     faces: Vec<u32>,
 }
 
@@ -344,13 +345,16 @@ impl FaceGrid {
             cells: HashMap::with_hasher(foldhash::fast::FixedState::with_seed(3)),
             faces: Vec::new(),
         };
-        let mut entries: Vec<([i64; 3], u32)> = Vec::with_capacity(boxes.len() * 2);
+        // (packed cell, face): sorting 12-byte pairs is about half the work of 28-byte ones.
+        let mut entries: Vec<(u64, u32)> = Vec::with_capacity(boxes.len() * 2);
         for (f, b) in boxes.iter().enumerate() {
             let (ka, kb) = (grid.key(&b.0), grid.key(&b.1));
             for x in ka[0]..=kb[0] {
                 for y in ka[1]..=kb[1] {
                     for z in ka[2]..=kb[2] {
-                        entries.push(([x, y, z], f as u32));
+                        if let Some(k) = Self::pack(&[x, y, z]) {
+                            entries.push((k, f as u32));
+                        }
                     }
                 }
             }
@@ -367,6 +371,16 @@ impl FaceGrid {
         grid
     }
 
+    /// A cell's coordinates in one integer, 21 bits each (the cell size is at least 2^-20 of the
+    /// grid's extent, so every listed cell fits; a query beyond them has no faces).
+    #[inline]
+    fn pack(k: &[i64; 3]) -> Option<u64> {
+        const M: i64 = 1 << 21;
+        k.iter()
+            .all(|&c| (0..M).contains(&c))
+            .then(|| ((k[0] as u64) << 42) | ((k[1] as u64) << 21) | k[2] as u64)
+    }
+
     /// The cell holding point `p`.
     #[inline]
     fn key(&self, p: &Point3<f64>) -> [i64; 3] {
@@ -379,7 +393,7 @@ impl FaceGrid {
 
     /// Faces listed in cell `k`.
     fn cell(&self, k: &[i64; 3]) -> &[u32] {
-        match self.cells.get(k) {
+        match Self::pack(k).and_then(|k| self.cells.get(&k)) {
             Some(&(s, e)) => &self.faces[s as usize..e as usize],
             None => &[],
         }
