@@ -2,14 +2,15 @@
 """The whole mri_brain pipeline against a VTK/Slicer-style pipeline, same volume, same run.
 
 What it measures: wall time and peak memory (max RSS of the child process) of
-  1. `medsurf run pipelines/mri_brain.yaml` (release binary; built first if missing), and
+  1. `medsurf run pipelines/mri_brain.yaml` (the release binary of this tree, or --medsurf), and
   2. the usual VTK recipe that 3D Slicer's segmentation export uses: threshold at the same level,
      vtkDiscreteFlyingEdges3D / vtkFlyingEdges3D, then vtkWindowedSincPolyDataFilter
      (20 iterations, pass band 0.1, non-manifold smoothing on, normalised coordinates),
      run in a child Python process.
 Each is run RUNS times; the median is printed, with the machine.
 
-Usage: pip install vtk nibabel; python3 benches/pipeline_vs_vtk.py [--runs 3]
+Usage: pip install vtk nibabel; python3 benches/pipeline_vs_vtk.py [--runs 3] [--medsurf BIN]
+(without --medsurf, `cargo build --release` runs first, so the timed binary is the tree's own)
 """
 
 import argparse
@@ -50,14 +51,16 @@ def timed(cmd):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--medsurf", help="the medsurf binary to time (default: build this tree's)")
     args = ap.parse_args()
-    if not os.path.exists(BIN):
+    binary = args.medsurf or BIN
+    if not args.medsurf:
         subprocess.run(["cargo", "build", "--release"], cwd=ROOT, check=True)
     cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")),
                platform.processor())
     print(f"machine: {cpu}, {os.cpu_count()} cores")
     pipeline = os.path.join(ROOT, "pipelines", "mri_brain.yaml")
-    ours = [timed([BIN, "-q", "run", pipeline]) for _ in range(args.runs)]
+    ours = [timed([binary, "-q", "run", pipeline]) for _ in range(args.runs)]
     theirs = [timed([sys.executable, "-c", VTK_CHILD, MNI]) for _ in range(args.runs)]
     ow, vw = (statistics.median(w for w, _ in r) for r in (ours, theirs))
     om, vm = (max(m for _, m in r) for r in (ours, theirs))
