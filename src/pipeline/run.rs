@@ -549,6 +549,7 @@ impl Pipeline {
         let v = mesh::signed_volume(&m);
         st.mc_volume = Some(v);
         st.mc = Some(m.clone());
+        st.mc_nearest = None;
         st.snapshots.push((name.clone(), m.clone()));
         st.mesh = Some(m);
         self.describe_mesh(st, sr, None);
