@@ -359,12 +359,18 @@ mod cli {
         medsurf(a)
     }
 
-    #[test]
-    fn extract_labels_writes_one_closed_surface_per_label_and_a_report() {
-        let dir = Dir::new("labels-cli");
+    /// A scratch folder with the sector label map and an empty `out` folder in it.
+    fn sectors_and_out_dir(name: &str) -> (Dir, std::path::PathBuf, std::path::PathBuf) {
+        let dir = Dir::new(name);
         let input = write_sectors(&dir);
         let out = dir.join("out");
         std::fs::create_dir(&out).unwrap();
+        (dir, input, out)
+    }
+
+    #[test]
+    fn extract_labels_writes_one_closed_surface_per_label_and_a_report() {
+        let (dir, input, out) = sectors_and_out_dir("labels-cli");
         let report = dir.join("r.json");
         let o = extract_labels(
             &input,
@@ -476,10 +482,7 @@ mod cli {
 
     #[test]
     fn extract_labels_sheet_is_a_png_of_the_labels_and_a_bad_path_writes_nothing() {
-        let dir = Dir::new("labels-cli-sheet");
-        let input = write_sectors(&dir);
-        let out = dir.join("out");
-        std::fs::create_dir(&out).unwrap();
+        let (dir, input, out) = sectors_and_out_dir("labels-cli-sheet");
         let sheet = dir.join("sheet.png");
         let args = |sheet: &std::path::Path| {
             extract_labels(
