@@ -511,14 +511,7 @@ mod cli {
         assert!(info.width > info.height && info.height > 0, "{info:?}");
         // Every label's colour is on the sheet (the three sectors all reach the outside).
         assert_eq!(info.color_type, png::ColorType::Rgb);
-        for rank in 0..3 {
-            let c = medsurf::render::labels::label_colour(rank, 3);
-            let n = buf
-                .chunks(3)
-                .filter(|p| super::sheet::same_hue([p[0], p[1], p[2]], c))
-                .count();
-            assert!(n > 50, "label rank {rank}: {n} pixels");
-        }
+        super::sheet::assert_label_colours_show(&buf, 3);
     }
 
     #[test]
@@ -1188,14 +1181,7 @@ stages:
         assert!(info.height > 120, "{}", info.height);
         buf.truncate(info.buffer_size());
         // All three labels' colours show (they are on the outside of the ball).
-        for rank in 0..3 {
-            let c = medsurf::render::labels::label_colour(rank, 3);
-            let n = buf
-                .chunks(3)
-                .filter(|p| super::sheet::same_hue([p[0], p[1], p[2]], c))
-                .count();
-            assert!(n > 50, "label rank {rank}: {n} pixels");
-        }
+        super::sheet::assert_label_colours_show(&buf, 3);
     }
 }
 
@@ -1216,6 +1202,18 @@ mod sheet {
         let np = p.iter().map(|x| x * x).sum::<f64>().sqrt();
         let nc = c.iter().map(|x| x * x).sum::<f64>().sqrt();
         dot / (np * nc) > 0.998
+    }
+
+    /// Each of the `n` labels' colours covers more than 50 pixels of the RGB image `buf`.
+    pub fn assert_label_colours_show(buf: &[u8], n: usize) {
+        for rank in 0..n {
+            let c = label_colour(rank, n);
+            let count = buf
+                .chunks(3)
+                .filter(|p| same_hue([p[0], p[1], p[2]], c))
+                .count();
+            assert!(count > 50, "label rank {rank}: {count} pixels");
+        }
     }
 
     /// Pixels of colour `c` (up to shading) in the columns `x0..x1` of the panels (above the
