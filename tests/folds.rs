@@ -83,6 +83,12 @@ fn run_guarded(dir: &Dir, pipeline: &str, input: &std::path::Path, sets: &[&str]
         passes += 1;
         let name = s["name"].as_str().unwrap();
         assert_eq!(s["self_intersections"], 0, "{pipeline} {name}");
+        // That 0 is the fold guard's (its input had no crossing, and its check judged the
+        // output positions); the written surface is counted below.
+        assert_eq!(
+            s["denoise"]["crossing_free_by_guard"], true,
+            "{pipeline} {name}"
+        );
         assert_eq!(s["flipped_faces"], 0, "{pipeline} {name}");
         assert_eq!(s["watertight"], true, "{pipeline} {name}");
         let dv = s["relative_to_marching_cubes"].as_f64().unwrap();
@@ -93,6 +99,8 @@ fn run_guarded(dir: &Dir, pipeline: &str, input: &std::path::Path, sets: &[&str]
         assert!(d > 0.02, "{pipeline} {name}: mean distance to MC {d} mm");
     }
     assert_eq!(passes, 2);
+    // The guard's verdict against an exact count of the output.
+    assert_eq!(count(&out), (0, 0), "{pipeline}: the written surface");
     r
 }
 

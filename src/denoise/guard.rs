@@ -98,8 +98,39 @@ const TURN_HALVINGS: u8 = 4;
 /// eighths, 3.121 in sixteenths, 3.126 in 32nds, where the unguarded fit gives 3.130.
 const CROSSING_LEVELS: u8 = 16;
 
+/// An axis-aligned box (lower and upper corner).
+type Aabb = (Point3<f64>, Point3<f64>);
+
 /// Unit face normals of the reference surface and of the pass input.
 type NormalPair = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+
+/// Where a pass's normalised positions end up in its output (see [`crate::denoise::denoise_with`]):
+/// `p * scale + center`, except that a fixed vertex, and a vertex still at its normalised input
+/// position, is written as its original position. Crossings are judged at these positions, so
+/// that the guard's verdict is the output's own, to the last bit.
+#[derive(Debug, Clone, Copy)]
+pub struct OutputFrame<'a> {
+    pub scale: f64,
+    pub center: Point3<f64>,
+    /// The pass input as the caller gave it (its own coordinates).
+    pub original: &'a [Point3<f64>],
+    /// The pass input, normalised (what [`FoldGuard::new`] was given).
+    pub normalised: &'a [Point3<f64>],
+    /// Vertices that keep their original position whatever the pass does.
+    pub fixed: &'a [bool],
+}
+
+impl OutputFrame<'_> {
+    /// The output position of vertex `v` at normalised position `p`.
+    #[inline]
+    pub fn place(&self, v: usize, p: &Point3<f64>) -> Point3<f64> {
+        if self.fixed[v] || *p == self.normalised[v] {
+            self.original[v]
+        } else {
+            Point3::from(p.coords * self.scale + self.center.coords)
+        }
+    }
+}
 
 /// The guard of one pass (see the module docs).
 pub struct FoldGuard<'a> {
@@ -114,6 +145,8 @@ pub struct FoldGuard<'a> {
     tangled: std::sync::OnceLock<Vec<bool>>,
     held: Vec<bool>,
     report: GuardReport,
+    /// Where the positions end up: crossings are judged there (none: at the positions given).
+    frame: Option<OutputFrame<'a>>,
 }
 
 fn raw_normal(p: &[Point3<f64>; 3]) -> Vector3<f64> {
@@ -168,6 +201,40 @@ impl<'a> FoldGuard<'a> {
             tangled: std::sync::OnceLock::new(),
             held: vec![false; input.len()],
             report: GuardReport::default(),
+            frame: None,
+        }
+    }
+
+    /// Judges crossings at the output positions of `frame` instead of the positions given (the
+    /// normal tests stay in the positions given: they do not depend on scale).
+    pub fn set_output_frame(&mut self, frame: OutputFrame<'a>) {
+        self.frame = Some(frame);
+    }
+
+    /// The grid of a move `from -> to` for the crossing test, and every face's box at `to`. Each
+    /// face is listed with the union of its boxes before and after the move: the shortened
+    /// steps keep it inside.
+    fn move_grid(&self, from: &[Point3<f64>], to: &[Point3<f64>]) -> (FaceGrid, Vec<Aabb>) {
+        let (now, listed): (Vec<_>, Vec<_>) = self
+            .faces
+            .par_iter()
+            .map(|&t| {
+                let (b, a) = (tri_box(&corners(to, t)), tri_box(&corners(from, t)));
+                (b, (b.0.inf(&a.0), b.1.sup(&a.1)))
+            })
+            .unzip();
+        (FaceGrid::from_boxes(&listed), now)
+    }
+
+    /// `pos` at the output positions of the frame (a copy of `pos` without one).
+    fn placed(&self, pos: &[Point3<f64>]) -> Vec<Point3<f64>> {
+        match &self.frame {
+            Some(fr) => pos
+                .par_iter()
+                .enumerate()
+                .map(|(v, p)| fr.place(v, p))
+                .collect(),
+            None => pos.to_vec(),
         }
     }
 
@@ -204,7 +271,8 @@ impl<'a> FoldGuard<'a> {
     fn tangled(&self) -> &[bool] {
         self.tangled.get_or_init(|| {
             let mut t = vec![false; self.faces.len()];
-            for (f, g) in crate::mesh::intersect::intersecting_pairs(&self.input, self.faces) {
+            let input = self.placed(&self.input);
+            for (f, g) in crate::mesh::intersect::intersecting_pairs(&input, self.faces) {
                 t[f as usize] = true;
                 t[g as usize] = true;
             }
@@ -255,20 +323,13 @@ impl<'a> FoldGuard<'a> {
         if check.is_empty() {
             return;
         }
-        let (grid, mut boxes) = if intersections {
-            // Each face is listed with the union of its boxes before and after the move: the
-            // shortened steps keep it inside.
-            let (now, listed): (Vec<_>, Vec<_>) = self
-                .faces
-                .par_iter()
-                .map(|&t| {
-                    let (b, a) = (tri_box(&corners(to, t)), tri_box(&corners(from, t)));
-                    (b, (b.0.inf(&a.0), b.1.sup(&a.1)))
-                })
-                .unzip();
-            (Some(FaceGrid::from_boxes(&listed)), now)
+        // Crossings are judged at the output positions (`placed`; normals at `from` and `to`).
+        let (from_o, mut to_o, grid, mut boxes) = if intersections {
+            let (from_o, to_o) = (self.placed(from), self.placed(to));
+            let (grid, boxes) = self.move_grid(&from_o, &to_o);
+            (from_o, to_o, Some(grid), boxes)
         } else {
-            (None, Vec::new())
+            (Vec::new(), Vec::new(), None, Vec::new())
         };
         let mut level = vec![0u8; to.len()];
         let mut first = true;
@@ -280,6 +341,7 @@ impl<'a> FoldGuard<'a> {
             // grid need not even list the faces below it.
             let all_checked = check.len() == self.faces.len();
             let pos = &*to;
+            let pos_o = &to_o;
             let verdicts: Vec<(u32, bool, Vec<u32>)> = check
                 .par_iter()
                 .filter_map(|&f| {
@@ -288,7 +350,7 @@ impl<'a> FoldGuard<'a> {
                     let mut partners = Vec::new();
                     if let Some(grid) = &grid {
                         let tf = self.faces[fu];
-                        let pf = corners(pos, tf);
+                        let pf = corners(pos_o, tf);
                         let first = if all_checked { f + 1 } else { 0 };
                         grid.for_each_overlap(&boxes[fu], &boxes, first, |g| {
                             let tg = self.faces[g as usize];
@@ -301,12 +363,12 @@ impl<'a> FoldGuard<'a> {
                             let twice = in_check_now[g as usize] && g < f;
                             if g != f
                                 && !twice
-                                && triangles_intersect(tf, &pf, tg, &corners(pos, tg))
+                                && triangles_intersect(tf, &pf, tg, &corners(pos_o, tg))
                                 && !triangles_intersect(
                                     tf,
-                                    &corners(from, tf),
+                                    &corners(&from_o, tf),
                                     tg,
-                                    &corners(from, tg),
+                                    &corners(&from_o, tg),
                                 )
                                 && !(self.tangled()[fu] && self.tangled()[g as usize])
                             {
@@ -348,12 +410,18 @@ impl<'a> FoldGuard<'a> {
                 level[v] += 1;
                 self.held[v] = true;
                 to[v] = shortened(from[v], to[v], level[v], intersections);
+                if intersections {
+                    to_o[v] = match &self.frame {
+                        Some(fr) => fr.place(v, &to[v]),
+                        None => to[v],
+                    };
+                }
             }
             check.iter().for_each(|&f| in_check[f as usize] = false);
             check = self.faces_of(&w);
             if grid.is_some() {
                 for &f in &check {
-                    boxes[f as usize] = tri_box(&corners(to, self.faces[f as usize]));
+                    boxes[f as usize] = tri_box(&corners(&to_o, self.faces[f as usize]));
                 }
             }
         }

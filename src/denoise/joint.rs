@@ -383,6 +383,7 @@ pub fn denoise_labels(
         reference,
         extra_fixed: Some(&fixed),
         crossing_free: false,
+        topology: Some(&topo),
     };
     let pass = denoise_with(&mut complex, params, &input)?;
     // The volume correction may move the seam curves too (on the same faces); only the

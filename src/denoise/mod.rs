@@ -153,6 +153,9 @@ pub struct PassInput<'a> {
     /// read. Setting it for an input that does cross itself would let the guard freeze those
     /// crossings instead of undoing them; it never lets a new one through.
     pub crossing_free: bool,
+    /// The topology of the mesh's faces (`Topology::build` of the mesh), when the caller has
+    /// it already; built here otherwise.
+    pub topology: Option<&'a Topology>,
 }
 
 /// [`denoise`] with what the caller knows about the input ([`PassInput`]).
@@ -168,10 +171,18 @@ pub fn denoise_with(
         reference,
         extra_fixed,
         crossing_free,
+        topology,
     } = *input;
     let t_start = Instant::now();
     let mel = check_input(mesh, params, reference, extra_fixed)?;
-    let topo = Topology::build(mesh);
+    let built;
+    let topo = match topology {
+        Some(t) if t.face_neighbors.len() == mesh.n_faces() => t,
+        _ => {
+            built = Topology::build(mesh);
+            &built
+        }
+    };
     let mut fixed = topo.boundary_vertices(mesh.n_vertices());
     for (f, &x) in fixed.iter_mut().zip(extra_fixed.unwrap_or(&[])) {
         *f |= x;
@@ -185,22 +196,7 @@ pub fn denoise_with(
         .map(|p| Point3::from((p - center) * inv))
         .collect();
     let faces = mesh.faces().to_vec();
-    let mut report = DenoiseReport {
-        params: *params,
-        n_vertices: mesh.n_vertices(),
-        n_faces: mesh.n_faces(),
-        mean_edge_length: mel,
-        prefilter_seconds: 0.0,
-        iterations: Vec::new(),
-        qp: QpStats::default(),
-        guard: None,
-        volume: None,
-        small_components: 0,
-        small_component_vertices: 0,
-        guard_and_volume_seconds: 0.0,
-        total_seconds: 0.0,
-        auto: None,
-    };
+    let mut report = DenoiseReport::new(params, mesh, mel);
     let input_pos = pos.clone();
     // Small closed components stay still through the adaptive steps (see `volume`).
     let small = (params.volume.mode != volume::VolumeMode::Off).then(|| {
@@ -222,13 +218,23 @@ pub fn denoise_with(
     let mut fold_guard = params
         .guard
         .enabled
-        .then(|| guard::FoldGuard::new(&faces, &topo, &pos, reference, &params.guard));
-    if let (Some(g), true) = (fold_guard.as_mut(), crossing_free) {
-        g.assume_crossing_free();
+        .then(|| guard::FoldGuard::new(&faces, topo, &pos, reference, &params.guard));
+    let frame = guard::OutputFrame {
+        scale: mel,
+        center,
+        original: &original,
+        normalised: &input_pos,
+        fixed: &fixed,
+    };
+    if let Some(g) = fold_guard.as_mut() {
+        g.set_output_frame(frame);
+        if crossing_free {
+            g.assume_crossing_free();
+        }
     }
     let pass = Pass {
         faces: &faces,
-        topo: &topo,
+        topo,
         still: &still,
         params,
     };
@@ -257,16 +263,15 @@ pub fn denoise_with(
         &mut report,
     );
     report.guard_and_volume_seconds = t_finish.elapsed().as_secs_f64();
+    // The guard's last whole-pass check judged every moved face at its output position, so a
+    // crossing-free input gives a crossing-free output.
+    report.output_crossing_free = crossing_free && fold_guard.is_some();
     report.guard =
         fold_guard.map(|g| g.finish(&pos, |p| Point3::from(p.coords * mel + center.coords)));
-    // Undo the normalisation; boundary vertices keep their exact input positions.
-    for (v, p) in mesh.positions_mut().iter_mut().enumerate() {
-        *p = if fixed[v] {
-            original[v]
-        } else {
-            Point3::from(pos[v].coords * mel + center.coords)
-        };
-    }
+    // Undo the normalisation; boundary vertices, and vertices that did not move, keep their
+    // exact input positions.
+    let placed: Vec<Point3<f64>> = (0..pos.len()).map(|v| frame.place(v, &pos[v])).collect();
+    mesh.positions_mut().copy_from_slice(&placed);
     report.qp = all_stats.stats(params.report_convexity);
     report.total_seconds = t_start.elapsed().as_secs_f64();
     Ok(report)

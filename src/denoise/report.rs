@@ -176,6 +176,33 @@ pub struct DenoiseReport {
     /// What the `auto` preset measured and chose (`None` for the other presets; set by the
     /// caller of [`super::denoise`], which chose the parameters).
     pub auto: Option<super::adapt::AutoChoice>,
+    /// True when the output is known to have no self-intersecting face pair without counting
+    /// them: the input was declared crossing-free ([`super::PassInput::crossing_free`]) and the
+    /// fold guard's whole-pass check judged every moved face at its output position.
+    pub output_crossing_free: bool,
+}
+
+impl DenoiseReport {
+    /// The report of a pass over `mesh` (mean edge length `mel`) before it runs.
+    pub(crate) fn new(params: &DenoiseParams, mesh: &crate::mesh::TriMesh, mel: f64) -> Self {
+        DenoiseReport {
+            params: *params,
+            n_vertices: mesh.n_vertices(),
+            n_faces: mesh.n_faces(),
+            mean_edge_length: mel,
+            prefilter_seconds: 0.0,
+            iterations: Vec::new(),
+            qp: QpStats::default(),
+            guard: None,
+            volume: None,
+            small_components: 0,
+            small_component_vertices: 0,
+            guard_and_volume_seconds: 0.0,
+            total_seconds: 0.0,
+            auto: None,
+            output_crossing_free: false,
+        }
+    }
 }
 
 #[cfg(test)]

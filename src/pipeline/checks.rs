@@ -52,7 +52,12 @@ pub struct Integrity {
 
 /// Checks closedness, manifoldness and orientation.
 pub fn integrity(mesh: &TriMesh) -> Integrity {
-    let r = mesh::Topology::build(mesh).validate(mesh);
+    integrity_of(&mesh::Topology::build(mesh), mesh)
+}
+
+/// [`integrity`] from the mesh's topology (`Topology::build` of it).
+pub fn integrity_of(topo: &mesh::Topology, mesh: &TriMesh) -> Integrity {
+    let r = topo.validate(mesh);
     Integrity {
         watertight: r.is_watertight(),
         closed: r.is_closed(),

@@ -63,6 +63,10 @@ pub struct DenoiseSummary {
     /// What the `auto` preset measured (noise level in mean edge lengths) and chose.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub auto: Option<crate::denoise::adapt::AutoChoice>,
+    /// True when the stage's `self_intersections` (0) comes from the fold guard instead of a
+    /// count: the input had none and the guard's last check judged every moved face at its
+    /// output position (exact predicates), so a count would give 0 too.
+    pub crossing_free_by_guard: bool,
 }
 
 /// One stage of the run, in order.
@@ -99,7 +103,8 @@ pub struct StageReport {
     /// Distance of this surface's vertices to the marching-cubes surface (denoise stages).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub distance_to_mc_mm: Option<DistanceSummary>,
-    /// Intersecting face pairs (marching-cubes and denoise stages).
+    /// Intersecting face pairs (marching-cubes and denoise stages; for a denoise stage see
+    /// `denoise.crossing_free_by_guard`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub self_intersections: Option<usize>,
     /// Faces whose normal turned by more than 90 degrees in this pass (denoise stages).

@@ -237,6 +237,9 @@ struct State {
     /// The exact count of self-intersecting face pairs of `mesh`, made by the stage that last
     /// changed it (the next denoise pass's fold guard need not count them again).
     crossings: Option<usize>,
+    /// The topology and integrity of `mesh`'s faces (a denoise pass moves vertices only, so
+    /// they hold until a stage makes new faces and clears them).
+    topology: Option<(mesh::Topology, checks::Integrity)>,
     /// Surfaces after each mesh-producing stage, for `render`.
     snapshots: Vec<(String, TriMesh)>,
     staged: Vec<Staged>,
@@ -552,6 +555,7 @@ impl Pipeline {
         st.mc_nearest = None;
         st.snapshots.push((name.clone(), m.clone()));
         st.mesh = Some(m);
+        st.topology = None;
         self.describe_mesh(st, sr, None);
         // The baseline for the denoise stages' counts.
         sr.self_intersections = st
@@ -587,6 +591,7 @@ impl Pipeline {
             reference: Some(&input),
             extra_fixed: None,
             crossing_free: st.crossings == Some(0),
+            topology: st.topology.as_ref().map(|t| &t.0),
         };
         let mut rep =
             denoise::denoise_with(m, &params, &pass_input).map_err(|source| RunError::Denoise {
@@ -621,7 +626,17 @@ impl Pipeline {
             p95: d.p95,
             max: d.max,
         });
-        sr.self_intersections = Some(mesh::intersect::self_intersections(m).pairs);
+        // The guard's proof when it has one (a volume offset after the pass moves vertices it
+        // did not judge), else the count.
+        let proven = rep.output_crossing_free && !s.params.restore_volume;
+        sr.self_intersections = Some(if proven {
+            0
+        } else {
+            mesh::intersect::self_intersections(m).pairs
+        });
+        if let Some(d) = sr.denoise.as_mut() {
+            d.crossing_free_by_guard = proven;
+        }
         st.crossings = sr.self_intersections;
         let prev = Some(v_in);
         st.snapshots.push((name.clone(), m.clone()));
@@ -656,6 +671,7 @@ impl Pipeline {
         sr.self_intersections = Some(mesh::intersect::self_intersections(&out).pairs);
         st.crossings = sr.self_intersections;
         *m = out;
+        st.topology = None;
         st.snapshots.push((name, m.clone()));
         self.describe_mesh(st, sr, Some(v_in));
         Ok(())
@@ -823,10 +839,15 @@ impl Pipeline {
     }
 
     /// Fills the mesh fields of a stage report from the current surface.
-    fn describe_mesh(&self, st: &State, sr: &mut StageReport, previous_volume: Option<f64>) {
+    fn describe_mesh(&self, st: &mut State, sr: &mut StageReport, previous_volume: Option<f64>) {
         let m = st.mesh.as_ref().expect("a mesh stage has a mesh");
         let v = mesh::signed_volume(m);
-        let integrity = checks::integrity(m);
+        let (_, integrity) = st.topology.get_or_insert_with(|| {
+            let topo = mesh::Topology::build(m);
+            let integrity = checks::integrity_of(&topo, m);
+            (topo, integrity)
+        });
+        let integrity = integrity.clone();
         sr.volume_mm3 = Some(v);
         sr.area_mm2 = Some(mesh::total_area(m));
         sr.faces = Some(m.n_faces());
@@ -863,6 +884,7 @@ fn denoise_summary(rep: &denoise::DenoiseReport) -> DenoiseSummary {
         small_components: rep.small_components,
         small_component_vertices: rep.small_component_vertices,
         auto: rep.auto,
+        crossing_free_by_guard: false,
     }
 }
 
