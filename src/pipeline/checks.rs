@@ -1,7 +1,8 @@
 //! Volume-preservation and surface-integrity checks run between pipeline stages.
 
 use crate::mesh::{self, TriMesh, signed_volume, total_area, vertex_normals};
-use nalgebra::Vector3;
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// Moves every vertex by the same distance `t` along its area-weighted unit normal so that the
@@ -31,11 +32,18 @@ pub fn restore_volume(mesh: &mut TriMesh, target: f64) -> Option<f64> {
     ((target - v).abs() <= 1e-9 * target.abs()).then_some(t)
 }
 
-/// Faces whose normal turned by more than 90 degrees against `before` (same connectivity);
-/// degenerate faces on either side are not counted.
-pub fn flipped_faces(before: &TriMesh, after: &TriMesh) -> usize {
-    let (a, b) = (mesh::face_normals(before), mesh::face_normals(after));
-    a.iter().zip(&b).filter(|(x, y)| x.dot(y) < 0.0).count()
+/// Faces of `after` whose normal turned by more than 90 degrees against the same face at the
+/// positions `before`; degenerate faces on either side are not counted.
+pub fn flipped_faces(before: &[Point3<f64>], after: &TriMesh) -> usize {
+    let raw = |p: &[Point3<f64>], t: &[u32; 3]| {
+        let [a, b, c] = t.map(|i| p[i as usize]);
+        (b - a).cross(&(c - a))
+    };
+    after
+        .faces()
+        .par_iter()
+        .filter(|t| raw(before, t).dot(&raw(after.positions(), t)) < 0.0)
+        .count()
 }
 
 /// Integrity of a surface after a stage.
@@ -90,8 +98,8 @@ mod tests {
         for p in b.positions_mut() {
             p.x = -p.x;
         }
-        let n = flipped_faces(&a, &b);
+        let n = flipped_faces(a.positions(), &b);
         assert!(n > 0 && n < a.n_faces());
-        assert_eq!(flipped_faces(&a, &a), 0);
+        assert_eq!(flipped_faces(a.positions(), &a), 0);
     }
 }

@@ -242,6 +242,8 @@ struct State {
     topology: Option<(mesh::Topology, checks::Integrity)>,
     /// Surfaces after each mesh-producing stage, for `render`.
     snapshots: Vec<(String, TriMesh)>,
+    /// Whether to keep them (only a `render` stage reads them).
+    keep_snapshots: bool,
     staged: Vec<Staged>,
     /// Label mode (a threshold with `labels`).
     labels: Option<LabelState>,
@@ -302,7 +304,14 @@ impl Pipeline {
             total_seconds: 0.0,
             peak_memory_mib: None,
         };
-        let mut state = State::default();
+        let mut state = State {
+            keep_snapshots: self
+                .spec
+                .stages
+                .iter()
+                .any(|s| matches!(s, StageSpec::Render(_))),
+            ..State::default()
+        };
         let mut result = Ok(());
         for stage in &self.spec.stages {
             let t = Instant::now();
@@ -553,7 +562,9 @@ impl Pipeline {
         st.mc_volume = Some(v);
         st.mc = Some(m.clone());
         st.mc_nearest = None;
-        st.snapshots.push((name.clone(), m.clone()));
+        if st.keep_snapshots {
+            st.snapshots.push((name.clone(), m.clone()));
+        }
         st.mesh = Some(m);
         st.topology = None;
         self.describe_mesh(st, sr, None);
@@ -582,11 +593,10 @@ impl Pipeline {
     ) -> Result<(), RunError> {
         let m = st.mesh.as_mut().expect("checked order");
         let (params, auto): (DenoiseParams, _) = s.params.resolve_for(m);
-        let before = m.clone();
         let v_in = mesh::signed_volume(m);
         // No face may turn by more than 90 degrees against the pass input (a marching-cubes
         // riser laid flat over two passes is a smoothed staircase, not a fold).
-        let input = before.positions().to_vec();
+        let input = m.positions().to_vec();
         let pass_input = denoise::PassInput {
             reference: Some(&input),
             extra_fixed: None,
@@ -606,8 +616,8 @@ impl Pipeline {
             })?;
             sr.restore_volume_offset_mm = Some(t);
         }
-        sr.flipped_faces = Some(checks::flipped_faces(&before, m));
-        drop(before);
+        sr.flipped_faces = Some(checks::flipped_faces(&input, m));
+        drop(input);
         sr.denoise = Some(denoise_summary(&rep));
         guard_warning(&name, &rep, &params, report);
         let mc = st.mc.as_ref().expect("checked order");
@@ -639,7 +649,9 @@ impl Pipeline {
         }
         st.crossings = sr.self_intersections;
         let prev = Some(v_in);
-        st.snapshots.push((name.clone(), m.clone()));
+        if st.keep_snapshots {
+            st.snapshots.push((name.clone(), m.clone()));
+        }
         self.describe_mesh(st, sr, prev);
         Ok(())
     }
@@ -672,7 +684,9 @@ impl Pipeline {
         st.crossings = sr.self_intersections;
         *m = out;
         st.topology = None;
-        st.snapshots.push((name, m.clone()));
+        if st.keep_snapshots {
+            st.snapshots.push((name, m.clone()));
+        }
         self.describe_mesh(st, sr, Some(v_in));
         Ok(())
     }
