@@ -243,7 +243,7 @@ pub fn denoise_with(
     }
     report.prefilter_seconds = pass.prefilter(&mut pos, fold_guard.as_mut());
     let mut all_stats = QpTally::default();
-    let mut previous: Option<(patches::Neighborhoods, Vec<f64>)> = None;
+    let mut previous: Option<(patches::Neighborhoods, Vec<f32>)> = None;
     for it in 0..params.external_iterations {
         let ir = pass.external_iteration(
             it,
@@ -380,7 +380,7 @@ impl Pass<'_> {
         it: usize,
         pos: &mut Vec<Point3<f64>>,
         fold_guard: Option<&mut guard::FoldGuard>,
-        previous: &mut Option<(patches::Neighborhoods, Vec<f64>)>,
+        previous: &mut Option<(patches::Neighborhoods, Vec<f32>)>,
         all_stats: &mut QpTally,
     ) -> Result<IterationReport, DenoiseError> {
         let (faces, topo, params) = (self.faces, self.topo, self.params);

@@ -257,13 +257,16 @@ pub struct FaceQpStat {
 /// Optional previous memberships for warm starts.
 pub struct WarmStart<'a> {
     pub neighborhoods: &'a Neighborhoods,
-    pub memberships: &'a [f64],
+    pub memberships: &'a [f32],
 }
 
 /// Assembles and solves the QP (eq. 4-17) of every face.
 ///
-/// Returns the memberships `u` aligned with `nb.faces` and the tally of the QPs' statistics. The work is
-/// split into fixed chunks of faces, so the result does not depend on the number of threads.
+/// Returns the memberships `u` aligned with `nb.faces` (stored in single precision: they weigh
+/// normals and start the next iteration's QPs, and half the bytes are a fifth of a pass's
+/// memory; each QP is solved in double precision) and the tally of the QPs' statistics. The
+/// work is split into fixed chunks of faces, so the result does not depend on the number of
+/// threads.
 #[allow(clippy::too_many_arguments)]
 pub fn solve_patches(
     data: &FaceData,
@@ -273,13 +276,13 @@ pub fn solve_patches(
     seed: u64,
     check_convexity: bool,
     on_chunk: &(dyn Fn(u64) + Sync),
-) -> Result<(Vec<f64>, super::QpTally), qp::QpError> {
+) -> Result<(Vec<f32>, super::QpTally), qp::QpError> {
     let nf = nb.len();
-    let mut memberships = vec![0.0f64; nb.faces.len()];
+    let mut memberships = vec![0.0f32; nb.faces.len()];
     // Split the output into the slices of each chunk.
     let n_chunks = nf.div_ceil(CHUNK);
-    let mut slices: Vec<(usize, &mut [f64])> = Vec::with_capacity(n_chunks);
-    let mut rest: &mut [f64] = &mut memberships;
+    let mut slices: Vec<(usize, &mut [f32])> = Vec::with_capacity(n_chunks);
+    let mut rest: &mut [f32] = &mut memberships;
     for c in 0..n_chunks {
         let s = nb.offsets[c * CHUNK] as usize;
         let e = nb.offsets[((c + 1) * CHUNK).min(nf)] as usize;
@@ -329,7 +332,7 @@ fn solve_face(
     seed: u64,
     check_convexity: bool,
     s: &mut Scratch,
-    out: &mut [f64],
+    out: &mut [f32],
 ) -> Result<FaceQpStat, qp::QpError> {
     let n = row.len();
     let nf = data.areas.len();
@@ -399,7 +402,9 @@ fn solve_face(
         (&mut s.u, &mut s.best),
         &mut s.qp,
     )?;
-    out.copy_from_slice(&s.u);
+    for (o, &x) in out.iter_mut().zip(&s.u) {
+        *o = x as f32;
+    }
     let nonconvex = check_convexity && !qp::is_convex_on_plane(&problem, &mut s.convex);
     Ok(FaceQpStat {
         n: n as u32,
@@ -508,7 +513,7 @@ fn warm_start_point(w: &WarmStart, k: usize, row: &[u32], nf: usize, s: &mut Scr
     let r0 = w.neighborhoods.offsets[k] as usize;
     for (i, &f) in w.neighborhoods.row(k).iter().enumerate() {
         s.wstamp[f as usize] = wg;
-        s.wval[f as usize] = w.memberships[r0 + i];
+        s.wval[f as usize] = f64::from(w.memberships[r0 + i]);
     }
     for (i, &f) in row.iter().enumerate() {
         if s.wstamp[f as usize] == wg {
@@ -547,7 +552,7 @@ fn initial_point(kind: InitialPoint, a: &[f64], a0: f64, u: &mut [f64]) {
 /// memberships fixed: `n_k <- normalise(sum_i u_i a_i n_i)` over the neighbourhood of `k`.
 pub fn patch_filter(
     nb: &Neighborhoods,
-    memberships: &[f64],
+    memberships: &[f32],
     areas: &[f64],
     normals: &mut Vec<Vector3<f64>>,
     iterations: usize,
@@ -559,7 +564,7 @@ pub fn patch_filter(
             let o = nb.offsets[k] as usize;
             let mut s = Vector3::zeros();
             for (i, &f) in nb.row(k).iter().enumerate() {
-                let w = memberships[o + i] * areas[f as usize];
+                let w = f64::from(memberships[o + i]) * areas[f as usize];
                 if w != 0.0 {
                     s += cur[f as usize] * w;
                 }
