@@ -422,6 +422,8 @@ impl Pass<'_> {
             &|k| bar.inc(k),
         )?;
         bar.finish_and_clear();
+        // The previous iteration's memberships have started these QPs: free them now.
+        *previous = None;
         ir.qp_seconds = t.elapsed().as_secs_f64();
         ir.qp = stats.stats(params.report_convexity);
         tracing::info!(
@@ -468,7 +470,7 @@ impl Pass<'_> {
             fold_guard,
         );
         ir.vertex_update_seconds = t.elapsed().as_secs_f64();
-        if params.patches.warm_start {
+        if params.patches.warm_start && it + 1 < params.external_iterations {
             *previous = Some((nb, memberships));
         }
         Ok(ir)
