@@ -53,7 +53,8 @@ struct Scratch {
     wstamp: Vec<u32>,
     wval: Vec<f64>,
     wgen: u32,
-    cand: Vec<(f64, u32)>,
+    /// Candidates as (order key of the distance, face): [`order_key`] sorts as `f64::total_cmp`.
+    cand: Vec<(u64, u32)>,
     h: Vec<f64>,
     b: Vec<f64>,
     a: Vec<f64>,
@@ -164,7 +165,7 @@ pub fn build_neighborhoods(
                 // (face `k` first, at -1 so that it sorts first); `wstamp` marks the expanded
                 // vertices.
                 s.cand.clear();
-                s.cand.push((-1.0, k as u32));
+                s.cand.push((order_key(-1.0), k as u32));
                 s.stamp[k] = generation;
                 let mut head = 0;
                 while head < s.cand.len() {
@@ -181,7 +182,7 @@ pub fn build_neighborhoods(
                                 s.stamp[j] = generation;
                                 let d = (centroids[j] - ck).norm();
                                 if d <= max_distance {
-                                    s.cand.push((d, fj));
+                                    s.cand.push((order_key(d), fj));
                                 }
                             }
                         }
@@ -197,19 +198,19 @@ pub fn build_neighborhoods(
                         for &f in adj.vertex_faces(v) {
                             if s.stamp[f as usize] != generation {
                                 s.stamp[f as usize] = generation;
-                                s.cand.push(((centroids[f as usize] - ck).norm(), f));
+                                s.cand
+                                    .push((order_key((centroids[f as usize] - ck).norm()), f));
                             }
                         }
                     }
                 }
                 // The `max_vars` nearest (ties by index), in order: select, then sort those.
-                let by = |x: &(f64, u32), y: &(f64, u32)| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1));
                 let keep = max_vars.max(1);
                 if s.cand.len() > keep {
-                    s.cand.select_nth_unstable_by(keep - 1, by);
+                    s.cand.select_nth_unstable(keep - 1);
                     s.cand.truncate(keep);
                 }
-                s.cand.sort_unstable_by(by);
+                s.cand.sort_unstable();
                 lens.push(s.cand.len() as u32);
                 list.extend(s.cand.iter().map(|x| x.1));
             }
@@ -229,6 +230,14 @@ pub fn build_neighborhoods(
         faces.extend_from_slice(&list);
     }
     Neighborhoods { offsets, faces }
+}
+
+/// An integer that orders as `f64::total_cmp` orders `x` (negatives below positives, NaNs at
+/// the ends), so that candidates sort by plain integer comparison.
+#[inline]
+fn order_key(x: f64) -> u64 {
+    let b = x.to_bits();
+    if b >> 63 == 1 { !b } else { b | (1 << 63) }
 }
 
 /// Geometry of the current mesh that the QPs read (normalised units).
@@ -622,6 +631,29 @@ mod tests {
                 adm
             })
             .collect()
+    }
+
+    #[test]
+    fn order_keys_sort_as_total_cmp() {
+        let mut xs = vec![
+            -1.0,
+            0.0,
+            -0.0,
+            2.5,
+            1e-300,
+            -1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -f64::NAN,
+            0.75,
+            -0.75,
+        ];
+        let mut by_key = xs.clone();
+        xs.sort_by(f64::total_cmp);
+        by_key.sort_by_key(|&x| order_key(x));
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&xs), bits(&by_key));
     }
 
     #[test]
