@@ -232,8 +232,6 @@ struct State {
     mc: Option<TriMesh>,
     mc_volume: Option<f64>,
     voxel_volume: Option<f64>,
-    /// The BVH of `mc` for the distances of every later stage (built at the first).
-    mc_nearest: Option<crate::metrics::NearestTriangle>,
     /// The exact count of self-intersecting face pairs of `mesh`, made by the stage that last
     /// changed it (the next denoise pass's fold guard need not count them again).
     crossings: Option<usize>,
@@ -561,7 +559,6 @@ impl Pipeline {
         let v = mesh::signed_volume(&m);
         st.mc_volume = Some(v);
         st.mc = Some(m.clone());
-        st.mc_nearest = None;
         if st.keep_snapshots {
             st.snapshots.push((name.clone(), m.clone()));
         }
@@ -621,16 +618,16 @@ impl Pipeline {
         sr.denoise = Some(denoise_summary(&rep));
         guard_warning(&name, &rep, &params, report);
         let mc = st.mc.as_ref().expect("checked order");
-        if st.mc_nearest.is_none() {
-            let bvh = crate::metrics::NearestTriangle::new(mc).map_err(|e| RunError::Measure {
-                stage: name.clone(),
-                kind: "denoise".into(),
-                message: e.to_string(),
-            })?;
-            st.mc_nearest = Some(bvh);
-        }
-        let bvh = st.mc_nearest.as_ref().expect("built above");
-        let d = DistanceStats::of_mesh_to(m, bvh, Some(mc.positions()));
+        // Built for each pass and dropped after it (about 140 bytes per face: 148 MB at a
+        // million faces, which the next pass's peak need not carry; the build takes 0.11 s
+        // on the main job's 261,792 faces).
+        let bvh = crate::metrics::NearestTriangle::new(mc).map_err(|e| RunError::Measure {
+            stage: name.clone(),
+            kind: "denoise".into(),
+            message: e.to_string(),
+        })?;
+        let d = DistanceStats::of_mesh_to(m, &bvh, Some(mc.positions()));
+        drop(bvh);
         sr.distance_to_mc_mm = Some(DistanceSummary {
             mean: d.mean,
             p95: d.p95,
