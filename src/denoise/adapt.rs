@@ -32,7 +32,25 @@
 //!   noise as creases (torus knot at 0.5: 0.54 -> 2.02) and the tails of creased and smooth
 //!   surfaces overlap.
 //!
-//! Parameters the user sets explicitly are applied after this choice and win.
+//! # How long it smooths
+//! From a noise estimate of [`CREASE_NOISE_FLOOR`] on (so never on what a staircase pass
+//! leaves), `auto` runs the pass chosen above twice on copies of the input, with the preset's 5
+//! bilateral normal iterations and with [`MORE_BILATERAL_ITERATIONS`] (10), and measures the
+//! residual of each, the input's offset from the output along the output's normals: its
+//! neighbour autocorrelation ([`residual_autocorrelation`]) is about 0 for white noise, below 0
+//! when the pass removed only the noise's high frequencies, above 0 when it removed smooth parts
+//! of the surface too. When the longer pass raises it by less than [`WHITE_RESIDUAL_RISE`]
+//! (0.015) what it removed on top was still noise, and `auto` keeps 10 iterations; otherwise 5.
+//! On the 88 noisy cases of the benchmark this separates exactly the cases that 10 iterations
+//! help (every UV sphere, metaballs, torus knot case and gyri from 0.35 on: rises -0.017 to
+//! 0.013; UV sphere at 0.2 1.03-1.09 -> 0.67-0.73 x the best peer) from those they hurt (the CAD
+//! meshes, the cortex and gyri at 0.2: 0.017 to 0.21; the cortex at 0.2 0.96 -> 1.18). It is a
+//! discrepancy principle on the increment, not on the level: the residual over the noise
+//! estimate, the statistic first tried, reads 0.81-1.05 on both kinds alike. The cost is the two
+//! trial passes (the caller runs the chosen one a third time).
+//!
+//! Parameters the user sets explicitly are applied after this choice and win (the trial passes
+//! use the choice before them).
 
 use super::{DenoiseParams, Preset};
 use crate::mesh::{Topology, TriMesh};
@@ -55,6 +73,16 @@ pub const CREASE_TAILS: f64 = 1.2;
 /// preset's is 0.7).
 pub const NARROW_SIGMA_S: f64 = 0.5;
 
+/// The bilateral normal iterations (per external iteration) that `auto` tries beside the
+/// preset's 5 on a noisy input (module docs, "How long it smooths").
+pub const MORE_BILATERAL_ITERATIONS: usize = 10;
+
+/// The rise of the residual's neighbour autocorrelation ([`residual_autocorrelation`]) from the
+/// preset's pass to the longer one below which the longer one is kept: what the longer pass
+/// removed on top was noise (organic meshes rose by -0.017 to 0.013 on the benchmark, the
+/// meshes it hurts by 0.017 to 0.21; docs/results.md).
+pub const WHITE_RESIDUAL_RISE: f64 = 0.015;
+
 /// What the `auto` preset measured on its input and chose (recorded in the report).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct AutoChoice {
@@ -73,6 +101,12 @@ pub struct AutoChoice {
     pub crease_tails: f64,
     /// The bilateral range kernel width chosen.
     pub sigma_s: f64,
+    /// How much the residual's neighbour autocorrelation rose from the pass with the preset's
+    /// bilateral iterations to the one with [`MORE_BILATERAL_ITERATIONS`] (measured at or above
+    /// [`CREASE_NOISE_FLOOR`] only, by running both; 0 otherwise).
+    pub residual_rise: f64,
+    /// The bilateral normal iterations chosen.
+    pub bilateral_iterations: usize,
 }
 
 /// The robust noise level of `mesh` along its normals, in mean edge lengths (module docs);
@@ -185,6 +219,55 @@ fn median(x: &mut [f64]) -> f64 {
     *x.select_nth_unstable_by(k, f64::total_cmp).1
 }
 
+/// The neighbour autocorrelation of the residual of a pass: `r_v = n_v · (p_v - q_v)` for the
+/// input positions `p` and the output positions `q` (`n_v` the output's area-weighted vertex
+/// normal), less its mean, and then `sum_v r_v · mean_{u ~ v} r_u / sum_v r_v^2` over the vertex
+/// rings of `faces`. About 0 when the residual is white noise (what the pass removed was the
+/// noise), below 0 when it is only the noise's high frequencies (the pass left the low ones),
+/// above 0 when it carries smooth parts of the surface (the pass removed shape). 0 when the
+/// pass moved nothing or the vertex counts differ.
+pub fn residual_autocorrelation(input: &TriMesh, output: &TriMesh) -> f64 {
+    let n = input.n_vertices();
+    if output.n_vertices() != n || output.faces() != input.faces() || n == 0 {
+        return 0.0;
+    }
+    let topo = Topology::build(output);
+    let (off, ring) = super::vertex_update::vertex_rings(output.faces(), &topo, n);
+    let normals = crate::mesh::vertex_normals_of(output.positions(), output.faces());
+    let mut r: Vec<f64> = (0..n)
+        .map(|v| normals[v].dot(&(input.positions()[v] - output.positions()[v])))
+        .map(|x| if x.is_finite() { x } else { 0.0 })
+        .collect();
+    let mean = r.iter().sum::<f64>() / n as f64;
+    r.iter_mut().for_each(|x| *x -= mean);
+    let (mut num, mut den) = (0.0, 0.0);
+    for v in 0..n {
+        let ring = &ring[off[v] as usize..off[v + 1] as usize];
+        den += r[v] * r[v];
+        if !ring.is_empty() {
+            let m = ring.iter().map(|&u| r[u as usize]).sum::<f64>() / ring.len() as f64;
+            num += r[v] * m;
+        }
+    }
+    if den > 0.0 { num / den } else { 0.0 }
+}
+
+/// Runs the pass `p` on copies of `mesh` with its bilateral iterations and with
+/// [`MORE_BILATERAL_ITERATIONS`], and returns how much [`residual_autocorrelation`] rose from
+/// the first to the second (None when a pass fails: the caller's own pass then reports why).
+pub fn smoothing_rise(mesh: &TriMesh, p: &DenoiseParams) -> Option<f64> {
+    let run = |iterations: usize| -> Option<f64> {
+        let mut q = p.clone();
+        q.bilateral.iterations = iterations;
+        let mut out = mesh.clone();
+        super::denoise(&mut out, &q).ok()?;
+        Some(residual_autocorrelation(mesh, &out))
+    };
+    let short = run(p.bilateral.iterations)?;
+    let long = run(MORE_BILATERAL_ITERATIONS)?;
+    Some(long - short)
+}
+
 /// The `auto` preset's parameters for `mesh` and what was measured (module docs).
 pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
     let mut p = DenoiseParams::from_preset(Preset::Auto);
@@ -204,6 +287,15 @@ pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
     if tails >= CREASE_TAILS {
         p.bilateral.sigma_s = NARROW_SIGMA_S;
     }
+    // Smooth (wide kernel) and noisy: try the longer pass (module docs, "How long it smooths").
+    let rise = if sigma >= CREASE_NOISE_FLOOR && tails < CREASE_TAILS {
+        smoothing_rise(mesh, &p).unwrap_or(f64::INFINITY)
+    } else {
+        0.0
+    };
+    if rise < WHITE_RESIDUAL_RISE && sigma >= CREASE_NOISE_FLOOR && tails < CREASE_TAILS {
+        p.bilateral.iterations = MORE_BILATERAL_ITERATIONS;
+    }
     let choice = AutoChoice {
         noise_sigma: sigma,
         strong_noise: strong,
@@ -212,6 +304,8 @@ pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
         tangential_iterations: p.vertex_update.tangential_iterations,
         crease_tails: tails,
         sigma_s: p.bilateral.sigma_s,
+        residual_rise: rise,
+        bilateral_iterations: p.bilateral.iterations,
     };
     (p, choice)
 }
@@ -305,6 +399,69 @@ mod tests {
         // Strong noise keeps the wide kernel and does not measure the tails.
         let (p, c) = Preset::Auto.params_for(&with_noise(&shapes::cube_grid(30, 10.0), 0.5, 5));
         assert_eq!((p.bilateral.sigma_s, c.unwrap().crease_tails), (0.7, 1.0));
+    }
+
+    #[test]
+    fn the_residual_autocorrelation_tells_noise_from_shape() {
+        let clean = shapes::icosphere(4, 10.0);
+        let noisy = with_noise(&clean, 0.2, 9);
+        // Removing exactly the noise leaves a white residual.
+        let white = residual_autocorrelation(&noisy, &clean);
+        assert!(white.abs() < 0.05, "white {white}");
+        // One umbrella step removes the noise's high frequencies only.
+        let topo = Topology::build(&noisy);
+        let (off, ring) =
+            super::super::vertex_update::vertex_rings(noisy.faces(), &topo, noisy.n_vertices());
+        let pos = noisy.positions();
+        let step: Vec<_> = (0..pos.len())
+            .map(|v| {
+                let r = &ring[off[v] as usize..off[v + 1] as usize];
+                let c = r.iter().fold(nalgebra::Vector3::zeros(), |s, &u| {
+                    s + pos[u as usize].coords
+                }) / r.len() as f64;
+                pos[v] + (c - pos[v].coords) * 0.5
+            })
+            .collect();
+        let step = TriMesh::new(step, noisy.faces().to_vec()).unwrap();
+        let high = residual_autocorrelation(&noisy, &step);
+        assert!(high < -0.1, "high-pass {high}");
+        // Flattening a smooth bump as well puts shape into the residual.
+        let n = crate::mesh::vertex_normals(&clean);
+        let bumped: Vec<_> = noisy
+            .positions()
+            .iter()
+            .zip(clean.positions())
+            .zip(&n)
+            .map(|((p, c), n)| p - n * (0.3 * (c.x / 3.0).sin()))
+            .collect();
+        let bumped = TriMesh::new(bumped, noisy.faces().to_vec()).unwrap();
+        let shape = residual_autocorrelation(&noisy, &bumped);
+        assert!(shape > 0.3, "shape {shape}");
+        assert_eq!(residual_autocorrelation(&noisy, &noisy), 0.0);
+    }
+
+    #[test]
+    fn auto_smooths_longer_only_where_the_residual_stays_noise() {
+        // A noisy torus: 10 bilateral iterations remove only more noise (rise 0.013; MSAE 1.71
+        // -> 1.32 degrees); a cube under strong noise: they round its edges and the residual
+        // takes up their shape (rise 0.15; 4.99 -> 8.45 degrees).
+        let torus = with_noise(&shapes::torus(10.0, 3.0, 96, 32), 0.25, 4);
+        let (p, c) = Preset::Auto.params_for(&torus);
+        let c = c.unwrap();
+        assert!(c.residual_rise < WHITE_RESIDUAL_RISE, "{c:?}");
+        assert_eq!((p.bilateral.iterations, c.bilateral_iterations), (10, 10));
+        let cube = shapes::cube_grid(30, 10.0);
+        let (p, c) = Preset::Auto.params_for(&with_noise(&cube, 0.35, 4));
+        let c = c.unwrap();
+        assert!(c.residual_rise > 0.1, "{c:?}");
+        assert_eq!((p.bilateral.iterations, c.bilateral_iterations), (5, 5));
+        // A creased surface under weak noise (the narrow kernel) is not tried: on the cube at
+        // 0.2 the rise reads 0.0125 but 10 iterations cost 9 % (1.37 -> 1.50 degrees). Nor is a
+        // mesh below the noise floor.
+        for (m, s) in [(cube, 0.2), (shapes::icosphere(4, 10.0), 0.1)] {
+            let (p, c) = Preset::Auto.params_for(&with_noise(&m, s, 4));
+            assert_eq!((p.bilateral.iterations, c.unwrap().residual_rise), (5, 0.0));
+        }
     }
 
     #[test]
