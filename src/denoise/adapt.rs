@@ -34,16 +34,17 @@
 //!
 //! # How long it smooths
 //! From a noise estimate of [`CREASE_NOISE_FLOOR`] on (so never on what a staircase pass
-//! leaves), `auto` runs the pass chosen above twice on copies of the input, with the preset's 5
-//! bilateral normal iterations and with [`MORE_BILATERAL_ITERATIONS`] (10), and measures the
-//! residual of each, the input's offset from the output along the output's normals: its
+//! leaves) and with the wide kernel (a creased surface under weak noise is not tried: on a
+//! noisy cube the rise reads 0.0125 and 10 iterations cost 9 %), `auto` runs the pass chosen
+//! above twice on copies of the input, with the preset's 5 bilateral normal iterations and with
+//! [`MORE_BILATERAL_ITERATIONS`] (10), and measures the residual of each, the input's offset from the output along the output's normals: its
 //! neighbour autocorrelation ([`residual_autocorrelation`]) is about 0 for white noise, below 0
 //! when the pass removed only the noise's high frequencies, above 0 when it removed smooth parts
 //! of the surface too. When the longer pass raises it by less than [`WHITE_RESIDUAL_RISE`]
 //! (0.015) what it removed on top was still noise, and `auto` keeps 10 iterations; otherwise 5.
 //! On the 88 noisy cases of the benchmark this separates exactly the cases that 10 iterations
 //! help (every UV sphere, metaballs, torus knot case and gyri from 0.35 on: rises -0.017 to
-//! 0.013; UV sphere at 0.2 1.03-1.09 -> 0.67-0.73 x the best peer) from those they hurt (the CAD
+//! 0.013; UV sphere at 0.2 0.98-1.09 -> 0.67-0.73 x the best peer) from those they hurt (the CAD
 //! meshes, the cortex and gyri at 0.2: 0.017 to 0.21; the cortex at 0.2 0.96 -> 1.18). It is a
 //! discrepancy principle on the increment, not on the level: the residual over the noise
 //! estimate, the statistic first tried, reads 0.81-1.05 on both kinds alike. The cost is the two
@@ -103,7 +104,8 @@ pub struct AutoChoice {
     pub sigma_s: f64,
     /// How much the residual's neighbour autocorrelation rose from the pass with the preset's
     /// bilateral iterations to the one with [`MORE_BILATERAL_ITERATIONS`] (measured at or above
-    /// [`CREASE_NOISE_FLOOR`] only, by running both; 0 otherwise).
+    /// [`CREASE_NOISE_FLOOR`] with the wide kernel only, by running both; 0 otherwise, infinite
+    /// when a trial pass failed).
     pub residual_rise: f64,
     /// The bilateral normal iterations chosen.
     pub bilateral_iterations: usize,
@@ -257,7 +259,7 @@ pub fn residual_autocorrelation(input: &TriMesh, output: &TriMesh) -> f64 {
 /// the first to the second (None when a pass fails: the caller's own pass then reports why).
 pub fn smoothing_rise(mesh: &TriMesh, p: &DenoiseParams) -> Option<f64> {
     let run = |iterations: usize| -> Option<f64> {
-        let mut q = p.clone();
+        let mut q = *p;
         q.bilateral.iterations = iterations;
         let mut out = mesh.clone();
         super::denoise(&mut out, &q).ok()?;
