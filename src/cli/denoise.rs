@@ -214,7 +214,28 @@ pub fn run(args: Args) -> Result<()> {
     }
     let mut mesh = read_mesh(&input)
         .with_context(|| format!("cannot read the input mesh {}", input.display()))?;
-    let (chosen, auto) = preset.params_for(&mesh);
+    // `auto` may have run the chosen pass already as one of its trials (kept when no override
+    // changes it: the pass is deterministic, so running it again gives the same bits).
+    let pool = match args.threads {
+        Some(n) => Some(
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .context("cannot start the thread pool")?,
+        ),
+        None => None,
+    };
+    let (chosen, auto, trial) = match preset {
+        Preset::Auto => {
+            let choose = || medsurf::denoise::adapt::auto_params_and_pass(&mesh);
+            let (p, c, t) = match &pool {
+                Some(pool) => pool.install(choose),
+                None => choose(),
+            };
+            (p, Some(c), t)
+        }
+        _ => (DenoiseParams::from_preset(preset), None, None),
+    };
     let params = with_overrides(chosen);
     params.validate()?;
     if let Some(a) = &auto {
@@ -225,14 +246,15 @@ pub fn run(args: Args) -> Result<()> {
             a.prefilter_vertex_iterations
         );
     }
-    let run = |mesh: &mut medsurf::TriMesh| denoise(mesh, &params);
-    let report = match args.threads {
-        Some(n) => rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .context("cannot start the thread pool")?
-            .install(|| run(&mut mesh)),
-        None => run(&mut mesh),
+    let report = match trial.filter(|_| params == chosen) {
+        Some((out, report)) => {
+            mesh = out;
+            Ok(report)
+        }
+        None => match &pool {
+            Some(p) => p.install(|| denoise(&mut mesh, &params)),
+            None => denoise(&mut mesh, &params),
+        },
     }
     .with_context(|| format!("cannot denoise {}", input.display()))?;
     let report = medsurf::denoise::DenoiseReport { auto, ..report };

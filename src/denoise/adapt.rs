@@ -48,7 +48,9 @@
 //! meshes, the cortex and gyri at 0.2: 0.017 to 0.21; the cortex at 0.2 0.96 -> 1.18). It is a
 //! discrepancy principle on the increment, not on the level: the residual over the noise
 //! estimate, the statistic first tried, reads 0.81-1.05 on both kinds alike. The cost is the two
-//! trial passes (the caller runs the chosen one a third time).
+//! trial passes: [`auto_params_and_pass`] hands back the chosen one, which `medsurf denoise`
+//! writes when no override changes it (a pipeline's pass has a reference surface and runs its
+//! own).
 //!
 //! Parameters the user sets explicitly are applied after this choice and win (the trial passes
 //! use the choice before them).
@@ -258,20 +260,49 @@ pub fn residual_autocorrelation(input: &TriMesh, output: &TriMesh) -> f64 {
 /// [`MORE_BILATERAL_ITERATIONS`], and returns how much [`residual_autocorrelation`] rose from
 /// the first to the second (None when a pass fails: the caller's own pass then reports why).
 pub fn smoothing_rise(mesh: &TriMesh, p: &DenoiseParams) -> Option<f64> {
-    let run = |iterations: usize| -> Option<f64> {
+    trial_passes(mesh, p).map(|t| t.rise)
+}
+
+/// The two trial passes of [`smoothing_rise`]: their outputs and reports, and the rise.
+pub struct TrialPasses {
+    pub rise: f64,
+    /// The pass with the preset's bilateral iterations and the one with
+    /// [`MORE_BILATERAL_ITERATIONS`]: (parameters, output, report).
+    pub short: (DenoiseParams, TriMesh, super::DenoiseReport),
+    pub long: (DenoiseParams, TriMesh, super::DenoiseReport),
+}
+
+/// Runs the two passes of [`smoothing_rise`] and keeps their outputs (None when one fails).
+pub fn trial_passes(mesh: &TriMesh, p: &DenoiseParams) -> Option<TrialPasses> {
+    let run = |iterations: usize| -> Option<(DenoiseParams, TriMesh, super::DenoiseReport)> {
         let mut q = *p;
         q.bilateral.iterations = iterations;
         let mut out = mesh.clone();
-        super::denoise(&mut out, &q).ok()?;
-        Some(residual_autocorrelation(mesh, &out))
+        let report = super::denoise(&mut out, &q).ok()?;
+        Some((q, out, report))
     };
     let short = run(p.bilateral.iterations)?;
     let long = run(MORE_BILATERAL_ITERATIONS)?;
-    Some(long - short)
+    let rise = residual_autocorrelation(mesh, &long.1) - residual_autocorrelation(mesh, &short.1);
+    Some(TrialPasses { rise, short, long })
 }
 
 /// The `auto` preset's parameters for `mesh` and what was measured (module docs).
 pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
+    let (p, c, _) = auto_params_and_pass(mesh);
+    (p, c)
+}
+
+/// [`auto_params`], and when the choice ran trial passes, the one with the chosen parameters:
+/// `medsurf denoise` then writes that output instead of running the same pass a third time
+/// (the pass is deterministic, so the result is the same).
+pub fn auto_params_and_pass(
+    mesh: &TriMesh,
+) -> (
+    DenoiseParams,
+    AutoChoice,
+    Option<(TriMesh, super::DenoiseReport)>,
+) {
     let mut p = DenoiseParams::from_preset(Preset::Auto);
     let sigma = estimate_noise(mesh);
     let strong = sigma >= STRONG_NOISE;
@@ -290,13 +321,23 @@ pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
         p.bilateral.sigma_s = NARROW_SIGMA_S;
     }
     // Smooth (wide kernel) and noisy: try the longer pass (module docs, "How long it smooths").
-    let rise = if sigma >= CREASE_NOISE_FLOOR && tails < CREASE_TAILS {
-        smoothing_rise(mesh, &p).unwrap_or(f64::INFINITY)
-    } else {
-        0.0
+    let trial = (sigma >= CREASE_NOISE_FLOOR && tails < CREASE_TAILS)
+        .then(|| trial_passes(mesh, &p))
+        .map(|t| t.ok_or(()));
+    let rise = match &trial {
+        Some(Ok(t)) => t.rise,
+        Some(Err(())) => f64::INFINITY,
+        None => 0.0,
     };
-    if rise < WHITE_RESIDUAL_RISE && sigma >= CREASE_NOISE_FLOOR && tails < CREASE_TAILS {
-        p.bilateral.iterations = MORE_BILATERAL_ITERATIONS;
+    let mut kept = None;
+    if let Some(Ok(t)) = trial {
+        let (q, out, report) = if rise < WHITE_RESIDUAL_RISE {
+            t.long
+        } else {
+            t.short
+        };
+        p = q;
+        kept = Some((out, report));
     }
     let choice = AutoChoice {
         noise_sigma: sigma,
@@ -309,7 +350,7 @@ pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
         residual_rise: rise,
         bilateral_iterations: p.bilateral.iterations,
     };
-    (p, choice)
+    (p, choice, kept)
 }
 
 impl Preset {
@@ -440,6 +481,23 @@ mod tests {
         let shape = residual_autocorrelation(&noisy, &bumped);
         assert!(shape > 0.3, "shape {shape}");
         assert_eq!(residual_autocorrelation(&noisy, &noisy), 0.0);
+    }
+
+    #[test]
+    fn the_kept_trial_pass_is_the_chosen_pass() {
+        // Where the choice ran trial passes it hands back the one with the chosen parameters,
+        // which `medsurf denoise` writes instead of running it again: it must be that pass.
+        let torus = with_noise(&shapes::torus(10.0, 3.0, 64, 24), 0.25, 5);
+        let (p, c, kept) = auto_params_and_pass(&torus);
+        let (out, report) = kept.expect("the rule tries both passes here");
+        assert_eq!(report.params, p);
+        let mut again = torus.clone();
+        super::super::denoise(&mut again, &p).unwrap();
+        assert_eq!(out.positions(), again.positions());
+        assert_eq!(c.bilateral_iterations, p.bilateral.iterations);
+        // Below the noise floor nothing is tried and nothing is kept.
+        let (_, _, none) = auto_params_and_pass(&with_noise(&shapes::icosphere(4, 10.0), 0.1, 4));
+        assert!(none.is_none());
     }
 
     #[test]
