@@ -227,11 +227,9 @@ pub fn run(args: Args) -> Result<()> {
     };
     let (chosen, auto, trial) = match preset {
         Preset::Auto => {
-            let choose = || medsurf::denoise::adapt::auto_params_and_pass(&mesh);
-            let (p, c, t) = match &pool {
-                Some(pool) => pool.install(choose),
-                None => choose(),
-            };
+            let (p, c, t) = in_pool(&pool, || {
+                medsurf::denoise::adapt::auto_params_and_pass(&mesh)
+            });
             (p, Some(c), t)
         }
         _ => (DenoiseParams::from_preset(preset), None, None),
@@ -251,10 +249,7 @@ pub fn run(args: Args) -> Result<()> {
             mesh = out;
             Ok(report)
         }
-        None => match &pool {
-            Some(p) => p.install(|| denoise(&mut mesh, &params)),
-            None => denoise(&mut mesh, &params),
-        },
+        None => in_pool(&pool, || denoise(&mut mesh, &params)),
     }
     .with_context(|| format!("cannot denoise {}", input.display()))?;
     let report = medsurf::denoise::DenoiseReport { auto, ..report };
@@ -278,4 +273,12 @@ pub fn run(args: Args) -> Result<()> {
         report.qp.mean_n
     );
     Ok(())
+}
+
+/// Runs `f` in `pool` (the `--threads` pool) if there is one, else in the global pool.
+fn in_pool<R: Send>(pool: &Option<rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
+    match pool {
+        Some(p) => p.install(f),
+        None => f(),
+    }
 }

@@ -236,7 +236,15 @@ pub fn residual_autocorrelation(input: &TriMesh, output: &TriMesh) -> f64 {
         return 0.0;
     }
     let topo = Topology::build(output);
-    let (off, ring) = super::vertex_update::vertex_rings(output.faces(), &topo, n);
+    let rings = super::vertex_update::vertex_rings(output.faces(), &topo, n);
+    autocorrelation_over(input, output, (&rings.0, &rings.1))
+}
+
+/// [`residual_autocorrelation`] over the vertex rings of the (common) faces; the vertex counts
+/// and faces are the caller's to check.
+fn autocorrelation_over(input: &TriMesh, output: &TriMesh, rings: (&[u32], &[u32])) -> f64 {
+    let (off, ring) = rings;
+    let n = input.n_vertices();
     let normals = crate::mesh::vertex_normals_of(output.positions(), output.faces());
     let mut r: Vec<f64> = (0..n)
         .map(|v| normals[v].dot(&(input.positions()[v] - output.positions()[v])))
@@ -283,7 +291,11 @@ pub fn trial_passes(mesh: &TriMesh, p: &DenoiseParams) -> Option<TrialPasses> {
     };
     let short = run(p.bilateral.iterations)?;
     let long = run(MORE_BILATERAL_ITERATIONS)?;
-    let rise = residual_autocorrelation(mesh, &long.1) - residual_autocorrelation(mesh, &short.1);
+    // Both outputs have the input's faces: one set of vertex rings serves both.
+    let topo = Topology::build(mesh);
+    let (off, ring) = super::vertex_update::vertex_rings(mesh.faces(), &topo, mesh.n_vertices());
+    let ac = |out: &TriMesh| autocorrelation_over(mesh, out, (&off, &ring));
+    let rise = ac(&long.1) - ac(&short.1);
     Some(TrialPasses { rise, short, long })
 }
 

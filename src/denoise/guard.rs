@@ -226,16 +226,18 @@ impl<'a> FoldGuard<'a> {
         (FaceGrid::from_boxes(&listed), now)
     }
 
-    /// `pos` at the output positions of the frame (a copy of `pos` without one).
+    /// Vertex `v` at `p` at its output position (`p` itself without a frame).
+    #[inline]
+    fn place(&self, v: usize, p: &Point3<f64>) -> Point3<f64> {
+        self.frame.as_ref().map_or(*p, |fr| fr.place(v, p))
+    }
+
+    /// `pos` at the output positions of the frame.
     fn placed(&self, pos: &[Point3<f64>]) -> Vec<Point3<f64>> {
-        match &self.frame {
-            Some(fr) => pos
-                .par_iter()
-                .enumerate()
-                .map(|(v, p)| fr.place(v, p))
-                .collect(),
-            None => pos.to_vec(),
-        }
+        pos.par_iter()
+            .enumerate()
+            .map(|(v, p)| self.place(v, p))
+            .collect()
     }
 
     /// True when face `f` at `pos` has area (unless it had none in `from`), has not turned too far
@@ -411,10 +413,7 @@ impl<'a> FoldGuard<'a> {
                 self.held[v] = true;
                 to[v] = shortened(from[v], to[v], level[v], intersections);
                 if intersections {
-                    to_o[v] = match &self.frame {
-                        Some(fr) => fr.place(v, &to[v]),
-                        None => to[v],
-                    };
+                    to_o[v] = self.place(v, &to[v]);
                 }
             }
             check.iter().for_each(|&f| in_check[f as usize] = false);

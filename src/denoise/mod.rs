@@ -270,8 +270,9 @@ pub fn denoise_with(
         fold_guard.map(|g| g.finish(&pos, |p| Point3::from(p.coords * mel + center.coords)));
     // Undo the normalisation; boundary vertices, and vertices that did not move, keep their
     // exact input positions.
-    let placed: Vec<Point3<f64>> = (0..pos.len()).map(|v| frame.place(v, &pos[v])).collect();
-    mesh.positions_mut().copy_from_slice(&placed);
+    for (v, p) in mesh.positions_mut().iter_mut().enumerate() {
+        *p = frame.place(v, &pos[v]);
+    }
     report.qp = all_stats.stats(params.report_convexity);
     report.total_seconds = t_start.elapsed().as_secs_f64();
     Ok(report)
