@@ -496,6 +496,43 @@ fn sharpsphere_table_7_10() {
     assert_eq!(report.qp.not_converged, 0);
 }
 
+/// Thesis Table 7.15 on the thesis' own noisy input (guided_denoising's `Fandisk0.3`, on which
+/// Sun's row is reproduced to three digits): the `bilateral-normal` peer, run as the thesis'
+/// code runs it (the face itself left out of its ring), lands on the thesis' row; our
+/// `thesis-fandisk` preset is pinned at its measured value (the thesis reads 2.352).
+#[test]
+fn fandisk_table_7_15_on_the_thesis_input() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/meshes");
+    let clean = load_obj(&root.join("fandisk.off"));
+    let noisy = load_obj(&root.join("fandisk_noisy0.3.obj"));
+    let msae_nearest = |m: &TriMesh| medsurf::metrics::compare(m, &clean).unwrap().msae_deg;
+    assert!(msae_nearest(&noisy) > 28.0);
+
+    let mut peer = noisy.clone();
+    let table_7_4: std::collections::BTreeMap<String, f64> = [
+        ("sigma_s", 0.35),
+        ("normal_iterations", 25.0),
+        ("vertex_iterations", 20.0),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    medsurf::compare::run("bilateral-normal", &mut peer, &table_7_4).unwrap();
+    let bn = msae_nearest(&peer);
+    // Thesis Table 7.15: 3.377610 (with the face in its own ring this reads 3.638).
+    assert!((bn - 3.37761).abs() < 0.002, "bilateral-normal MSAE {bn}");
+
+    let mut m = noisy.clone();
+    let report =
+        denoise::denoise(&mut m, &DenoiseParams::from_preset(Preset::ThesisFandisk)).unwrap();
+    let ours = msae_nearest(&m);
+    eprintln!("Fandisk (thesis input): bilateral-normal {bn:.4}, adaptive {ours:.4}");
+    // Measured 2.733 (2.999 with warm starts, 3.081 with the prefilter over the patches'
+    // neighbourhoods as well): 3 %.
+    assert!(ours <= 2.733 * 1.03, "adaptive MSAE {ours}");
+    assert_eq!(report.qp.not_converged, 0);
+}
+
 /// Thesis Table 7.13 protocol on Block (needs /work/shared; run with `--ignored`).
 #[test]
 #[ignore]

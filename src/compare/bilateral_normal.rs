@@ -3,9 +3,11 @@
 //!
 //! What it computes: two stages.
 //! 1. `normal_iterations` times, for every face `i` (eq. 3-4):
-//!    `n_i <- normalize(sum_{j in {i} ∪ N_f(i)} A_j W_c(|c_i - c_j|) W_s(|n_i - n_j|) n_j)`,
+//!    `n_i <- normalize(sum_{j in N_f(i)} A_j W_c(|c_i - c_j|) W_s(|n_i - n_j|) n_j)`,
 //!    `W_c(x) = exp(-x^2 / (2 sigma_c^2))`, `W_s(x) = exp(-x^2 / (2 sigma_s^2))`, `A_j` the area
-//!    and `c_j` the centroid of face `j`, `N_f(i)` the faces sharing a vertex with `i`.
+//!    and `c_j` the centroid of face `j`, `N_f(i)` the faces sharing a vertex with `i`, face
+//!    `i` itself excluded (as in the code the thesis ran: with `i` included its Table 7.15 row
+//!    is not reproduced, MSAE 3.638 against 3.378; without, 3.3775).
 //! 2. `vertex_iterations` of vertex updating (Sun et al. 2007, thesis eq. 5-4).
 //!
 //! Both stages call the adaptive denoiser's implementations
@@ -19,8 +21,7 @@
 //! denoising", IEEE TVCG 17(10), 2011; Hurtado (2018), eq. 3-4 and Table 7.4.
 
 use super::common::{
-    check_finite, check_mesh, closed_face_rings, face_normals, mean_adjacent_centroid_distance,
-    vertex_update,
+    check_finite, check_mesh, face_normals, mean_adjacent_centroid_distance, vertex_update,
 };
 use super::{CompareError, Method, ParamSpec, Params};
 use crate::denoise::bilateral::bilateral_filter;
@@ -71,28 +72,12 @@ impl Method for BilateralNormal {
     fn run(&self, mesh: &mut TriMesh, p: &Params) -> Result<(), CompareError> {
         check_mesh(mesh, self.name())?;
         let topo = Topology::build(mesh);
-        let (off, ring) = closed_face_rings(&topo, mesh);
         let areas = geometry::face_areas(mesh);
         let cents = geometry::face_centroids(mesh);
         let sc = p.get("sigma_c") * mean_adjacent_centroid_distance(&topo, &cents);
         let ss = p.get("sigma_s");
-        // The denoiser's bilateral filter (shared), over rows "face first, then its ring".
-        let mut rows = Vec::with_capacity(ring.len());
-        let mut offsets = Vec::with_capacity(off.len());
-        offsets.push(0u32);
-        for i in 0..mesh.n_faces() {
-            rows.push(i as u32);
-            rows.extend(
-                ring[off[i] as usize..off[i + 1] as usize]
-                    .iter()
-                    .filter(|&&j| j as usize != i),
-            );
-            offsets.push(rows.len() as u32);
-        }
-        let nb = Neighborhoods {
-            offsets,
-            faces: rows,
-        };
+        // The denoiser's bilateral filter (shared), over the vertex rings without the face.
+        let nb = Neighborhoods::vertex_rings(mesh.faces(), &topo);
         let mut n = face_normals(mesh);
         if sc > 0.0 {
             bilateral_filter(

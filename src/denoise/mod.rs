@@ -352,7 +352,9 @@ impl Pass<'_> {
         }
         let t = Instant::now();
         let (areas, centroids, mut normals, _) = face_geometry(pos, self.faces);
-        let nb = self.neighborhoods(&centroids);
+        // Zheng et al.'s filter over the vertex rings, the face itself excluded, as the thesis'
+        // code runs it (its `bilateral_normal_filtering`), not over the patches' neighbourhoods.
+        let nb = patches::Neighborhoods::vertex_rings(self.faces, self.topo);
         bilateral::bilateral_filter(
             &nb,
             &areas,

@@ -328,6 +328,12 @@ impl DenoiseParams {
                 gamma: ga,
                 delta: de,
                 iterations: pat,
+                // The thesis' rows start every QP afresh (its code hands the solver no start);
+                // the previous iteration's memberships as start are our speed-up, kept for the
+                // medical presets. Measured (docs/results.md): with them Fandisk on the thesis'
+                // input reads 2.999 instead of 2.733, Block 1.7408 instead of 1.7344,
+                // SharpSphere 5.6072 instead of 5.6085.
+                warm_start: matches!(preset, Preset::Staircase | Preset::Noise | Preset::Auto),
                 ..PatchParams::default()
             },
             bilateral: BilateralParams {

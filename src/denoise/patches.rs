@@ -8,7 +8,7 @@
 use super::qp::{self, QpOutcome, QpProblem, QpWorkspace};
 use super::{GDiagonal, InitialPoint, PatchParams};
 use crate::mesh::geometry::normalize_or;
-use crate::mesh::topology::NONE;
+use crate::mesh::topology::{NONE, Topology};
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
@@ -16,8 +16,9 @@ use rayon::prelude::*;
 /// Faces per parallel work item (keeps output order fixed and scheduling cheap).
 pub(crate) const CHUNK: usize = 256;
 
-/// The neighbourhood of every face as CSR: row `k` lists face `k` first, then the others by
-/// increasing centroid distance (ties by face index).
+/// The neighbourhood of every face as CSR. Those of the adaptive patches
+/// ([`build_neighborhoods`]): row `k` lists face `k` first, then the others by increasing
+/// centroid distance (ties by face index); see also [`Neighborhoods::vertex_rings`].
 #[derive(Debug, Clone, Default)]
 pub struct Neighborhoods {
     /// Row offsets, length `n_faces + 1`.
@@ -41,6 +42,26 @@ impl Neighborhoods {
     /// True when there are no rows.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// The vertex-adjacent face rings `N_f(k)`: row `k` lists the faces sharing a vertex with
+    /// face `k`, in increasing order, face `k` itself excluded. These are the neighbourhoods of
+    /// Zheng et al.'s bilateral normal filter as the authors of the thesis' code run it (their
+    /// `bilateral_normal_filtering`), for the prefilter and the `bilateral-normal` peer:
+    /// with the face itself included, Table 7.15's bilateral-normal row is not reproduced
+    /// (MSAE 3.638 against 3.378; without it 3.3775).
+    pub fn vertex_rings(faces: &[[u32; 3]], topo: &Topology) -> Neighborhoods {
+        let mut list = Vec::with_capacity(faces.len() * 13);
+        let mut offsets = Vec::with_capacity(faces.len() + 1);
+        offsets.push(0u32);
+        for f in 0..faces.len() {
+            topo.face_vertex_ring_of(faces, f, &mut list);
+            offsets.push(list.len() as u32);
+        }
+        Neighborhoods {
+            offsets,
+            faces: list,
+        }
     }
 }
 

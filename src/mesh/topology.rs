@@ -145,8 +145,13 @@ impl Topology {
     /// Appends to `out` the vertex-adjacent face ring N_f(f) of face `f`: every face other than
     /// `f` that shares at least one vertex with it, in increasing order, without repeats.
     pub fn face_vertex_ring(&self, mesh: &TriMesh, f: usize, out: &mut Vec<u32>) {
+        self.face_vertex_ring_of(mesh.faces(), f, out);
+    }
+
+    /// [`Self::face_vertex_ring`] for the faces this topology was built from.
+    pub fn face_vertex_ring_of(&self, faces: &[[u32; 3]], f: usize, out: &mut Vec<u32>) {
         let start = out.len();
-        for &v in &mesh.faces()[f] {
+        for &v in &faces[f] {
             out.extend(
                 self.vertex_faces(v as usize)
                     .iter()
