@@ -31,6 +31,7 @@
 use super::{Mask, Volume};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
 
 /// Parameters of the `threshold` stage. Exactly one of `lower`, `label`, `otsu` selects the
 /// threshold; `upper` is allowed only with `lower`.
@@ -294,22 +295,30 @@ pub fn segment(
 }
 
 /// Breadth-first flood fill over 6-neighbours: every voxel reachable from the voxels already
-/// in `queue` whose value is `from` is set to `to`. The queue is reused (cleared on return).
-/// Returns the number of voxels set (including the seeds, which the caller has already set).
-fn flood(data: &mut [u8], dims: [usize; 3], queue: &mut Vec<usize>, from: u8, to: u8) -> usize {
+/// in `queue` whose value is `from` is set to `to`. The queue holds only the front of the fill
+/// (a voxel leaves it once its neighbours are visited), so it stays small: at 0.5 mm the
+/// background of a head volume is some 50 M voxels, which a queue of every visited voxel held
+/// as 400 MB. Returns the number of voxels set (including the seeds, which the caller has
+/// already set); the queue is empty on return.
+fn flood(
+    data: &mut [u8],
+    dims: [usize; 3],
+    queue: &mut VecDeque<usize>,
+    from: u8,
+    to: u8,
+) -> usize {
     let [nx, ny, nz] = dims;
     let sxy = nx * ny;
-    let mut head = 0;
-    while head < queue.len() {
-        let v = queue[head];
-        head += 1;
+    let mut n = queue.len();
+    while let Some(v) = queue.pop_front() {
         let i = v % nx;
         let j = (v / nx) % ny;
         let k = v / sxy;
         let mut visit = |w: usize, data: &mut [u8]| {
             if data[w] == from {
                 data[w] = to;
-                queue.push(w);
+                queue.push_back(w);
+                n += 1;
             }
         };
         if i > 0 {
@@ -331,8 +340,6 @@ fn flood(data: &mut [u8], dims: [usize; 3], queue: &mut Vec<usize>, from: u8, to
             visit(v + sxy, data);
         }
     }
-    let n = queue.len();
-    queue.clear();
     n
 }
 
@@ -340,13 +347,13 @@ fn flood(data: &mut [u8], dims: [usize; 3], queue: &mut Vec<usize>, from: u8, to
 /// Returns (components removed, voxels removed).
 pub fn keep_largest_component(data: &mut [u8], dims: [usize; 3]) -> (usize, usize) {
     // 1 = unvisited foreground, 2 = visited foreground.
-    let mut queue = Vec::new();
+    let mut queue = VecDeque::new();
     let (mut n_comp, mut total) = (0usize, 0usize);
     let (mut best_size, mut best_seed) = (0usize, usize::MAX);
     for s in 0..data.len() {
         if data[s] == 1 {
             data[s] = 2;
-            queue.push(s);
+            queue.push_back(s);
             let size = flood(data, dims, &mut queue, 1, 2);
             n_comp += 1;
             total += size;
@@ -361,7 +368,7 @@ pub fn keep_largest_component(data: &mut [u8], dims: [usize; 3]) -> (usize, usiz
         return (0, 0);
     }
     data[best_seed] = 3;
-    queue.push(best_seed);
+    queue.push_back(best_seed);
     flood(data, dims, &mut queue, 2, 3);
     data.par_iter_mut().for_each(|m| *m = (*m == 3) as u8);
     (n_comp - 1, total - best_size)
@@ -372,11 +379,11 @@ pub fn keep_largest_component(data: &mut [u8], dims: [usize; 3]) -> (usize, usiz
 pub fn fill_holes(data: &mut [u8], dims: [usize; 3]) -> (usize, usize) {
     let [nx, ny, nz] = dims;
     // 0 = background not (yet) reached from the border, 2 = outside background.
-    let mut queue = Vec::new();
-    let seed = |v: usize, data: &mut [u8], queue: &mut Vec<usize>| {
+    let mut queue = VecDeque::new();
+    let seed = |v: usize, data: &mut [u8], queue: &mut VecDeque<usize>| {
         if data[v] == 0 {
             data[v] = 2;
-            queue.push(v);
+            queue.push_back(v);
         }
     };
     for k in 0..nz {
@@ -398,7 +405,7 @@ pub fn fill_holes(data: &mut [u8], dims: [usize; 3]) -> (usize, usize) {
     for s in 0..data.len() {
         if data[s] == 0 {
             data[s] = 3;
-            queue.push(s);
+            queue.push_back(s);
             filled += flood(data, dims, &mut queue, 0, 3);
             holes += 1;
         }
