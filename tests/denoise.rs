@@ -497,9 +497,9 @@ fn sharpsphere_table_7_10() {
 }
 
 /// Thesis Table 7.15 on the thesis' own noisy input (guided_denoising's `Fandisk0.3`, on which
-/// Sun's row is reproduced to three digits): the `bilateral-normal` peer, run as the thesis'
-/// code runs it (the face itself left out of its ring), lands on the thesis' row; our
-/// `thesis-fandisk` preset is pinned at its measured value (the thesis reads 2.352).
+/// Sun's row is reproduced to three digits): the `bilateral-normal` and `guided` peers, run as
+/// the thesis' code runs them, land on the thesis' rows; our `thesis-fandisk` preset is pinned
+/// at its measured value (the thesis reads 2.352).
 #[test]
 fn fandisk_table_7_15_on_the_thesis_input() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/meshes");
@@ -522,11 +522,29 @@ fn fandisk_table_7_15_on_the_thesis_input() {
     // Thesis Table 7.15: 3.377610 (with the face in its own ring this reads 3.638).
     assert!((bn - 3.37761).abs() < 0.002, "bilateral-normal MSAE {bn}");
 
+    let mut guided = noisy.clone();
+    let table_7_6: std::collections::BTreeMap<String, f64> = [
+        ("sigma_c", 2.0),
+        ("sigma_s", 0.25),
+        ("normal_iterations", 25.0),
+        ("vertex_iterations", 20.0),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    medsurf::compare::run("guided", &mut guided, &table_7_6).unwrap();
+    let gd = msae_nearest(&guided);
+    // Thesis Table 7.15: 2.627640; measured 2.6302 (2.985 when the vertices move only after
+    // the last normal iteration).
+    assert!((gd - 2.62764).abs() < 0.005, "guided MSAE {gd}");
+
     let mut m = noisy.clone();
     let report =
         denoise::denoise(&mut m, &DenoiseParams::from_preset(Preset::ThesisFandisk)).unwrap();
     let ours = msae_nearest(&m);
-    eprintln!("Fandisk (thesis input): bilateral-normal {bn:.4}, adaptive {ours:.4}");
+    eprintln!(
+        "Fandisk (thesis input): bilateral-normal {bn:.4}, guided {gd:.4}, adaptive {ours:.4}"
+    );
     // Measured 2.733 (2.999 with warm starts, 3.081 with the prefilter over the patches'
     // neighbourhoods as well): 3 %.
     assert!(ours <= 2.733 * 1.03, "adaptive MSAE {ours}");

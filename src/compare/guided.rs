@@ -1,21 +1,27 @@
 //! `guided`: guided mesh normal filtering (Zhang, Deng, Zhang, Bouaziz, Liu 2015; thesis
 //! eq. 3-5 to 3-8).
 //!
-//! What it computes: `normal_iterations` times:
+//! What it computes, as the authors' code that the thesis ran does it: `normal_iterations`
+//! times, on the current surface:
 //! 1. Every face `j` has a patch `P_j = {j} ∪ N_f(j)` (the faces sharing a vertex with `j`).
 //!    Its consistency is `H(P) = D(P) R(P)` (eq. 3-6 to 3-8): `D(P)` is the largest difference
 //!    `|n_a - n_b|` between two faces of the patch, `R(P) = max_e phi(e) / (eps + sum_e phi(e))`
 //!    over the edges `e` inside the patch, `phi(e)` the normal difference across `e`.
 //! 2. The guidance normal `g_i` of face `i` is the area-weighted mean normal of the most
-//!    consistent patch (smallest `H`, ties to the lowest face index) among the patches that
-//!    contain `i` (those of `i` and of its ring faces) (eq. 3-5).
+//!    consistent patch (smallest `H`; of equal ones the first of the ring faces by increasing
+//!    index, then `i` itself) among the patches that contain `i` (those of `i` and of its ring
+//!    faces) (eq. 3-5).
 //! 3. Joint bilateral filtering (eq. 3-5):
 //!    `n_i <- normalize(sum_j A_j K_s(|c_i - c_j|) K_r(|g_i - g_j|) n_j)` over the faces `j`
-//!    whose centroids are within `sigma_c` mean adjacent-centroid distances of `c_i` (reached
-//!    through vertex-sharing faces), `K_s` a Gaussian with sigma = one mean adjacent-centroid
-//!    distance, `K_r` a Gaussian with `sigma_s`.
+//!    whose centroids were within `sigma_c` mean adjacent-centroid distances of `c_i` on the
+//!    input surface (reached through vertex-sharing faces; found once), `K_s` a Gaussian with sigma = one mean adjacent-centroid
+//!    distance of the current surface, `K_r` a Gaussian with `sigma_s`.
+//! 4. `vertex_iterations` of vertex updating (thesis eq. 5-4) to the filtered normals.
 //!
-//! Then `vertex_iterations` of vertex updating (thesis eq. 5-4).
+//! Then `vertex_iterations` more of vertex updating. Moving the vertices inside every normal
+//! iteration is what the thesis' numbers come from: on its own noisy Fandisk (guided_denoising's
+//! `Fandisk0.3`) this reads MSAE 2.630 against Table 7.15's 2.628. Filtering the normals alone
+//! and moving the vertices once at the end reads 2.985.
 //!
 //! Parameters: `sigma_c` (neighbourhood radius in mean centroid distances, thesis Table 7.6:
 //! "2 ||e||", which is the radius multiple of the authors' code the thesis ran), `sigma_s`
@@ -103,11 +109,8 @@ impl Method for Guided {
         let nf = mesh.n_faces();
         let (off, ring) = closed_face_rings(&topo, mesh);
         let patch = |f: usize| &ring[off[f] as usize..off[f + 1] as usize];
-        let areas = geometry::face_areas(mesh);
         let cents = geometry::face_centroids(mesh);
-        let dbar = mean_adjacent_centroid_distance(&topo, &cents);
-        let radius = p.get("sigma_c") * dbar;
-        let is = if dbar > 0.0 { 0.5 / (dbar * dbar) } else { 0.0 };
+        let radius = p.get("sigma_c") * mean_adjacent_centroid_distance(&topo, &cents);
         let ir = 0.5 / (p.get("sigma_s") * p.get("sigma_s"));
         // Geometric neighbourhoods (fixed: the vertices do not move while normals are filtered).
         let mut hoods: Vec<Vec<u32>> = vec![Vec::new(); nf];
@@ -134,21 +137,33 @@ impl Method for Guided {
                 out
             },
         );
-        let mut n = face_normals(mesh);
-        let mut next = n.clone();
+        // As the authors' code the thesis ran (`guided_bilateral_normal_filtering`): every
+        // normal iteration filters the current surface's normals and moves the vertices.
+        let mut work = mesh.clone();
         let mut h = vec![0.0; nf];
         let mut g = vec![Vector3::zeros(); nf];
+        let mut filtered = face_normals(&work);
+        let vertex_iterations = p.count("vertex_iterations");
         for _ in 0..p.count("normal_iterations") {
+            let areas = geometry::face_areas(&work);
+            let cents = geometry::face_centroids(&work);
+            let dbar = mean_adjacent_centroid_distance(&topo, &cents);
+            let is = if dbar > 0.0 { 0.5 / (dbar * dbar) } else { 0.0 };
+            let n = face_normals(&work);
             h.par_iter_mut()
                 .enumerate()
                 .for_each(|(f, o)| *o = consistency(patch(f), &topo, &n));
             g.par_iter_mut().enumerate().for_each(|(i, o)| {
-                let mut best = i;
-                for &j in patch(i) {
-                    let j = j as usize;
-                    if h[j] < h[best] || (h[j] == h[best] && j < best) {
-                        best = j;
+                // The first smallest consistency in the authors' order: the ring faces by
+                // increasing index, then the face itself.
+                let (mut best, mut hb) = (i, f64::INFINITY);
+                for &j in patch(i).iter().filter(|&&j| j as usize != i) {
+                    if h[j as usize] < hb {
+                        (best, hb) = (j as usize, h[j as usize]);
                     }
+                }
+                if h[i] < hb {
+                    best = i;
                 }
                 let mut acc = Vector3::zeros();
                 for &k in patch(best) {
@@ -156,7 +171,7 @@ impl Method for Guided {
                 }
                 *o = normalize_or(acc, n[i]);
             });
-            next.par_iter_mut().enumerate().for_each(|(i, o)| {
+            filtered.par_iter_mut().enumerate().for_each(|(i, o)| {
                 let mut acc = Vector3::zeros();
                 for &j in &hoods[i] {
                     let j = j as usize;
@@ -167,10 +182,9 @@ impl Method for Guided {
                 }
                 *o = normalize_or(acc, n[i]);
             });
-            std::mem::swap(&mut n, &mut next);
+            vertex_update(&mut work, &topo, &filtered, vertex_iterations);
         }
-        let mut work = mesh.clone();
-        vertex_update(&mut work, &topo, &n, p.count("vertex_iterations"));
+        vertex_update(&mut work, &topo, &filtered, vertex_iterations);
         check_finite(work.positions(), self.name())?;
         *mesh = work;
         Ok(())
