@@ -508,32 +508,30 @@ fn fandisk_table_7_15_on_the_thesis_input() {
     let msae_nearest = |m: &TriMesh| medsurf::metrics::compare(m, &clean).unwrap().msae_deg;
     assert!(msae_nearest(&noisy) > 28.0);
 
-    let mut peer = noisy.clone();
-    let table_7_4: std::collections::BTreeMap<String, f64> = [
+    // A peer method with the thesis' parameters of its Fandisk row, and its MSAE.
+    let peer = |method: &str, params: &[(&str, f64)]| {
+        let mut m = noisy.clone();
+        let o = params.iter().map(|&(k, v)| (k.to_string(), v)).collect();
+        medsurf::compare::run(method, &mut m, &o).unwrap();
+        msae_nearest(&m)
+    };
+    let table_7_4 = [
         ("sigma_s", 0.35),
         ("normal_iterations", 25.0),
         ("vertex_iterations", 20.0),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
-    medsurf::compare::run("bilateral-normal", &mut peer, &table_7_4).unwrap();
-    let bn = msae_nearest(&peer);
+    ];
+    let bn = peer("bilateral-normal", &table_7_4);
     // Thesis Table 7.15: 3.377610 (with the face in its own ring this reads 3.638).
     assert!((bn - 3.37761).abs() < 0.002, "bilateral-normal MSAE {bn}");
-
-    let mut guided = noisy.clone();
-    let table_7_6: std::collections::BTreeMap<String, f64> = [
-        ("sigma_c", 2.0),
-        ("sigma_s", 0.25),
-        ("normal_iterations", 25.0),
-        ("vertex_iterations", 20.0),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
-    medsurf::compare::run("guided", &mut guided, &table_7_6).unwrap();
-    let gd = msae_nearest(&guided);
+    let gd = peer(
+        "guided",
+        &[
+            ("sigma_c", 2.0),
+            ("sigma_s", 0.25),
+            ("normal_iterations", 25.0),
+            ("vertex_iterations", 20.0),
+        ],
+    );
     // Thesis Table 7.15: 2.627640; measured 2.6302 (2.985 when the vertices move only after
     // the last normal iteration).
     assert!((gd - 2.62764).abs() < 0.005, "guided MSAE {gd}");
