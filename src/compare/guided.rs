@@ -14,8 +14,9 @@
 //! 3. Joint bilateral filtering (eq. 3-5):
 //!    `n_i <- normalize(sum_j A_j K_s(|c_i - c_j|) K_r(|g_i - g_j|) n_j)` over the faces `j`
 //!    whose centroids were within `sigma_c` mean adjacent-centroid distances of `c_i` on the
-//!    input surface (reached through vertex-sharing faces; found once), `K_s` a Gaussian with sigma = one mean adjacent-centroid
-//!    distance of the current surface, `K_r` a Gaussian with `sigma_s`.
+//!    input surface (reached through vertex-sharing faces; found once), `K_s` a Gaussian with
+//!    sigma = one mean adjacent-centroid distance of the current surface, `K_r` a Gaussian with
+//!    `sigma_s`.
 //! 4. `vertex_iterations` of vertex updating (thesis eq. 5-4) to the filtered normals.
 //!
 //! Then `vertex_iterations` more of vertex updating. Moving the vertices inside every normal
@@ -112,7 +113,7 @@ impl Method for Guided {
         let cents = geometry::face_centroids(mesh);
         let radius = p.get("sigma_c") * mean_adjacent_centroid_distance(&topo, &cents);
         let ir = 0.5 / (p.get("sigma_s") * p.get("sigma_s"));
-        // Geometric neighbourhoods (fixed: the vertices do not move while normals are filtered).
+        // Geometric neighbourhoods, found once on the input surface (as the authors' code does).
         let mut hoods: Vec<Vec<u32>> = vec![Vec::new(); nf];
         par_map_scratch(
             &mut hoods,
