@@ -51,17 +51,8 @@ impl Neighborhoods {
     /// with the face itself included, Table 7.15's bilateral-normal row is not reproduced
     /// (MSAE 3.638 against 3.378; without it 3.3775).
     pub fn vertex_rings(faces: &[[u32; 3]], topo: &Topology) -> Neighborhoods {
-        let mut list = Vec::with_capacity(faces.len() * 13);
-        let mut offsets = Vec::with_capacity(faces.len() + 1);
-        offsets.push(0u32);
-        for f in 0..faces.len() {
-            topo.face_vertex_ring_of(faces, f, &mut list);
-            offsets.push(list.len() as u32);
-        }
-        Neighborhoods {
-            offsets,
-            faces: list,
-        }
+        let (offsets, faces) = topo.face_vertex_rings_of(faces);
+        Neighborhoods { offsets, faces }
     }
 }
 

@@ -171,11 +171,16 @@ impl Topology {
 
     /// The vertex-adjacent face rings of all faces as CSR `(offsets, list)`.
     pub fn face_vertex_rings(&self, mesh: &TriMesh) -> (Vec<u32>, Vec<u32>) {
-        let mut offsets = Vec::with_capacity(mesh.n_faces() + 1);
-        let mut list = Vec::with_capacity(mesh.n_faces() * 13);
+        self.face_vertex_rings_of(mesh.faces())
+    }
+
+    /// [`Self::face_vertex_rings`] for the faces this topology was built from.
+    pub fn face_vertex_rings_of(&self, faces: &[[u32; 3]]) -> (Vec<u32>, Vec<u32>) {
+        let mut offsets = Vec::with_capacity(faces.len() + 1);
+        let mut list = Vec::with_capacity(faces.len() * 13);
         offsets.push(0);
-        for f in 0..mesh.n_faces() {
-            self.face_vertex_ring(mesh, f, &mut list);
+        for f in 0..faces.len() {
+            self.face_vertex_ring_of(faces, f, &mut list);
             offsets.push(list.len() as u32);
         }
         (offsets, list)
