@@ -71,7 +71,7 @@ fn main() {
 #[divan::bench(args = [20, 40, 100], sample_count = 5, sample_size = 1)]
 fn qps_20480_one_thread(b: Bencher, max_vars: usize) {
     let f = &*FIX;
-    let nb = neighborhoods(max_vars);
+    let mut nb = neighborhoods(max_vars);
     let data = FaceData {
         areas: &f.areas,
         centroids: &f.centroids,
@@ -84,10 +84,10 @@ fn qps_20480_one_thread(b: Bencher, max_vars: usize) {
         .num_threads(1)
         .build()
         .unwrap();
-    b.bench(|| {
-        pool.install(|| {
-            patches::solve_patches(&data, &nb, &params, None, 1, false, &|_| {}).unwrap()
-        })
+    // Each run solves from the initial point: memberships left by the previous run are no
+    // start (only `rebuild_neighborhoods` makes one).
+    b.bench_local(|| {
+        pool.install(|| patches::solve_patches(&data, &mut nb, &params, 1, false, &|_| {}).unwrap())
     });
 }
 

@@ -614,7 +614,7 @@ fn qp_throughput() {
         edge_lengths: &el,
     };
     for (mv, md) in [(20usize, 2.0f64), (40, 5.0), (100, 5.0)] {
-        let nb = patches::build_neighborhoods(&adj, &centroids, md, mv, 10);
+        let mut nb = patches::build_neighborhoods(&adj, &centroids, md, mv, 10);
         let params = DenoiseParams::from_preset(Preset::ThesisDragon).patches;
         let cpu = || -> f64 {
             // Process CPU time (utime + stime, clock ticks of 10 ms).
@@ -628,7 +628,7 @@ fn qp_throughput() {
             (f[11].parse::<f64>().unwrap_or(0.0) + f[12].parse::<f64>().unwrap_or(0.0)) / 100.0
         };
         let c0 = cpu();
-        let (_, st) = patches::solve_patches(&data, &nb, &params, None, 1, false, &|_| {}).unwrap();
+        let st = patches::solve_patches(&data, &mut nb, &params, 1, false, &|_| {}).unwrap();
         let s = cpu() - c0;
         let q = st.stats(false);
         let (mean_n, mean_it, mean_nt) = (q.mean_n, q.mean_iterations, q.mean_newton_steps);

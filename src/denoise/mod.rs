@@ -243,7 +243,7 @@ pub fn denoise_with(
     }
     report.prefilter_seconds = pass.prefilter(&mut pos, fold_guard.as_mut());
     let mut all_stats = QpTally::default();
-    let mut previous: Option<(patches::Neighborhoods, Vec<f32>)> = None;
+    let mut previous: Option<patches::Neighborhoods> = None;
     for it in 0..params.external_iterations {
         let ir = pass.external_iteration(
             it,
@@ -254,6 +254,7 @@ pub fn denoise_with(
         )?;
         report.iterations.push(ir);
     }
+    release_free_heap();
     let t_finish = Instant::now();
     pass.finish(
         &input_pos,
@@ -276,6 +277,18 @@ pub fn denoise_with(
     report.qp = all_stats.stats(params.report_convexity);
     report.total_seconds = t_start.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// Hands the heap memory freed by the pass's iterations back to the operating system. The
+/// neighbourhoods and memberships (about 170 MB at a million faces) live in thousands of
+/// per-chunk blocks, which glibc keeps in its per-thread arenas when they are freed; without
+/// this, the guard's and the report's later allocations would come on top of them.
+fn release_free_heap() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: `malloc_trim` only walks glibc's own free lists; it has no preconditions.
+    unsafe {
+        libc::malloc_trim(0);
+    }
 }
 
 /// Checks the arguments of [`denoise_with`]; returns the mean edge length.
@@ -322,15 +335,20 @@ struct Pass<'a> {
 }
 
 impl Pass<'_> {
-    fn neighborhoods(&self, centroids: &[Point3<f64>]) -> patches::Neighborhoods {
+    /// The neighbourhoods at `centroids`, built in place of `previous` (whose memberships
+    /// then start the QPs) when there is one.
+    fn neighborhoods(
+        &self,
+        centroids: &[Point3<f64>],
+        previous: Option<patches::Neighborhoods>,
+    ) -> patches::Neighborhoods {
         let nbp = self.params.neighborhood;
-        patches::build_neighborhoods(
-            &patches::FaceAdjacency::new(self.faces, self.topo),
-            centroids,
-            nbp.max_distance,
-            nbp.max_vars,
-            nbp.min_faces,
-        )
+        let adj = patches::FaceAdjacency::new(self.faces, self.topo);
+        let (md, mv, mf) = (nbp.max_distance, nbp.max_vars, nbp.min_faces);
+        match previous {
+            Some(p) => patches::rebuild_neighborhoods(p, &adj, centroids, md, mv, mf),
+            None => patches::build_neighborhoods(&adj, centroids, md, mv, mf),
+        }
     }
 
     fn sigma_c(&self, centroids: &[Point3<f64>]) -> f64 {
@@ -383,7 +401,7 @@ impl Pass<'_> {
         it: usize,
         pos: &mut Vec<Point3<f64>>,
         fold_guard: Option<&mut guard::FoldGuard>,
-        previous: &mut Option<(patches::Neighborhoods, Vec<f32>)>,
+        previous: &mut Option<patches::Neighborhoods>,
         all_stats: &mut QpTally,
     ) -> Result<IterationReport, DenoiseError> {
         let (faces, topo, params) = (self.faces, self.topo, self.params);
@@ -393,7 +411,10 @@ impl Pass<'_> {
         ir.geometry_seconds = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        let nb = self.neighborhoods(&centroids);
+        // The previous iteration's neighbourhoods carry their memberships over as the QPs'
+        // start, and are freed chunk by chunk as the new ones are built.
+        let warm = previous.take().filter(|_| params.patches.warm_start);
+        let mut nb = self.neighborhoods(&centroids, warm);
         ir.neighborhood_seconds = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
@@ -408,25 +429,15 @@ impl Pass<'_> {
             faces.len() as u64,
             &format!("patches {}/{}", it + 1, params.external_iterations),
         );
-        let warm = match (&*previous, params.patches.warm_start) {
-            (Some((pnb, pu)), true) => Some(patches::WarmStart {
-                neighborhoods: pnb,
-                memberships: pu,
-            }),
-            _ => None,
-        };
-        let (memberships, stats) = patches::solve_patches(
+        let stats = patches::solve_patches(
             &data,
-            &nb,
+            &mut nb,
             &params.patches,
-            warm.as_ref(),
             0x5EED_0000 + it as u64,
             params.report_convexity,
             &|k| bar.inc(k),
         )?;
         bar.finish_and_clear();
-        // The previous iteration's memberships have started these QPs: free them now.
-        *previous = None;
         ir.qp_seconds = t.elapsed().as_secs_f64();
         ir.qp = stats.stats(params.report_convexity);
         tracing::info!(
@@ -440,13 +451,7 @@ impl Pass<'_> {
         all_stats.merge(&stats);
 
         let t = Instant::now();
-        patches::patch_filter(
-            &nb,
-            &memberships,
-            &areas,
-            &mut normals,
-            params.patches.iterations,
-        );
+        patches::patch_filter(&nb, &areas, &mut normals, params.patches.iterations);
         ir.patch_filter_seconds = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
@@ -474,7 +479,7 @@ impl Pass<'_> {
         );
         ir.vertex_update_seconds = t.elapsed().as_secs_f64();
         if params.patches.warm_start && it + 1 < params.external_iterations {
-            *previous = Some((nb, memberships));
+            *previous = Some(nb);
         }
         Ok(ir)
     }

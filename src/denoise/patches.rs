@@ -16,32 +16,111 @@ use rayon::prelude::*;
 /// Faces per parallel work item (keeps output order fixed and scheduling cheap).
 pub(crate) const CHUNK: usize = 256;
 
-/// The neighbourhood of every face as CSR. Those of the adaptive patches
-/// ([`build_neighborhoods`]): row `k` lists face `k` first, then the others by increasing
-/// centroid distance (ties by face index); see also [`Neighborhoods::vertex_rings`].
+/// The neighbourhood of every face and the memberships of its patch, in chunks of [`CHUNK`]
+/// faces (the unit of parallel work). Those of the adaptive patches ([`build_neighborhoods`]):
+/// row `k` lists face `k` first, then the others by increasing centroid distance (ties by face
+/// index); see also [`Neighborhoods::vertex_rings`].
+///
+/// Chunks, not one array: the next external iteration's neighbourhoods are built chunk by
+/// chunk in place of these ([`rebuild_neighborhoods`]), each chunk's memberships carried over
+/// as the start of its new rows and the old chunk freed at once, so that the previous and the
+/// new neighbourhoods and memberships are never all alive together (at a million faces they are
+/// 170 MB each).
 #[derive(Debug, Clone, Default)]
 pub struct Neighborhoods {
-    /// Row offsets, length `n_faces + 1`.
-    pub offsets: Vec<u32>,
+    chunks: Vec<NbChunk>,
+    /// What the chunks' `u` hold.
+    state: MembershipState,
+}
+
+/// What [`NbChunk::u`] holds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+enum MembershipState {
+    /// Nothing (empty vectors).
+    #[default]
+    None,
+    /// The previous iteration's memberships of the faces that were in the same face's previous
+    /// row, NaN for the others: the QPs' starting points.
+    Start,
+    /// The memberships the QPs found.
+    Solved,
+}
+
+/// [`CHUNK`] consecutive rows (fewer in the last chunk).
+#[derive(Debug, Clone, Default)]
+struct NbChunk {
+    /// Row offsets into `faces`, one more than the rows.
+    offsets: Vec<u32>,
     /// Concatenated rows.
-    pub faces: Vec<u32>,
+    faces: Vec<u32>,
+    /// Memberships aligned with `faces` (see [`MembershipState`]).
+    u: Vec<f32>,
+}
+
+impl NbChunk {
+    #[inline]
+    fn row(&self, i: usize) -> &[u32] {
+        &self.faces[self.offsets[i] as usize..self.offsets[i + 1] as usize]
+    }
+
+    #[inline]
+    fn rows(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
 }
 
 impl Neighborhoods {
     /// Row `k`.
     #[inline]
     pub fn row(&self, k: usize) -> &[u32] {
-        &self.faces[self.offsets[k] as usize..self.offsets[k + 1] as usize]
+        self.chunks[k / CHUNK].row(k % CHUNK)
+    }
+
+    /// The memberships of row `k` (aligned with [`Neighborhoods::row`]) once
+    /// [`solve_patches`] has run; empty before.
+    #[inline]
+    pub fn memberships(&self, k: usize) -> &[f32] {
+        if self.state != MembershipState::Solved {
+            return &[];
+        }
+        let c = &self.chunks[k / CHUNK];
+        let i = k % CHUNK;
+        &c.u[c.offsets[i] as usize..c.offsets[i + 1] as usize]
     }
 
     /// Number of rows (faces).
     pub fn len(&self) -> usize {
-        self.offsets.len().saturating_sub(1)
+        self.chunks.iter().map(NbChunk::rows).sum()
     }
 
     /// True when there are no rows.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// Total number of entries of all rows.
+    pub fn entries(&self) -> usize {
+        self.chunks.iter().map(|c| c.faces.len()).sum()
+    }
+
+    /// Rows given as CSR (`offsets` of length rows + 1 into `faces`).
+    fn from_csr(offsets: &[u32], faces: &[u32]) -> Neighborhoods {
+        let nf = offsets.len().saturating_sub(1);
+        let chunks = (0..nf.div_ceil(CHUNK))
+            .map(|c| {
+                let (k0, k1) = (c * CHUNK, ((c + 1) * CHUNK).min(nf));
+                let base = offsets[k0];
+                NbChunk {
+                    offsets: offsets[k0..=k1].iter().map(|&o| o - base).collect(),
+                    faces: faces[base as usize..offsets[k1] as usize].to_vec(),
+                    u: Vec::new(),
+                }
+            })
+            .collect();
+        Neighborhoods {
+            chunks,
+            state: MembershipState::None,
+        }
     }
 
     /// The vertex-adjacent face rings `N_f(k)`: row `k` lists the faces sharing a vertex with
@@ -52,7 +131,7 @@ impl Neighborhoods {
     /// (MSAE 3.638 against 3.378; without it 3.3775).
     pub fn vertex_rings(faces: &[[u32; 3]], topo: &Topology) -> Neighborhoods {
         let (offsets, faces) = topo.face_vertex_rings_of(faces);
-        Neighborhoods { offsets, faces }
+        Neighborhoods::from_csr(&offsets, &faces)
     }
 }
 
@@ -62,8 +141,8 @@ struct Scratch {
     stamp: Vec<u32>,
     local: Vec<u32>,
     generation: u32,
+    /// Stamped vertex marks of the neighbourhood search.
     wstamp: Vec<u32>,
-    wval: Vec<f64>,
     wgen: u32,
     /// Candidates as (order key of the distance, face): [`order_key`] sorts as `f64::total_cmp`.
     cand: Vec<(u64, u32)>,
@@ -94,10 +173,10 @@ impl Scratch {
         }
     }
 
-    fn next_warm_generation(&mut self, nf: usize) {
-        if self.wstamp.len() < nf {
-            self.wstamp = vec![0; nf];
-            self.wval = vec![0.0; nf];
+    /// Starts a new marking round over `nv` vertices.
+    fn next_vertex_generation(&mut self, nv: usize) {
+        if self.wstamp.len() < nv {
+            self.wstamp = vec![0; nv];
             self.wgen = 0;
         }
         self.wgen = self.wgen.wrapping_add(1);
@@ -161,87 +240,173 @@ pub fn build_neighborhoods(
     min_faces: usize,
 ) -> Neighborhoods {
     let nf = centroids.len();
-    let nv = adj.vertex_face_offsets.len().saturating_sub(1);
-    let n_chunks = nf.div_ceil(CHUNK);
-    let parts: Vec<(Vec<u32>, Vec<u32>)> = (0..n_chunks)
+    let search = Search {
+        adj,
+        centroids,
+        max_distance,
+        max_vars,
+        min_faces,
+    };
+    let chunks = (0..nf.div_ceil(CHUNK))
         .into_par_iter()
-        .map_init(Scratch::default, |s, c| {
-            let mut lens = Vec::with_capacity(CHUNK);
-            let mut list = Vec::with_capacity(CHUNK * max_vars.min(64));
-            for k in c * CHUNK..((c + 1) * CHUNK).min(nf) {
-                s.next_generation(nf);
-                s.next_warm_generation(nv);
-                let (generation, vgen) = (s.generation, s.wgen);
-                let ck = centroids[k];
-                // Breadth-first search; `cand` holds the admitted faces with their distances
-                // (face `k` first, at -1 so that it sorts first); `wstamp` marks the expanded
-                // vertices.
-                s.cand.clear();
-                s.cand.push((order_key(-1.0), k as u32));
-                s.stamp[k] = generation;
-                let mut head = 0;
-                while head < s.cand.len() {
-                    let fc = s.cand[head].1 as usize;
-                    head += 1;
-                    for v in adj.faces[fc] {
-                        if s.wstamp[v as usize] == vgen {
-                            continue;
-                        }
-                        s.wstamp[v as usize] = vgen;
-                        for &fj in adj.vertex_faces(v) {
-                            let j = fj as usize;
-                            if s.stamp[j] != generation {
-                                s.stamp[j] = generation;
-                                let d = (centroids[j] - ck).norm();
-                                if d <= max_distance {
-                                    s.cand.push((order_key(d), fj));
-                                }
-                            }
-                        }
-                    }
-                }
-                if s.cand.len() < min_faces {
-                    // The 1-ring N_f(k): the faces of k's corners (each once).
-                    s.cand.truncate(1);
-                    s.next_generation(nf);
-                    let generation = s.generation;
-                    s.stamp[k] = generation;
-                    for v in adj.faces[k] {
-                        for &f in adj.vertex_faces(v) {
-                            if s.stamp[f as usize] != generation {
-                                s.stamp[f as usize] = generation;
-                                s.cand
-                                    .push((order_key((centroids[f as usize] - ck).norm()), f));
-                            }
-                        }
-                    }
-                }
-                // The `max_vars` nearest (ties by index), in order: select, then sort those.
-                let keep = max_vars.max(1);
-                if s.cand.len() > keep {
-                    s.cand.select_nth_unstable(keep - 1);
-                    s.cand.truncate(keep);
-                }
-                s.cand.sort_unstable();
-                lens.push(s.cand.len() as u32);
-                list.extend(s.cand.iter().map(|x| x.1));
-            }
-            (lens, list)
+        .map_init(Scratch::default, |s, c| search.chunk(c, s))
+        .collect();
+    Neighborhoods {
+        chunks,
+        state: MembershipState::None,
+    }
+}
+
+/// [`build_neighborhoods`] for the next external iteration, in place of `previous`: when
+/// `previous` holds solved memberships, each new row starts with the memberships its face had
+/// in its previous row (NaN for faces that were not in it), the start of
+/// [`solve_patches`]' QPs. Each previous chunk is freed as soon as its new rows are built.
+pub fn rebuild_neighborhoods(
+    previous: Neighborhoods,
+    adj: &FaceAdjacency,
+    centroids: &[Point3<f64>],
+    max_distance: f64,
+    max_vars: usize,
+    min_faces: usize,
+) -> Neighborhoods {
+    let nf = centroids.len();
+    if previous.state != MembershipState::Solved || previous.len() != nf {
+        drop(previous);
+        return build_neighborhoods(adj, centroids, max_distance, max_vars, min_faces);
+    }
+    let search = Search {
+        adj,
+        centroids,
+        max_distance,
+        max_vars,
+        min_faces,
+    };
+    let chunks = previous
+        .chunks
+        .into_par_iter()
+        .enumerate()
+        .map_init(Scratch::default, |s, (c, old)| {
+            let mut new = search.chunk(c, s);
+            carry_memberships(&old, &mut new, nf, s);
+            new
         })
         .collect();
-    let total: usize = parts.iter().map(|p| p.1.len()).sum();
-    let mut offsets = Vec::with_capacity(nf + 1);
-    let mut faces = Vec::with_capacity(total);
-    offsets.push(0u32);
-    for (lens, list) in parts {
-        let mut o = *offsets.last().unwrap_or(&0);
-        for l in lens {
-            o += l;
-            offsets.push(o);
-        }
-        faces.extend_from_slice(&list);
+    Neighborhoods {
+        chunks,
+        state: MembershipState::Start,
     }
-    Neighborhoods { offsets, faces }
+}
+
+/// The arguments of the neighbourhood search (thesis Algorithm 2).
+struct Search<'a> {
+    adj: &'a FaceAdjacency<'a>,
+    centroids: &'a [Point3<f64>],
+    max_distance: f64,
+    max_vars: usize,
+    min_faces: usize,
+}
+
+impl Search<'_> {
+    /// The rows of chunk `c`.
+    fn chunk(&self, c: usize, s: &mut Scratch) -> NbChunk {
+        let nf = self.centroids.len();
+        let (k0, k1) = (c * CHUNK, ((c + 1) * CHUNK).min(nf));
+        let mut offsets = Vec::with_capacity(k1 - k0 + 1);
+        let mut faces = Vec::with_capacity((k1 - k0) * self.max_vars.min(64));
+        offsets.push(0u32);
+        for k in k0..k1 {
+            self.row(k, s);
+            faces.extend(s.cand.iter().map(|x| x.1));
+            offsets.push(faces.len() as u32);
+        }
+        NbChunk {
+            offsets,
+            faces,
+            u: Vec::new(),
+        }
+    }
+
+    /// The row of face `k`, left in `s.cand` in order.
+    fn row(&self, k: usize, s: &mut Scratch) {
+        let (adj, centroids) = (self.adj, self.centroids);
+        let nf = centroids.len();
+        let nv = adj.vertex_face_offsets.len().saturating_sub(1);
+        s.next_generation(nf);
+        s.next_vertex_generation(nv);
+        let (generation, vgen) = (s.generation, s.wgen);
+        let ck = centroids[k];
+        // Breadth-first search; `cand` holds the admitted faces with their distances (face `k`
+        // first, at -1 so that it sorts first); `wstamp` marks the expanded vertices.
+        s.cand.clear();
+        s.cand.push((order_key(-1.0), k as u32));
+        s.stamp[k] = generation;
+        let mut head = 0;
+        while head < s.cand.len() {
+            let fc = s.cand[head].1 as usize;
+            head += 1;
+            for v in adj.faces[fc] {
+                if s.wstamp[v as usize] == vgen {
+                    continue;
+                }
+                s.wstamp[v as usize] = vgen;
+                for &fj in adj.vertex_faces(v) {
+                    let j = fj as usize;
+                    if s.stamp[j] != generation {
+                        s.stamp[j] = generation;
+                        let d = (centroids[j] - ck).norm();
+                        if d <= self.max_distance {
+                            s.cand.push((order_key(d), fj));
+                        }
+                    }
+                }
+            }
+        }
+        if s.cand.len() < self.min_faces {
+            // The 1-ring N_f(k): the faces of k's corners (each once).
+            s.cand.truncate(1);
+            s.next_generation(nf);
+            let generation = s.generation;
+            s.stamp[k] = generation;
+            for v in adj.faces[k] {
+                for &f in adj.vertex_faces(v) {
+                    if s.stamp[f as usize] != generation {
+                        s.stamp[f as usize] = generation;
+                        s.cand
+                            .push((order_key((centroids[f as usize] - ck).norm()), f));
+                    }
+                }
+            }
+        }
+        // The `max_vars` nearest (ties by index), in order: select, then sort those.
+        let keep = self.max_vars.max(1);
+        if s.cand.len() > keep {
+            s.cand.select_nth_unstable(keep - 1);
+            s.cand.truncate(keep);
+        }
+        s.cand.sort_unstable();
+    }
+}
+
+/// Fills `new.u` with the memberships of `old` (the same faces' previous rows, solved): entry
+/// `(k, f)` gets face `f`'s membership in the previous row of `k`, NaN when `f` was not in it.
+fn carry_memberships(old: &NbChunk, new: &mut NbChunk, nf: usize, s: &mut Scratch) {
+    new.u.clear();
+    new.u.resize(new.faces.len(), f32::NAN);
+    for i in 0..new.rows().min(old.rows()) {
+        s.next_generation(nf);
+        let generation = s.generation;
+        let o = old.offsets[i] as usize;
+        for (j, &f) in old.row(i).iter().enumerate() {
+            s.stamp[f as usize] = generation;
+            s.local[f as usize] = (o + j) as u32;
+        }
+        let (a, b) = (new.offsets[i] as usize, new.offsets[i + 1] as usize);
+        for (x, &f) in new.u[a..b].iter_mut().zip(&new.faces[a..b]) {
+            if s.stamp[f as usize] == generation {
+                *x = old.u[s.local[f as usize] as usize];
+            }
+        }
+    }
 }
 
 /// An integer that orders as `f64::total_cmp` orders `x` (negatives below positives, NaNs at
@@ -275,61 +440,47 @@ pub struct FaceQpStat {
     pub nonconvex: bool,
 }
 
-/// Optional previous memberships for warm starts.
-pub struct WarmStart<'a> {
-    pub neighborhoods: &'a Neighborhoods,
-    pub memberships: &'a [f32],
-}
-
-/// Assembles and solves the QP (eq. 4-17) of every face.
+/// Assembles and solves the QP (eq. 4-17) of every face, and stores the memberships `u` in
+/// `nb` ([`Neighborhoods::memberships`]).
 ///
-/// Returns the memberships `u` aligned with `nb.faces` (stored in single precision: they weigh
-/// normals and start the next iteration's QPs, and half the bytes are a fifth of a pass's
-/// memory; each QP is solved in double precision) and the tally of the QPs' statistics. The
-/// work is split into fixed chunks of faces, so the result does not depend on the number of
-/// threads.
-#[allow(clippy::too_many_arguments)]
+/// The memberships are stored in single precision: they weigh normals and start the next
+/// iteration's QPs, and half the bytes are a fifth of a pass's memory; each QP is solved in
+/// double precision. When `nb` comes from [`rebuild_neighborhoods`] the QPs start from the
+/// previous iteration's memberships it carries (the others from `params.initial_point`).
+/// Returns the tally of the QPs' statistics. The work is split into fixed chunks of faces, so
+/// the result does not depend on the number of threads.
 pub fn solve_patches(
     data: &FaceData,
-    nb: &Neighborhoods,
+    nb: &mut Neighborhoods,
     params: &PatchParams,
-    warm: Option<&WarmStart>,
     seed: u64,
     check_convexity: bool,
     on_chunk: &(dyn Fn(u64) + Sync),
-) -> Result<(Vec<f32>, super::QpTally), qp::QpError> {
-    let nf = nb.len();
-    let mut memberships = vec![0.0f32; nb.faces.len()];
-    // Split the output into the slices of each chunk.
-    let n_chunks = nf.div_ceil(CHUNK);
-    let mut slices: Vec<(usize, &mut [f32])> = Vec::with_capacity(n_chunks);
-    let mut rest: &mut [f32] = &mut memberships;
-    for c in 0..n_chunks {
-        let s = nb.offsets[c * CHUNK] as usize;
-        let e = nb.offsets[((c + 1) * CHUNK).min(nf)] as usize;
-        let (head, tail) = rest.split_at_mut(e - s);
-        slices.push((c, head));
-        rest = tail;
-    }
-    let stats: Vec<Result<super::QpTally, qp::QpError>> = slices
-        .into_par_iter()
-        .map_init(Scratch::default, |s, (c, out)| {
-            let base = nb.offsets[c * CHUNK] as usize;
+) -> Result<super::QpTally, qp::QpError> {
+    let warm = nb.state == MembershipState::Start;
+    let stats: Vec<Result<super::QpTally, qp::QpError>> = nb
+        .chunks
+        .par_iter_mut()
+        .enumerate()
+        .map_init(Scratch::default, |s, (c, ch)| {
+            if !warm {
+                ch.u.clear();
+                ch.u.resize(ch.faces.len(), 0.0);
+            }
             let mut st = super::QpTally::default();
-            for k in c * CHUNK..((c + 1) * CHUNK).min(nf) {
-                let o = nb.offsets[k] as usize - base;
-                let row = nb.row(k);
-                let dst = &mut out[o..o + row.len()];
+            for i in 0..ch.rows() {
+                let (o, e) = (ch.offsets[i] as usize, ch.offsets[i + 1] as usize);
+                let k = c * CHUNK + i;
                 st.add(&solve_face(
                     data,
                     k,
-                    row,
+                    &ch.faces[o..e],
                     params,
                     warm,
                     seed,
                     check_convexity,
                     s,
-                    dst,
+                    &mut ch.u[o..e],
                 )?);
             }
             on_chunk(st.count() as u64);
@@ -340,7 +491,8 @@ pub fn solve_patches(
     for s in stats {
         all.merge(&s?);
     }
-    Ok((memberships, all))
+    nb.state = MembershipState::Solved;
+    Ok(all)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -349,7 +501,7 @@ fn solve_face(
     k: usize,
     row: &[u32],
     params: &PatchParams,
-    warm: Option<&WarmStart>,
+    warm: bool,
     seed: u64,
     check_convexity: bool,
     s: &mut Scratch,
@@ -404,10 +556,13 @@ fn solve_face(
     s.u.clear();
     s.u.resize(n, 0.0);
     initial_point(params.initial_point, &s.a, a0, &mut s.u);
-    if let Some(w) = warm
-        && k < w.neighborhoods.len()
-    {
-        warm_start_point(w, k, row, nf, s);
+    if warm {
+        // The previous iteration's memberships (NaN: not in the previous row).
+        for (x, &w) in s.u.iter_mut().zip(out.iter()) {
+            if !w.is_nan() {
+                *x = f64::from(w);
+            }
+        }
     }
     let problem = QpProblem {
         n,
@@ -526,23 +681,6 @@ fn add_gradient_term(
     }
 }
 
-/// Overwrites `s.u` with the previous external iteration's memberships of the faces that were
-/// in face `k`'s previous neighbourhood.
-fn warm_start_point(w: &WarmStart, k: usize, row: &[u32], nf: usize, s: &mut Scratch) {
-    s.next_warm_generation(nf);
-    let wg = s.wgen;
-    let r0 = w.neighborhoods.offsets[k] as usize;
-    for (i, &f) in w.neighborhoods.row(k).iter().enumerate() {
-        s.wstamp[f as usize] = wg;
-        s.wval[f as usize] = f64::from(w.memberships[r0 + i]);
-    }
-    for (i, &f) in row.iter().enumerate() {
-        if s.wstamp[f as usize] == wg {
-            s.u[i] = s.wval[f as usize];
-        }
-    }
-}
-
 /// Fills `u` with the starting point `kind` for areas `a` and target `a0`.
 fn initial_point(kind: InitialPoint, a: &[f64], a0: f64, u: &mut [f64]) {
     let total: f64 = a.iter().sum();
@@ -573,7 +711,6 @@ fn initial_point(kind: InitialPoint, a: &[f64], a0: f64, u: &mut [f64]) {
 /// memberships fixed: `n_k <- normalise(sum_i u_i a_i n_i)` over the neighbourhood of `k`.
 pub fn patch_filter(
     nb: &Neighborhoods,
-    memberships: &[f32],
     areas: &[f64],
     normals: &mut Vec<Vector3<f64>>,
     iterations: usize,
@@ -582,10 +719,10 @@ pub fn patch_filter(
     for _ in 0..iterations {
         let cur = &*normals;
         next.par_iter_mut().enumerate().for_each(|(k, out)| {
-            let o = nb.offsets[k] as usize;
+            debug_assert_eq!(nb.memberships(k).len(), nb.row(k).len());
             let mut s = Vector3::zeros();
-            for (i, &f) in nb.row(k).iter().enumerate() {
-                let w = f64::from(memberships[o + i]) * areas[f as usize];
+            for (&f, &u) in nb.row(k).iter().zip(nb.memberships(k)) {
+                let w = f64::from(u) * areas[f as usize];
                 if w != 0.0 {
                     s += cur[f as usize] * w;
                 }
