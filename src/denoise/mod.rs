@@ -275,6 +275,8 @@ pub fn denoise_with(
         *p = frame.place(v, &pos[v]);
     }
     report.qp = all_stats.stats(params.report_convexity);
+    drop(pos);
+    release_free_heap();
     report.total_seconds = t_start.elapsed().as_secs_f64();
     Ok(report)
 }
