@@ -147,6 +147,8 @@ struct Scratch {
     /// Candidates as (order key of the distance, face): [`order_key`] sorts as `f64::total_cmp`.
     cand: Vec<(u64, u32)>,
     h: Vec<f64>,
+    /// The coordinates of the row's normals (x, y, z).
+    nxyz: [Vec<f64>; 3],
     b: Vec<f64>,
     a: Vec<f64>,
     u: Vec<f64>,
@@ -528,15 +530,7 @@ fn solve_face(
     }
     // alpha * A Q A (Q_ij = |n_i - n_j|, zero diagonal).
     if alpha != 0.0 {
-        for i in 0..n {
-            let ni = data.normals[row[i] as usize];
-            let ai = s.a[i];
-            for j in 0..i {
-                let v = alpha * ai * s.a[j] * (ni - data.normals[row[j] as usize]).norm();
-                s.h[i * n + j] = v;
-                s.h[j * n + i] = v;
-            }
-        }
+        add_normal_difference_term(data, row, alpha, s);
     }
     // gamma * G^T G with G from eq. 4-13 (+ the author's own-edge diagonal term).
     if gamma != 0.0 {
@@ -591,6 +585,39 @@ fn solve_face(
         converged: res.converged,
         nonconvex,
     })
+}
+
+/// Writes `alpha A Q A` into `s.h` (`Q_ij = |n_i - n_j|`, eq. 4-17; the diagonal is left 0).
+///
+/// The normals are copied into three coordinate arrays first, so that the lower triangle is
+/// computed row by row in straight loops the compiler vectorises (the same operations in the
+/// same order as `alpha a_i a_j |n_i - n_j|` face by face, so the same bits), then mirrored.
+fn add_normal_difference_term(data: &FaceData, row: &[u32], alpha: f64, s: &mut Scratch) {
+    let n = row.len();
+    for c in &mut s.nxyz {
+        c.clear();
+    }
+    for &f in row {
+        let nf = data.normals[f as usize];
+        for (c, x) in s.nxyz.iter_mut().zip([nf.x, nf.y, nf.z]) {
+            c.push(x);
+        }
+    }
+    let [nx, ny, nz] = &s.nxyz;
+    let a = &s.a[..n];
+    for i in 1..n {
+        let (xi, yi, zi, ai) = (nx[i], ny[i], nz[i], alpha * a[i]);
+        let out = &mut s.h[i * n..i * n + i];
+        for (j, o) in out.iter_mut().enumerate() {
+            let (dx, dy, dz) = (xi - nx[j], yi - ny[j], zi - nz[j]);
+            *o = ai * a[j] * (dx * dx + dy * dy + dz * dz).sqrt();
+        }
+    }
+    for i in 1..n {
+        for j in 0..i {
+            s.h[j * n + i] = s.h[i * n + j];
+        }
+    }
 }
 
 /// Solves the QP from `u`, then from `params.restarts` seeded random points, and leaves the
