@@ -604,20 +604,42 @@ fn add_normal_difference_term(data: &FaceData, row: &[u32], alpha: f64, s: &mut 
         }
     }
     let [nx, ny, nz] = &s.nxyz;
-    let a = &s.a[..n];
-    for i in 1..n {
-        let (xi, yi, zi, ai) = (nx[i], ny[i], nz[i], alpha * a[i]);
-        let out = &mut s.h[i * n..i * n + i];
-        for (j, o) in out.iter_mut().enumerate() {
-            let (dx, dy, dz) = (xi - nx[j], yi - ny[j], zi - nz[j]);
-            *o = ai * a[j] * (dx * dx + dy * dy + dz * dz).sqrt();
-        }
+    let coords = [&nx[..n], &ny[..n], &nz[..n]];
+    #[cfg(target_arch = "x86_64")]
+    if qp::has_avx2() {
+        // SAFETY: the CPU has AVX2.
+        unsafe { lower_normal_differences_avx2(coords, &s.a[..n], alpha, &mut s.h) };
+    } else {
+        lower_normal_differences(coords, &s.a[..n], alpha, &mut s.h);
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    lower_normal_differences(coords, &s.a[..n], alpha, &mut s.h);
     for i in 1..n {
         for j in 0..i {
             s.h[j * n + i] = s.h[i * n + j];
         }
     }
+}
+
+/// The lower triangle of `alpha a_i a_j |n_i - n_j|` into the `n x n` matrix `h`.
+#[inline(always)]
+fn lower_normal_differences([nx, ny, nz]: [&[f64]; 3], a: &[f64], alpha: f64, h: &mut [f64]) {
+    let n = a.len();
+    for i in 1..n {
+        let (xi, yi, zi, ai) = (nx[i], ny[i], nz[i], alpha * a[i]);
+        let out = &mut h[i * n..i * n + i];
+        for (j, o) in out.iter_mut().enumerate() {
+            let (dx, dy, dz) = (xi - nx[j], yi - ny[j], zi - nz[j]);
+            *o = ai * a[j] * (dx * dx + dy * dy + dz * dz).sqrt();
+        }
+    }
+}
+
+/// [`lower_normal_differences`] compiled for AVX2 (see [`qp::has_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn lower_normal_differences_avx2(c: [&[f64]; 3], a: &[f64], alpha: f64, h: &mut [f64]) {
+    lower_normal_differences(c, a, alpha, h)
 }
 
 /// Solves the QP from `u`, then from `params.restarts` seeded random points, and leaves the
@@ -807,6 +829,29 @@ mod tests {
                 adm
             })
             .collect()
+    }
+
+    /// The AVX2 copy of the `alpha A Q A` kernel gives the plain kernel's bits.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_normal_differences_give_the_same_bits() {
+        if !qp::has_avx2() {
+            return;
+        }
+        let m = shapes::torus(2.0, 0.7, 12, 8);
+        let nrm = mesh::face_normals(&m);
+        let areas = mesh::face_areas(&m);
+        for n in [2usize, 5, 20, 33, 100] {
+            let c: [Vec<f64>; 3] = [0, 1, 2].map(|d| nrm[..n].iter().map(|v| v[d]).collect());
+            let coords = [&c[0][..], &c[1][..], &c[2][..]];
+            let (mut h0, mut h1) = (vec![0.0; n * n], vec![0.0; n * n]);
+            lower_normal_differences(coords, &areas[..n], 1.3, &mut h0);
+            // SAFETY: the CPU has AVX2 (checked above).
+            unsafe { lower_normal_differences_avx2(coords, &areas[..n], 1.3, &mut h1) };
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&h0), bits(&h1), "n = {n}");
+            assert!(n < 5 || h0.iter().any(|&x| x > 0.0), "n = {n}: all zero");
+        }
     }
 
     #[test]

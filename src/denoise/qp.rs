@@ -452,6 +452,23 @@ fn phi_lanes(
 /// lower bound), so this touches a fraction of `H`.
 #[inline]
 fn matvec(h: &[f64], x: &[f64], out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { matvec_avx2(h, x, out) };
+    }
+    matvec_body(h, x, out)
+}
+
+/// [`matvec`] compiled for AVX2 (see [`has_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn matvec_avx2(h: &[f64], x: &[f64], out: &mut [f64]) {
+    matvec_body(h, x, out)
+}
+
+#[inline(always)]
+fn matvec_body(h: &[f64], x: &[f64], out: &mut [f64]) {
     let n = x.len();
     let out = &mut out[..n];
     out.iter_mut().for_each(|o| *o = 0.0);
@@ -1115,6 +1132,23 @@ pub fn is_second_order_point(p: &QpProblem, u: &[f64], scratch: &mut Vec<f64>) -
 /// matrix whose lower triangle is in `l`. Fails (false) when a pivot is `<= rel_min * max|diag|`;
 /// `rel_shift * max|diag|` is added to the diagonal first.
 fn cholesky(l: &mut [f64], m: usize, rel_min: f64, rel_shift: f64) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { cholesky_avx2(l, m, rel_min, rel_shift) };
+    }
+    cholesky_body(l, m, rel_min, rel_shift)
+}
+
+/// [`cholesky`] compiled for AVX2 (see [`has_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn cholesky_avx2(l: &mut [f64], m: usize, rel_min: f64, rel_shift: f64) -> bool {
+    cholesky_body(l, m, rel_min, rel_shift)
+}
+
+#[inline(always)]
+fn cholesky_body(l: &mut [f64], m: usize, rel_min: f64, rel_shift: f64) -> bool {
     let mut dmax: f64 = 0.0;
     for j in 0..m {
         dmax = dmax.max(l[j * m + j].abs());
@@ -1138,8 +1172,19 @@ fn cholesky(l: &mut [f64], m: usize, rel_min: f64, rel_shift: f64) -> bool {
     true
 }
 
-/// Dot product with four accumulators (vectorises; fixed summation order).
+/// Whether the CPU has AVX2, for the kernels that have a copy compiled for it (`*_avx2`, each
+/// the same `#[inline(always)]` body). Those kernels add and multiply element by element with
+/// no fused multiply-add (Rust never contracts `a * b + c`, and AVX2 does not enable FMA), in
+/// the same order either way: only the width of the registers differs, so the bits are the
+/// same on every x86-64 CPU.
+#[cfg(target_arch = "x86_64")]
 #[inline]
+pub(crate) fn has_avx2() -> bool {
+    std::arch::is_x86_feature_detected!("avx2")
+}
+
+/// Dot product with four accumulators (vectorises; fixed summation order).
+#[inline(always)]
 fn dot4(x: &[f64], y: &[f64]) -> f64 {
     let n = x.len().min(y.len());
     let (x, y) = (&x[..n], &y[..n]);
@@ -1162,6 +1207,43 @@ fn dot4(x: &[f64], y: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The AVX2 copies of the kernels give the plain kernels' bits (no fused multiply-add,
+    /// the same order of operations), on sizes with and without a remainder of the lanes.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_kernels_give_the_same_bits() {
+        if !has_avx2() {
+            return;
+        }
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for n in [1usize, 3, 4, 7, 20, 37, 100] {
+            // A symmetric positive definite matrix B B^T + n I, and a half-zero vector.
+            let b: Vec<f64> = (0..n * n).map(|_| rng.random::<f64>() - 0.5).collect();
+            let mut h = vec![0.0; n * n];
+            for i in 0..n {
+                for j in 0..n {
+                    h[i * n + j] = (0..n).map(|k| b[i * n + k] * b[j * n + k]).sum::<f64>()
+                        + if i == j { n as f64 } else { 0.0 };
+                }
+            }
+            let x: Vec<f64> = (0..n)
+                .map(|i| if i % 2 == 0 { rng.random::<f64>() } else { 0.0 })
+                .collect();
+            let (mut y0, mut y1) = (vec![0.0; n], vec![0.0; n]);
+            matvec_body(&h, &x, &mut y0);
+            // SAFETY: the CPU has AVX2 (checked above).
+            unsafe { matvec_avx2(&h, &x, &mut y1) };
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&y0), bits(&y1), "matvec, n = {n}");
+            let (mut l0, mut l1) = (h.clone(), h.clone());
+            assert!(cholesky_body(&mut l0, n, 1e-11, 0.0));
+            // SAFETY: as above.
+            assert!(unsafe { cholesky_avx2(&mut l1, n, 1e-11, 0.0) });
+            assert_eq!(bits(&l0), bits(&l1), "cholesky, n = {n}");
+        }
+    }
 
     #[test]
     fn projection_is_feasible_and_idempotent() {
