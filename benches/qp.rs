@@ -85,7 +85,7 @@ fn qps_20480_one_thread(b: Bencher, max_vars: usize) {
         .build()
         .unwrap();
     // Each run solves from the initial point: memberships left by the previous run are no
-    // start (only `rebuild_neighborhoods` makes one).
+    // start (only `NeighborhoodSearch::rebuild` makes one).
     b.bench_local(|| {
         pool.install(|| patches::solve_patches(&data, &mut nb, &params, 1, false, &|_| {}).unwrap())
     });

@@ -345,11 +345,16 @@ impl Pass<'_> {
         previous: Option<patches::Neighborhoods>,
     ) -> patches::Neighborhoods {
         let nbp = self.params.neighborhood;
-        let adj = patches::FaceAdjacency::new(self.faces, self.topo);
-        let (md, mv, mf) = (nbp.max_distance, nbp.max_vars, nbp.min_faces);
+        let search = patches::NeighborhoodSearch {
+            adj: &patches::FaceAdjacency::new(self.faces, self.topo),
+            centroids,
+            max_distance: nbp.max_distance,
+            max_vars: nbp.max_vars,
+            min_faces: nbp.min_faces,
+        };
         match previous {
-            Some(p) => patches::rebuild_neighborhoods(p, &adj, centroids, md, mv, mf),
-            None => patches::build_neighborhoods(&adj, centroids, md, mv, mf),
+            Some(p) => search.rebuild(p),
+            None => search.build(),
         }
     }
 

@@ -22,7 +22,7 @@ pub(crate) const CHUNK: usize = 256;
 /// index); see also [`Neighborhoods::vertex_rings`].
 ///
 /// Chunks, not one array: the next external iteration's neighbourhoods are built chunk by
-/// chunk in place of these ([`rebuild_neighborhoods`]), each chunk's memberships carried over
+/// chunk in place of these ([`NeighborhoodSearch::rebuild`]), each chunk's memberships carried over
 /// as the start of its new rows and the old chunk freed at once, so that the previous and the
 /// new neighbourhoods and memberships are never all alive together (at a million faces they are
 /// 170 MB each).
@@ -241,74 +241,66 @@ pub fn build_neighborhoods(
     max_vars: usize,
     min_faces: usize,
 ) -> Neighborhoods {
-    let nf = centroids.len();
-    let search = Search {
+    NeighborhoodSearch {
         adj,
         centroids,
         max_distance,
         max_vars,
         min_faces,
-    };
-    let chunks = (0..nf.div_ceil(CHUNK))
-        .into_par_iter()
-        .map_init(Scratch::default, |s, c| search.chunk(c, s))
-        .collect();
-    Neighborhoods {
-        chunks,
-        state: MembershipState::None,
     }
+    .build()
 }
 
-/// [`build_neighborhoods`] for the next external iteration, in place of `previous`: when
-/// `previous` holds solved memberships, each new row starts with the memberships its face had
-/// in its previous row (NaN for faces that were not in it), the start of
-/// [`solve_patches`]' QPs. Each previous chunk is freed as soon as its new rows are built.
-pub fn rebuild_neighborhoods(
-    previous: Neighborhoods,
-    adj: &FaceAdjacency,
-    centroids: &[Point3<f64>],
-    max_distance: f64,
-    max_vars: usize,
-    min_faces: usize,
-) -> Neighborhoods {
-    let nf = centroids.len();
-    if previous.state != MembershipState::Solved || previous.len() != nf {
-        drop(previous);
-        return build_neighborhoods(adj, centroids, max_distance, max_vars, min_faces);
-    }
-    let search = Search {
-        adj,
-        centroids,
-        max_distance,
-        max_vars,
-        min_faces,
-    };
-    let chunks = previous
-        .chunks
-        .into_par_iter()
-        .enumerate()
-        .map_init(Scratch::default, |s, (c, old)| {
-            let mut new = search.chunk(c, s);
-            carry_memberships(&old, &mut new, nf, s);
-            new
-        })
-        .collect();
-    Neighborhoods {
-        chunks,
-        state: MembershipState::Start,
-    }
+/// The arguments of the neighbourhood search (thesis Algorithm 2; see [`build_neighborhoods`]).
+pub struct NeighborhoodSearch<'a> {
+    pub adj: &'a FaceAdjacency<'a>,
+    /// Face centroids (normalised units).
+    pub centroids: &'a [Point3<f64>],
+    pub max_distance: f64,
+    pub max_vars: usize,
+    pub min_faces: usize,
 }
 
-/// The arguments of the neighbourhood search (thesis Algorithm 2).
-struct Search<'a> {
-    adj: &'a FaceAdjacency<'a>,
-    centroids: &'a [Point3<f64>],
-    max_distance: f64,
-    max_vars: usize,
-    min_faces: usize,
-}
+impl NeighborhoodSearch<'_> {
+    /// The neighbourhoods of every face ([`build_neighborhoods`]).
+    pub fn build(&self) -> Neighborhoods {
+        let nf = self.centroids.len();
+        let chunks = (0..nf.div_ceil(CHUNK))
+            .into_par_iter()
+            .map_init(Scratch::default, |s, c| self.chunk(c, s))
+            .collect();
+        Neighborhoods {
+            chunks,
+            state: MembershipState::None,
+        }
+    }
 
-impl Search<'_> {
+    /// [`NeighborhoodSearch::build`] for the next external iteration, in place of `previous`:
+    /// when `previous` holds solved memberships, each new row starts with the memberships its
+    /// face had in its previous row (NaN for faces that were not in it), the start of
+    /// [`solve_patches`]' QPs. Each previous chunk is freed as soon as its new rows are built.
+    pub fn rebuild(&self, previous: Neighborhoods) -> Neighborhoods {
+        let nf = self.centroids.len();
+        if previous.state != MembershipState::Solved || previous.len() != nf {
+            drop(previous);
+            return self.build();
+        }
+        let chunks = previous
+            .chunks
+            .into_par_iter()
+            .enumerate()
+            .map_init(Scratch::default, |s, (c, old)| {
+                let mut new = self.chunk(c, s);
+                carry_memberships(&old, &mut new, nf, s);
+                new
+            })
+            .collect();
+        Neighborhoods {
+            chunks,
+            state: MembershipState::Start,
+        }
+    }
+
     /// The rows of chunk `c`.
     fn chunk(&self, c: usize, s: &mut Scratch) -> NbChunk {
         let nf = self.centroids.len();
@@ -447,7 +439,7 @@ pub struct FaceQpStat {
 ///
 /// The memberships are stored in single precision: they weigh normals and start the next
 /// iteration's QPs, and half the bytes are a fifth of a pass's memory; each QP is solved in
-/// double precision. When `nb` comes from [`rebuild_neighborhoods`] the QPs start from the
+/// double precision. When `nb` comes from [`NeighborhoodSearch::rebuild`] the QPs start from the
 /// previous iteration's memberships it carries (the others from `params.initial_point`).
 /// Returns the tally of the QPs' statistics. The work is split into fixed chunks of faces, so
 /// the result does not depend on the number of threads.
