@@ -22,10 +22,10 @@ pub(crate) const CHUNK: usize = 256;
 /// index); see also [`Neighborhoods::vertex_rings`].
 ///
 /// Chunks, not one array: the next external iteration's neighbourhoods are built chunk by
-/// chunk in place of these ([`NeighborhoodSearch::rebuild`]), each chunk's memberships carried over
-/// as the start of its new rows and the old chunk freed at once, so that the previous and the
-/// new neighbourhoods and memberships are never all alive together (at a million faces they are
-/// 170 MB each).
+/// chunk in place of these ([`NeighborhoodSearch::rebuild`]), each chunk's memberships
+/// carried over as the start of its new rows and the old chunk freed at once, so that the
+/// previous and the new neighbourhoods and memberships are never all alive together (at a
+/// million faces they are 170 MB each).
 #[derive(Debug, Clone, Default)]
 pub struct Neighborhoods {
     chunks: Vec<NbChunk>,
@@ -96,11 +96,6 @@ impl Neighborhoods {
     /// True when there are no rows.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
-    }
-
-    /// Total number of entries of all rows.
-    pub fn entries(&self) -> usize {
-        self.chunks.iter().map(|c| c.faces.len()).sum()
     }
 
     /// Rows given as CSR (`offsets` of length rows + 1 into `faces`).
