@@ -60,15 +60,23 @@ pub enum DenoiseError {
     Qp(#[from] qp::QpError),
 }
 
-/// Per-face area, centroid, unit normal and the lengths of edges 0, 1, 2.
-type FaceGeom = (f64, Point3<f64>, Vector3<f64>, [f64; 3]);
-
-/// Face areas, centroids, unit normals and edge lengths.
+/// Face areas, centroids, unit normals and edge lengths, written straight into their four
+/// arrays (no array of tuples beside them: at a million faces that was 80 MB at the noise
+/// pass's peak).
 fn face_geometry(positions: &[Point3<f64>], faces: &[[u32; 3]]) -> FaceArrays {
     use rayon::prelude::*;
-    let g: Vec<FaceGeom> = faces
+    let nf = faces.len();
+    let mut a = vec![0.0; nf];
+    let mut c = vec![Point3::origin(); nf];
+    let mut n = vec![Vector3::zeros(); nf];
+    let mut e = vec![[0.0; 3]; nf];
+    faces
         .par_iter()
-        .map(|t| {
+        .zip(a.par_iter_mut())
+        .zip(c.par_iter_mut())
+        .zip(n.par_iter_mut())
+        .zip(e.par_iter_mut())
+        .for_each(|((((t, ai), ci), ni), ei)| {
             let p = [
                 positions[t[0] as usize],
                 positions[t[1] as usize],
@@ -76,26 +84,15 @@ fn face_geometry(positions: &[Point3<f64>], faces: &[[u32; 3]]) -> FaceArrays {
             ];
             let cr = (p[1] - p[0]).cross(&(p[2] - p[0]));
             let l = cr.norm();
-            let n = if l > 0.0 { cr / l } else { Vector3::zeros() };
-            let c = Point3::from((p[0].coords + p[1].coords + p[2].coords) / 3.0);
-            let el = [
+            *ni = if l > 0.0 { cr / l } else { Vector3::zeros() };
+            *ci = Point3::from((p[0].coords + p[1].coords + p[2].coords) / 3.0);
+            *ei = [
                 (p[1] - p[0]).norm(),
                 (p[2] - p[1]).norm(),
                 (p[0] - p[2]).norm(),
             ];
-            (0.5 * l, c, n, el)
-        })
-        .collect();
-    let mut a = Vec::with_capacity(g.len());
-    let mut c = Vec::with_capacity(g.len());
-    let mut n = Vec::with_capacity(g.len());
-    let mut e = Vec::with_capacity(g.len());
-    for (ai, ci, ni, ei) in g {
-        a.push(ai);
-        c.push(ci);
-        n.push(ni);
-        e.push(ei);
-    }
+            *ai = 0.5 * l;
+        });
     (a, c, n, e)
 }
 
