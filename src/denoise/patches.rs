@@ -841,6 +841,66 @@ mod tests {
         }
     }
 
+    /// A rebuild starts each new row from the memberships its face had in its previous row,
+    /// NaN where the face was not in it, and is only a start (not memberships) until solved.
+    #[test]
+    fn a_rebuild_starts_each_row_from_its_previous_memberships() {
+        let mut m = shapes::torus(2.0, 0.7, 40, 16);
+        m.scale(1.0 / mesh::mean_edge_length(&m));
+        let topo = Topology::build(&m);
+        let faces = m.faces().to_vec();
+        let adj = FaceAdjacency::new(&faces, &topo);
+        let c = mesh::face_centroids(&m);
+        let value = |k: usize, f: u32| ((k * 7919 + f as usize * 104_729) % 1000) as f32 / 1000.0;
+        let search = |c| NeighborhoodSearch {
+            adj: &adj,
+            centroids: c,
+            max_distance: 2.0,
+            max_vars: 20,
+            min_faces: 10,
+        };
+        let mut nb = search(&c).build();
+        for (ci, ch) in nb.chunks.iter_mut().enumerate() {
+            ch.u = vec![0.0; ch.faces.len()];
+            for i in 0..ch.rows() {
+                let (o, e) = (ch.offsets[i] as usize, ch.offsets[i + 1] as usize);
+                for x in o..e {
+                    ch.u[x] = value(ci * CHUNK + i, ch.faces[x]);
+                }
+            }
+        }
+        nb.state = MembershipState::Solved;
+        // Moved centroids: some rows gain and lose faces.
+        let moved: Vec<_> = c
+            .iter()
+            .enumerate()
+            .map(|(k, p)| p + Vector3::new(0.3 * ((k % 7) as f64 / 7.0 - 0.5), 0.0, 0.0))
+            .collect();
+        let old = nb.clone();
+        let new = search(&moved).rebuild(nb);
+        assert_eq!(new.state, MembershipState::Start);
+        assert!(new.memberships(0).is_empty(), "a start is not a solution");
+        let (mut carried, mut fresh) = (0, 0);
+        for k in 0..new.len() {
+            let ch = &new.chunks[k / CHUNK];
+            let i = k % CHUNK;
+            let start = &ch.u[ch.offsets[i] as usize..ch.offsets[i + 1] as usize];
+            for (&f, &u) in new.row(k).iter().zip(start) {
+                if old.row(k).contains(&f) {
+                    assert_eq!(u, value(k, f), "face {k}, entry {f}");
+                    carried += 1;
+                } else {
+                    assert!(u.is_nan(), "face {k}, entry {f}: {u}");
+                    fresh += 1;
+                }
+            }
+        }
+        assert!(
+            carried > 10 * fresh && fresh > 0,
+            "{carried} carried, {fresh} new"
+        );
+    }
+
     #[test]
     fn order_keys_sort_as_total_cmp() {
         let mut xs = vec![
