@@ -592,15 +592,7 @@ fn add_normal_difference_term(data: &FaceData, row: &[u32], alpha: f64, s: &mut 
     }
     let [nx, ny, nz] = &s.nxyz;
     let coords = [&nx[..n], &ny[..n], &nz[..n]];
-    #[cfg(target_arch = "x86_64")]
-    if qp::has_avx2() {
-        // SAFETY: the CPU has AVX2.
-        unsafe { lower_normal_differences_avx2(coords, &s.a[..n], alpha, &mut s.h) };
-    } else {
-        lower_normal_differences(coords, &s.a[..n], alpha, &mut s.h);
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    lower_normal_differences(coords, &s.a[..n], alpha, &mut s.h);
+    normal_differences(coords, &s.a[..n], alpha, &mut s.h);
     for i in 1..n {
         for j in 0..i {
             s.h[j * n + i] = s.h[i * n + j];
@@ -622,11 +614,14 @@ fn lower_normal_differences([nx, ny, nz]: [&[f64]; 3], a: &[f64], alpha: f64, h:
     }
 }
 
-/// [`lower_normal_differences`] compiled for AVX2 (see [`qp::has_avx2`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn lower_normal_differences_avx2(c: [&[f64]; 3], a: &[f64], alpha: f64, h: &mut [f64]) {
-    lower_normal_differences(c, a, alpha, h)
+qp::avx2_twin! {
+    /// [`lower_normal_differences`], on AVX2 where the CPU has it.
+    fn normal_differences / lower_normal_differences_avx2 = lower_normal_differences(
+        c: [&[f64]; 3],
+        a: &[f64],
+        alpha: f64,
+        h: &mut [f64],
+    ) -> ()
 }
 
 /// Solves the QP from `u`, then from `params.restarts` seeded random points, and leaves the

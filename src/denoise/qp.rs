@@ -47,6 +47,35 @@
 
 use serde::{Deserialize, Serialize};
 
+/// `fn NAME / TWIN = BODY(args) -> R`: defines `NAME`, which runs `TWIN` (the
+/// `#[inline(always)]` function `BODY` compiled with `#[target_feature(enable = "avx2")]`) when
+/// the CPU has AVX2 (x86-64), else `BODY` as it is. The kernels given this twin add and
+/// multiply element by element with no fused multiply-add (Rust never contracts `a * b + c`,
+/// and AVX2 does not enable FMA), in the same order either way: only the width of the
+/// registers differs, so the bits are the same on every x86-64 CPU (the tests compare them).
+macro_rules! avx2_twin {
+    ($(#[$meta:meta])* fn $name:ident / $twin:ident = $body:ident
+        ($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty) => {
+        $(#[$meta])*
+        fn $name($($arg: $ty),*) -> $ret {
+            #[cfg(target_arch = "x86_64")]
+            if $crate::denoise::qp::has_avx2() {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                return unsafe { $twin($($arg),*) };
+            }
+            $body($($arg),*)
+        }
+
+        #[doc = concat!("[`", stringify!($name), "`] compiled for AVX2.")]
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn $twin($($arg: $ty),*) -> $ret {
+            $body($($arg),*)
+        }
+    };
+}
+pub(crate) use avx2_twin;
+
 /// One QP: `min 1/2 u^T H u + b^T u  s.t.  0 <= u <= 1, a^T u = a0`.
 #[derive(Debug, Clone, Copy)]
 pub struct QpProblem<'a> {
@@ -447,24 +476,12 @@ fn phi_lanes(
     (phi, slope)
 }
 
-/// `out = H x` for symmetric `H`, as the sum of the rows `x_j H_j` over the non-zero `x_j`
-/// (in increasing `j`): the iterates and steps of these QPs are mostly zero (variables at the
-/// lower bound), so this touches a fraction of `H`.
-#[inline]
-fn matvec(h: &[f64], x: &[f64], out: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2.
-        return unsafe { matvec_avx2(h, x, out) };
-    }
-    matvec_body(h, x, out)
-}
-
-/// [`matvec`] compiled for AVX2 (see [`has_avx2`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn matvec_avx2(h: &[f64], x: &[f64], out: &mut [f64]) {
-    matvec_body(h, x, out)
+avx2_twin! {
+    /// `out = H x` for symmetric `H`, as the sum of the rows `x_j H_j` over the non-zero `x_j`
+    /// (in increasing `j`): the iterates and steps of these QPs are mostly zero (variables at
+    /// the lower bound), so this touches a fraction of `H`.
+    #[inline]
+    fn matvec / matvec_avx2 = matvec_body(h: &[f64], x: &[f64], out: &mut [f64]) -> ()
 }
 
 #[inline(always)]
@@ -1128,23 +1145,16 @@ pub fn is_second_order_point(p: &QpProblem, u: &[f64], scratch: &mut Vec<f64>) -
     cholesky(scratch, m, 0.0, 1e-10)
 }
 
-/// In-place Cholesky factorisation (lower, row-major, rows contiguous) of the symmetric `m x m`
-/// matrix whose lower triangle is in `l`. Fails (false) when a pivot is `<= rel_min * max|diag|`;
-/// `rel_shift * max|diag|` is added to the diagonal first.
-fn cholesky(l: &mut [f64], m: usize, rel_min: f64, rel_shift: f64) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2.
-        return unsafe { cholesky_avx2(l, m, rel_min, rel_shift) };
-    }
-    cholesky_body(l, m, rel_min, rel_shift)
-}
-
-/// [`cholesky`] compiled for AVX2 (see [`has_avx2`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn cholesky_avx2(l: &mut [f64], m: usize, rel_min: f64, rel_shift: f64) -> bool {
-    cholesky_body(l, m, rel_min, rel_shift)
+avx2_twin! {
+    /// In-place Cholesky factorisation (lower, row-major, rows contiguous) of the symmetric
+    /// `m x m` matrix whose lower triangle is in `l`. Fails (false) when a pivot is
+    /// `<= rel_min * max|diag|`; `rel_shift * max|diag|` is added to the diagonal first.
+    fn cholesky / cholesky_avx2 = cholesky_body(
+        l: &mut [f64],
+        m: usize,
+        rel_min: f64,
+        rel_shift: f64,
+    ) -> bool
 }
 
 #[inline(always)]
@@ -1172,11 +1182,7 @@ fn cholesky_body(l: &mut [f64], m: usize, rel_min: f64, rel_shift: f64) -> bool 
     true
 }
 
-/// Whether the CPU has AVX2, for the kernels that have a copy compiled for it (`*_avx2`, each
-/// the same `#[inline(always)]` body). Those kernels add and multiply element by element with
-/// no fused multiply-add (Rust never contracts `a * b + c`, and AVX2 does not enable FMA), in
-/// the same order either way: only the width of the registers differs, so the bits are the
-/// same on every x86-64 CPU.
+/// Whether the CPU has AVX2, for the kernels that [`avx2_twin`] gives a copy compiled for it.
 #[cfg(target_arch = "x86_64")]
 #[inline]
 pub(crate) fn has_avx2() -> bool {
