@@ -464,6 +464,66 @@ fn presets_and_overrides() {
     assert_eq!(cube, before);
 }
 
+/// The thesis presets' prefilter is the author's global smoothing (rounds of one bilateral
+/// normal iteration and 7 vertex steps, sigma_s 0.5, sigma_c 1 + rounds / 100), and rounds
+/// recompute the normals from the moved surface: 3 rounds of 1 + 7 are not 3 normal iterations
+/// followed by 21 vertex steps.
+#[test]
+fn prefilter_rounds_recompute_the_normals() {
+    let f = DenoiseParams::from_preset(Preset::ThesisFandisk).prefilter;
+    assert_eq!(
+        (f.rounds, f.normal_iterations, f.vertex_iterations),
+        (3, 1, 7)
+    );
+    assert_eq!((f.sigma_s, f.sigma_c_scale), (Some(0.5), 1.03));
+    let d = DenoiseParams::from_preset(Preset::ThesisDevil).prefilter;
+    assert_eq!((d.rounds, d.sigma_c_scale), (1, 1.01));
+    assert!(
+        DenoiseParams::from_preset(Preset::ThesisBlock)
+            .prefilter
+            .is_off()
+    );
+
+    // Overrides, as a pipeline stage and `-p` give them, and their checks.
+    let o: DenoiseOverrides = serde_json::from_str(
+        r#"{"prefilter_rounds": 2, "prefilter_sigma_s": 0.4, "prefilter_sigma_c_scale": 1.5}"#,
+    )
+    .unwrap();
+    let mut p = DenoiseParams::from_preset(Preset::ThesisBlock);
+    o.apply(&mut p);
+    assert_eq!(
+        (
+            p.prefilter.rounds,
+            p.prefilter.sigma_s,
+            p.prefilter.sigma_c_scale
+        ),
+        (2, Some(0.4), 1.5)
+    );
+    p.prefilter.sigma_s = Some(-1.0);
+    let e = p.validate().unwrap_err().to_string();
+    assert!(e.contains("prefilter_sigma_s"), "{e}");
+
+    let clean = mesh::shapes::icosphere(3, 1.0);
+    let noisy = add_noise(&clean, 0.3, 5);
+    let run = |rounds: usize, normal: usize, vertex: usize| {
+        let mut p = DenoiseParams::from_preset(Preset::ThesisFandisk);
+        p.external_iterations = 0;
+        p.prefilter.rounds = rounds;
+        p.prefilter.normal_iterations = normal;
+        p.prefilter.vertex_iterations = vertex;
+        let mut m = noisy.clone();
+        let r = denoise::denoise(&mut m, &p).unwrap();
+        assert_eq!(r.prefilter_seconds > 0.0, rounds > 0);
+        m
+    };
+    let (rounds, once) = (run(3, 1, 7), run(1, 3, 21));
+    let (e_rounds, e_once) = (msae(&clean, &rounds), msae(&clean, &once));
+    assert!(e_rounds < msae(&clean, &noisy) * 0.6, "{e_rounds}");
+    assert!((e_rounds - e_once).abs() > 1e-3, "{e_rounds} vs {e_once}");
+    // Zero rounds is off: the mesh does not move.
+    assert_eq!(run(0, 1, 7).positions(), noisy.positions());
+}
+
 // ---------------------------------------------------------------- the method
 
 #[test]
@@ -499,7 +559,7 @@ fn sharpsphere_table_7_10() {
 /// Thesis Table 7.15 on the thesis' own noisy input (guided_denoising's `Fandisk0.3`, on which
 /// Sun's row is reproduced to three digits): the `bilateral-normal` and `guided` peers, run as
 /// the thesis' code runs them, land on the thesis' rows; our `thesis-fandisk` preset is pinned
-/// at its measured value (the thesis reads 2.352).
+/// at its measured value (2.364; the thesis reads 2.352).
 #[test]
 fn fandisk_table_7_15_on_the_thesis_input() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/meshes");
@@ -543,9 +603,11 @@ fn fandisk_table_7_15_on_the_thesis_input() {
     eprintln!(
         "Fandisk (thesis input): bilateral-normal {bn:.4}, guided {gd:.4}, adaptive {ours:.4}"
     );
-    // Measured 2.733 (2.999 with warm starts, 3.081 with the prefilter over the patches'
-    // neighbourhoods as well): 3 %.
-    assert!(ours <= 2.733 * 1.03, "adaptive MSAE {ours}");
+    // Measured 2.3636 (thesis 2.352): the prefilter as the author's tool ran it (3 rounds of
+    // one normal iteration and 7 vertex steps, then the untangling). 2.733 with one round of 3
+    // normal iterations and 7 vertex steps, 2.999 with warm starts, 3.081 with the prefilter
+    // over the patches' neighbourhoods as well. 3 %.
+    assert!(ours <= 2.3636 * 1.03, "adaptive MSAE {ours}");
     assert_eq!(report.qp.not_converged, 0);
 }
 

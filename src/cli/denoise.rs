@@ -71,6 +71,10 @@ pub struct Args {
     /// Prefilter: vertex updating iterations before the loop.
     #[arg(long)]
     pub prefilter_vertex_iterations: Option<usize>,
+    /// Prefilter: rounds of those normal and vertex iterations, the normals recomputed from
+    /// the moved surface each round (thesis-fandisk: 3 rounds of 1 + 7).
+    #[arg(long)]
+    pub prefilter_rounds: Option<usize>,
     /// Fold guard: shorten vertex steps that would create a self-intersection or flip a face
     /// (`true`, the default, or `false` for the thesis' unguarded vertex updating).
     #[arg(long)]
@@ -110,6 +114,7 @@ impl Args {
             max_vars: self.max_vars,
             prefilter_normal_iterations: self.prefilter_normal_iterations,
             prefilter_vertex_iterations: self.prefilter_vertex_iterations,
+            prefilter_rounds: self.prefilter_rounds,
             guard: self.guard,
             volume: self.volume,
             ..DenoiseOverrides::default()

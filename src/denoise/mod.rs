@@ -13,8 +13,8 @@
 //! 5. bilateral normal filtering (eq. 5-2), `bilateral.iterations` times;
 //! 6. vertex updating (eq. 5-4), `vertex_update.iterations` times.
 //!
-//! An optional prefilter (section 5.6: bilateral normal filtering + vertex updating) runs once
-//! before the loop for strong noise.
+//! An optional prefilter (section 5.6: bilateral normal filtering + vertex updating, in one or
+//! more rounds) runs before the loop for strong noise.
 //!
 //! The result is bit-identical for any number of rayon threads.
 
@@ -235,10 +235,10 @@ pub fn denoise_with(
         still: &still,
         params,
     };
+    report.prefilter_seconds = pass.prefilter(&mut pos, fold_guard.as_mut());
     if let Some(g) = fold_guard.as_mut() {
         g.untangle(&mut pos, &still);
     }
-    report.prefilter_seconds = pass.prefilter(&mut pos, fold_guard.as_mut());
     let mut all_stats = QpTally::default();
     let mut previous: Option<patches::Neighborhoods> = None;
     for it in 0..params.external_iterations {
@@ -361,40 +361,50 @@ impl Pass<'_> {
         })
     }
 
-    /// The prefilter for strong noise (section 5.6): bilateral normal filtering, then vertex
-    /// updating, once. Returns its seconds (0 when off).
+    /// The prefilter for strong noise (section 5.6): `rounds` times, bilateral normal filtering
+    /// of the current surface's normals, then vertex updating. Returns its seconds (0 when off).
     fn prefilter(
         &self,
         pos: &mut Vec<Point3<f64>>,
-        fold_guard: Option<&mut guard::FoldGuard>,
+        mut fold_guard: Option<&mut guard::FoldGuard>,
     ) -> f64 {
         let pre = self.params.prefilter;
-        if pre.normal_iterations == 0 && pre.vertex_iterations == 0 {
+        if pre.is_off() {
             return 0.0;
         }
         let t = Instant::now();
-        let (areas, centroids, mut normals, _) = face_geometry(pos, self.faces);
         // Zheng et al.'s filter over the vertex rings, the face itself excluded, as the thesis'
         // code runs it (its `bilateral_normal_filtering`), not over the patches' neighbourhoods.
         let nb = patches::Neighborhoods::vertex_rings(self.faces, self.topo);
-        bilateral::bilateral_filter(
-            &nb,
-            &areas,
-            &centroids,
-            &mut normals,
-            self.sigma_c(&centroids),
-            self.params.bilateral.sigma_s,
-            pre.normal_iterations,
-        );
-        vertex_update::update_vertices_guarded(
-            self.faces,
-            self.topo,
-            pos,
-            &normals,
-            self.still,
-            pre.vertex_iterations,
-            fold_guard,
-        );
+        let sigma_s = pre.sigma_s.unwrap_or(self.params.bilateral.sigma_s);
+        for _ in 0..pre.rounds {
+            let (areas, centroids, mut normals, _) = face_geometry(pos, self.faces);
+            let sigma_c = self.params.bilateral.sigma_c.unwrap_or_else(|| {
+                pre.sigma_c_scale
+                    * bilateral::mean_adjacent_centroid_distance(
+                        &centroids,
+                        &self.topo.face_neighbors,
+                    )
+            });
+            bilateral::bilateral_filter(
+                &nb,
+                &areas,
+                &centroids,
+                &mut normals,
+                sigma_c,
+                sigma_s,
+                pre.normal_iterations,
+            );
+            vertex_update::update_vertices_guarded(
+                self.faces,
+                self.topo,
+                pos,
+                &normals,
+                self.still,
+                pre.vertex_iterations,
+                fold_guard.as_deref_mut(),
+            );
+        }
         t.elapsed().as_secs_f64()
     }
 

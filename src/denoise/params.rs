@@ -157,15 +157,61 @@ impl Default for VertexUpdateParams {
     }
 }
 
-/// Prefilter for strong noise (section 5.6): bilateral normal filtering then vertex updating,
-/// once, before the external iterations.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema, Default)]
+/// Prefilter for strong noise (section 5.6): `rounds` times, bilateral normal filtering of the
+/// current surface's normals (`normal_iterations`) then vertex updating (`vertex_iterations`),
+/// before the external iterations.
+///
+/// The thesis presets run it as the author's tool did (its global smoothing: rounds of one
+/// normal iteration and 7 vertex steps, `sigma_s = 0.8 - 0.006 * 50 = 0.5` and
+/// `sigma_c = 1 + rounds / 100` mean centroid distances from its default sliders; docs/results.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PrefilterParams {
-    /// Bilateral normal iterations (thesis: devil 1, fandisk and joint 3).
+    /// Rounds; the normals are recomputed from the moved surface at the start of each.
+    pub rounds: usize,
+    /// Bilateral normal iterations per round (thesis presets: 1; devil 1, fandisk and joint
+    /// 3 rounds).
     pub normal_iterations: usize,
-    /// Vertex updating iterations (thesis: 7).
+    /// Vertex updating iterations per round (thesis: 7).
     pub vertex_iterations: usize,
+    /// Range kernel width; `None` = the pass's `bilateral.sigma_s`.
+    pub sigma_s: Option<f64>,
+    /// Spatial kernel width, in mean distances between the centroids of edge-adjacent faces
+    /// (used when `bilateral.sigma_c` is not set).
+    pub sigma_c_scale: f64,
+}
+
+impl Default for PrefilterParams {
+    fn default() -> Self {
+        PrefilterParams {
+            rounds: 1,
+            normal_iterations: 0,
+            vertex_iterations: 0,
+            sigma_s: None,
+            sigma_c_scale: 1.0,
+        }
+    }
+}
+
+impl PrefilterParams {
+    /// The thesis presets' prefilter: `rounds` rounds of the author's global smoothing.
+    fn thesis(rounds: usize) -> Self {
+        if rounds == 0 {
+            return PrefilterParams::default();
+        }
+        PrefilterParams {
+            rounds,
+            normal_iterations: 1,
+            vertex_iterations: 7,
+            sigma_s: Some(0.5),
+            sigma_c_scale: 1.0 + rounds as f64 / 100.0,
+        }
+    }
+
+    /// True when the prefilter changes nothing.
+    pub fn is_off(&self) -> bool {
+        self.rounds == 0 || (self.normal_iterations == 0 && self.vertex_iterations == 0)
+    }
 }
 
 /// All parameters of [`denoise`]. `Default` is the [`Preset::Noise`] recipe.
@@ -221,11 +267,11 @@ pub enum Preset {
     ThesisDragon,
     /// Table 7.9 Block (Table 7.13).
     ThesisBlock,
-    /// Table 7.9 Devil, prefilter 1 + 7.
+    /// Table 7.9 Devil, prefilter 1 round of 1 + 7.
     ThesisDevil,
-    /// Table 7.9 Fandisk, prefilter 3 + 7.
+    /// Table 7.9 Fandisk, prefilter 3 rounds of 1 + 7.
     ThesisFandisk,
-    /// Table 7.9 Joint, prefilter 3 + 7.
+    /// Table 7.9 Joint, prefilter 3 rounds of 1 + 7.
     ThesisJoint,
     /// Table 7.9 Balljoint.
     ThesisBalljoint,
@@ -300,21 +346,21 @@ impl FromStr for Preset {
 impl DenoiseParams {
     /// The parameters of a preset.
     pub fn from_preset(preset: Preset) -> DenoiseParams {
-        // (alpha, beta, gamma, delta, external, patch, bilateral, vertex, max_vars, prefilter)
+        // (alpha, beta, gamma, delta, external, patch, bilateral, vertex, max_vars, prefilter rounds)
         let (al, be, ga, de, ext, pat, bil, ver, mv, pre) = match preset {
-            Preset::Staircase => (1.0, 1.0, 0.2, 0.0, 1, 2, 0, 10, 100, (0, 0)),
-            Preset::Noise | Preset::Auto => (1.0, 1.0, 0.2, 15.0, 2, 3, 5, 10, 100, (0, 0)),
-            Preset::ThesisSharpsphere => (1.0, 2.0, 0.8, 8.0, 3, 3, 0, 10, 20, (0, 0)),
-            Preset::ThesisSharpsphereBilateral => (1.0, 2.0, 0.8, 8.0, 3, 3, 5, 10, 20, (0, 0)),
-            Preset::ThesisDragon => (1.0, 1.0, 0.2, 10.0, 2, 3, 0, 10, 20, (0, 0)),
-            Preset::ThesisBlock => (1.0, 1.0, 0.1, 30.0, 3, 5, 2, 10, 100, (0, 0)),
-            Preset::ThesisDevil => (1.0, 1.0, 0.01, 40.0, 1, 5, 2, 10, 100, (1, 7)),
-            Preset::ThesisFandisk => (1.0, 1.0, 0.2, 10.0, 3, 5, 2, 10, 100, (3, 7)),
-            Preset::ThesisJoint => (1.0, 2.0, 0.3, 30.0, 3, 6, 2, 10, 100, (3, 7)),
-            Preset::ThesisBalljoint => (1.0, 1.0, 0.1, 5.0, 2, 3, 2, 10, 100, (0, 0)),
-            Preset::ThesisGargoyle => (1.0, 1.0, 0.2, 10.0, 2, 5, 1, 10, 100, (0, 0)),
-            Preset::ThesisBuilding => (1.0, 1.0, 0.2, 20.0, 2, 3, 1, 10, 100, (0, 0)),
-            Preset::ThesisKeyboard => (1.0, 1.0, 0.2, 20.0, 2, 3, 1, 10, 100, (0, 0)),
+            Preset::Staircase => (1.0, 1.0, 0.2, 0.0, 1, 2, 0, 10, 100, 0),
+            Preset::Noise | Preset::Auto => (1.0, 1.0, 0.2, 15.0, 2, 3, 5, 10, 100, 0),
+            Preset::ThesisSharpsphere => (1.0, 2.0, 0.8, 8.0, 3, 3, 0, 10, 20, 0),
+            Preset::ThesisSharpsphereBilateral => (1.0, 2.0, 0.8, 8.0, 3, 3, 5, 10, 20, 0),
+            Preset::ThesisDragon => (1.0, 1.0, 0.2, 10.0, 2, 3, 0, 10, 20, 0),
+            Preset::ThesisBlock => (1.0, 1.0, 0.1, 30.0, 3, 5, 2, 10, 100, 0),
+            Preset::ThesisDevil => (1.0, 1.0, 0.01, 40.0, 1, 5, 2, 10, 100, 1),
+            Preset::ThesisFandisk => (1.0, 1.0, 0.2, 10.0, 3, 5, 2, 10, 100, 3),
+            Preset::ThesisJoint => (1.0, 2.0, 0.3, 30.0, 3, 6, 2, 10, 100, 3),
+            Preset::ThesisBalljoint => (1.0, 1.0, 0.1, 5.0, 2, 3, 2, 10, 100, 0),
+            Preset::ThesisGargoyle => (1.0, 1.0, 0.2, 10.0, 2, 5, 1, 10, 100, 0),
+            Preset::ThesisBuilding => (1.0, 1.0, 0.2, 20.0, 2, 3, 1, 10, 100, 0),
+            Preset::ThesisKeyboard => (1.0, 1.0, 0.2, 20.0, 2, 3, 1, 10, 100, 0),
         };
         DenoiseParams {
             external_iterations: ext,
@@ -355,10 +401,7 @@ impl DenoiseParams {
                     _ => 0,
                 },
             },
-            prefilter: PrefilterParams {
-                normal_iterations: pre.0,
-                vertex_iterations: pre.1,
-            },
+            prefilter: PrefilterParams::thesis(pre),
             guard: guard::GuardParams {
                 relax_iterations: match preset {
                     Preset::Staircase | Preset::Noise => 10,
@@ -424,6 +467,19 @@ impl DenoiseParams {
         {
             return Err(bad("sigma_c", sc, "must be a finite number > 0"));
         }
+        let pre = &self.prefilter;
+        if let Some(v) = pre.sigma_s
+            && !(v.is_finite() && v > 0.0)
+        {
+            return Err(bad("prefilter_sigma_s", v, "must be a finite number > 0"));
+        }
+        if !(pre.sigma_c_scale.is_finite() && pre.sigma_c_scale > 0.0) {
+            return Err(bad(
+                "prefilter_sigma_c_scale",
+                pre.sigma_c_scale,
+                "must be a finite number > 0",
+            ));
+        }
         let r = self.volume.radius;
         if !(r.is_finite() && r > 0.0 && r <= 100.0) {
             return Err(bad(
@@ -476,6 +532,14 @@ pub struct DenoiseOverrides {
     pub prefilter_normal_iterations: Option<usize>,
     /// Prefilter: vertex updating iterations before the loop (section 5.6).
     pub prefilter_vertex_iterations: Option<usize>,
+    /// Prefilter: rounds of normal then vertex iterations, the normals recomputed from the
+    /// moved surface each round (3 in thesis-fandisk).
+    pub prefilter_rounds: Option<usize>,
+    /// Prefilter: range kernel width (default: `sigma_s`; 0.5 in the thesis presets).
+    pub prefilter_sigma_s: Option<f64>,
+    /// Prefilter: spatial kernel width in mean distances between the centroids of
+    /// edge-adjacent faces (default 1; 1 + rounds / 100 in the thesis presets).
+    pub prefilter_sigma_c_scale: Option<f64>,
     /// Bilateral range kernel width sigma_s on normal differences (eq. 5-2; default 0.35).
     pub sigma_s: Option<f64>,
     /// Bilateral spatial kernel width sigma_c (default: the mean distance between centroids of
@@ -535,6 +599,8 @@ impl DenoiseOverrides {
         set!(max_vars => neighborhood.max_vars);
         set!(prefilter_normal_iterations => prefilter.normal_iterations);
         set!(prefilter_vertex_iterations => prefilter.vertex_iterations);
+        set!(prefilter_rounds => prefilter.rounds);
+        set!(prefilter_sigma_c_scale => prefilter.sigma_c_scale);
         set!(sigma_s => bilateral.sigma_s);
         set!(area_fraction => patches.area_fraction);
         set!(g_diagonal => patches.g_diagonal);
@@ -550,6 +616,9 @@ impl DenoiseOverrides {
         set!(report_convexity => report_convexity);
         if let Some(v) = self.sigma_c {
             p.bilateral.sigma_c = Some(v);
+        }
+        if let Some(v) = self.prefilter_sigma_s {
+            p.prefilter.sigma_s = Some(v);
         }
     }
 }
