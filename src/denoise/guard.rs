@@ -74,9 +74,11 @@ pub struct GuardReport {
     pub prevented_intersections: usize,
     /// Distinct vertices whose step was shortened or undone at least once.
     pub vertices_held_back: usize,
-    /// Vertices that the untangling step before the pass moved ([`FoldGuard::untangle`]; 0 when
-    /// the input crosses nowhere).
+    /// Vertices that the untangling steps moved ([`FoldGuard::untangle`] before the pass,
+    /// [`FoldGuard::untangle_remaining`] at its end; 0 when the input crosses nowhere).
     pub untangled_vertices: usize,
+    /// Crossing face pairs left at the end of the pass (0 whenever the input crossed nowhere).
+    pub crossing_pairs_left: usize,
     /// Up to 10 of those vertices' final positions (the mesh's own units), lowest index first.
     pub examples: Vec<[f64; 3]>,
 }
@@ -88,6 +90,12 @@ impl GuardReport {
         self.vertices_held_back == 0
     }
 }
+
+/// Rounds of [`FoldGuard::untangle_remaining`] at the end of a pass whose input crossed itself.
+/// On `benches/medical_vs_vtk.py --mode noisy` SharpSphere at 0.5 edge lengths: 9 crossing
+/// pairs left without it, 0 after one round (MSAE +0.01 %); the other tangled inputs of set A
+/// end crossing-free without it.
+pub const FINAL_UNTANGLE_ROUNDS: usize = 10;
 
 /// Halvings of a vertex step that turns a face too far before the step is undone.
 const TURN_HALVINGS: u8 = 4;
@@ -453,6 +461,57 @@ impl<'a> FoldGuard<'a> {
         self.report.untangled_vertices = pos.iter().zip(&from).filter(|(a, b)| a != b).count();
     }
 
+    /// Untangles what still crosses at the end of a pass whose input crossed itself (inside the
+    /// input's tangle, faces may cross again: see [`FoldGuard::enforce`]): up to `rounds` times,
+    /// the corners of the faces that cross now and their one-ring take one guarded umbrella
+    /// step, as in [`FoldGuard::untangle`]; a round is kept only when fewer pairs cross after
+    /// it. Does nothing when the input crossed nowhere (the guard then keeps every output free
+    /// of crossings). The pairs left are in the report; returns whether a vertex moved.
+    pub fn untangle_remaining(
+        &mut self,
+        pos: &mut Vec<Point3<f64>>,
+        fixed: &[bool],
+        rounds: usize,
+    ) -> bool {
+        if !self.tangled().contains(&true) {
+            return false;
+        }
+        let mut moved = false;
+        let crossing = |g: &Self, pos: &[Point3<f64>]| {
+            crate::mesh::intersect::intersecting_pairs(&g.placed(pos), g.faces)
+        };
+        let mut pairs = crossing(self, pos);
+        for _ in 0..rounds {
+            if pairs.is_empty() {
+                break;
+            }
+            let mut spikes = vec![false; pos.len()];
+            for &(f, g) in &pairs {
+                for v in self.faces[f as usize]
+                    .into_iter()
+                    .chain(self.faces[g as usize])
+                {
+                    spikes[v as usize] = true;
+                }
+            }
+            let from = pos.clone();
+            let held = std::mem::replace(&mut self.held, spikes);
+            self.relax_held(pos, fixed, 1);
+            self.held = held;
+            self.enforce(&from, pos, true);
+            let after = crossing(self, pos);
+            if after.len() >= pairs.len() {
+                *pos = from;
+                break;
+            }
+            self.report.untangled_vertices += pos.iter().zip(&from).filter(|(a, b)| a != b).count();
+            moved = true;
+            pairs = after;
+        }
+        self.report.crossing_pairs_left = pairs.len();
+        moved
+    }
+
     /// Relaxes the surface around every vertex held back so far: `iterations` umbrella steps
     /// (each vertex of the region half-way to the mean of its neighbours) over the held vertices
     /// and their one-ring, each step guarded for turned faces (the caller judges crossings of the
@@ -685,6 +744,31 @@ mod tests {
         g.untangle(&mut same, &fixed);
         assert_eq!(same, clean);
         assert!(g.finish(&same, |p| *p).is_clean());
+    }
+
+    #[test]
+    fn what_still_crosses_at_the_end_is_untangled_and_counted() {
+        use crate::mesh::intersect::intersecting_pairs;
+        let (m, topo, _, input) = pushed_through(1.5);
+        let before = intersecting_pairs(&input, m.faces()).len();
+        assert!(before > 0);
+        let fixed = vec![false; input.len()];
+        // A pass that ends where it started, inside its input's tangle.
+        let mut pos = input.clone();
+        let mut g = FoldGuard::new(m.faces(), &topo, &input, None, &GuardParams::default());
+        assert!(g.untangle_remaining(&mut pos, &fixed, FINAL_UNTANGLE_ROUNDS));
+        let left = intersecting_pairs(&pos, m.faces()).len();
+        assert!(left < before, "{before} -> {left}");
+        let r = g.finish(&pos, |p| *p);
+        assert_eq!(r.crossing_pairs_left, left);
+        assert!(r.untangled_vertices > 0);
+        // A crossing-free input: nothing to do, nothing moves.
+        let clean = m.positions().to_vec();
+        let mut same = clean.clone();
+        let mut g = FoldGuard::new(m.faces(), &topo, &clean, None, &GuardParams::default());
+        assert!(!g.untangle_remaining(&mut same, &fixed, FINAL_UNTANGLE_ROUNDS));
+        assert_eq!(same, clean);
+        assert_eq!(g.finish(&same, |p| *p).crossing_pairs_left, 0);
     }
 
     #[test]

@@ -555,5 +555,12 @@ impl Pass<'_> {
                 break;
             }
         }
+        // Inside the input's tangle faces may cross again: untangle what still crosses.
+        if let Some(g) = fold_guard
+            && g.untangle_remaining(pos, still, guard::FINAL_UNTANGLE_ROUNDS)
+            && let Some(vr) = report.volume.as_mut()
+        {
+            vr.change_after = volume::relative_change(faces, input_pos, pos);
+        }
     }
 }
