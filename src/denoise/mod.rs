@@ -236,6 +236,8 @@ pub fn denoise_with(
         params,
     };
     report.prefilter_seconds = pass.prefilter(&mut pos, fold_guard.as_mut());
+    // After the prefilter, whose rounds resolve part of a noisy input's tangle (on the thesis'
+    // Fandisk 2.395 -> 2.364 degrees against untangling first).
     if let Some(g) = fold_guard.as_mut() {
         g.untangle(&mut pos, &still);
     }
