@@ -92,10 +92,14 @@ impl GuardReport {
 }
 
 /// Rounds of [`FoldGuard::untangle_remaining`] at the end of a pass whose input crossed itself.
-/// On `benches/medical_vs_vtk.py --mode noisy` SharpSphere at 0.5 edge lengths: 9 crossing
-/// pairs left without it, 0 after one round (MSAE +0.01 %); the other tangled inputs of set A
-/// end crossing-free without it.
+/// On the noisy cases of `benches/medical_vs_vtk.py` whose outputs crossed (SharpSphere at 0.5
+/// of set A, six cases of set B) PyMeshLab's self-intersecting faces went from 122 to 9 (one
+/// case left), MSAE -0.41 to +0.01 %; SharpSphere's Table 7.10 protocol 51 pairs -> 0.
 pub const FINAL_UNTANGLE_ROUNDS: usize = 10;
+
+/// Umbrella steps of a round of [`FoldGuard::untangle_remaining`]: 1, doubled after a round that
+/// left as many crossing pairs, up to this.
+const MAX_UNTANGLE_STEPS: usize = 8;
 
 /// Halvings of a vertex step that turns a face too far before the step is undone.
 const TURN_HALVINGS: u8 = 4;
@@ -463,9 +467,10 @@ impl<'a> FoldGuard<'a> {
 
     /// Untangles what still crosses at the end of a pass whose input crossed itself (inside the
     /// input's tangle, faces may cross again: see [`FoldGuard::enforce`]): up to `rounds` times,
-    /// the corners of the faces that cross now and their one-ring take one guarded umbrella
-    /// step, as in [`FoldGuard::untangle`]; a round is kept only when fewer pairs cross after
-    /// it. Does nothing when the input crossed nowhere (the guard then keeps every output free
+    /// the corners of the faces that cross now and their one-ring take guarded umbrella steps,
+    /// as in [`FoldGuard::untangle`]; a round is kept only when fewer pairs cross after it, and
+    /// a round that is not kept doubles the steps of the next (1, 2, 4, up to
+    /// [`MAX_UNTANGLE_STEPS`]). Does nothing when the input crossed nowhere (the guard then keeps every output free
     /// of crossings). The pairs left are in the report; returns whether a vertex moved.
     pub fn untangle_remaining(
         &mut self,
@@ -481,6 +486,7 @@ impl<'a> FoldGuard<'a> {
             crate::mesh::intersect::intersecting_pairs(&g.placed(pos), g.faces)
         };
         let mut pairs = crossing(self, pos);
+        let mut steps = 1;
         for _ in 0..rounds {
             if pairs.is_empty() {
                 break;
@@ -496,13 +502,17 @@ impl<'a> FoldGuard<'a> {
             }
             let from = pos.clone();
             let held = std::mem::replace(&mut self.held, spikes);
-            self.relax_held(pos, fixed, 1);
+            self.relax_held(pos, fixed, steps);
             self.held = held;
             self.enforce(&from, pos, true);
             let after = crossing(self, pos);
             if after.len() >= pairs.len() {
                 *pos = from;
-                break;
+                if steps >= MAX_UNTANGLE_STEPS {
+                    break;
+                }
+                steps *= 2;
+                continue;
             }
             self.report.untangled_vertices += pos.iter().zip(&from).filter(|(a, b)| a != b).count();
             moved = true;
