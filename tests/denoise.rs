@@ -548,9 +548,10 @@ fn sharpsphere_table_7_10() {
         c.msae_deg, c.mean_vertex_distance, c.volume_error
     );
     assert!(before > 13.0);
-    // Measured 4.71 degrees (guarded; 4.86 before the fold guard), volume error 0.00086: 5 %.
-    assert!(after <= 4.95, "MSAE {after}");
-    assert!(dv < 0.0009 * 1.05, "volume error {dv}");
+    // Measured 4.589 degrees (4.71 before the guard untangled what still crossed at the end,
+    // 4.86 before the fold guard), volume error 0.00014 (0.00086 before): 5 %.
+    assert!(after <= 4.589 * 1.05, "MSAE {after}");
+    assert!(dv < 0.00015, "volume error {dv}");
     assert!(medsurf::Topology::build(&m).validate(&m).is_closed());
     assert_eq!(report.qp.count, 3 * 20_882);
     assert_eq!(report.qp.not_converged, 0);
