@@ -469,9 +469,9 @@ impl<'a> FoldGuard<'a> {
     /// input's tangle, faces may cross again: see [`FoldGuard::enforce`]): up to `rounds` times,
     /// the corners of the faces that cross now and their one-ring take guarded umbrella steps,
     /// as in [`FoldGuard::untangle`]; a round is kept only when fewer pairs cross after it, and
-    /// a round that is not kept doubles the steps of the next (1, 2, 4, up to
-    /// [`MAX_UNTANGLE_STEPS`]). Does nothing when the input crossed nowhere (the guard then keeps every output free
-    /// of crossings). The pairs left are in the report; returns whether a vertex moved.
+    /// a round that is not kept doubles the steps of the next (1, 2, 4, up to 8). Does nothing
+    /// when the input crossed nowhere (the guard then keeps every output free of crossings).
+    /// The pairs left are in the report; returns whether a vertex moved.
     pub fn untangle_remaining(
         &mut self,
         pos: &mut Vec<Point3<f64>>,
