@@ -457,12 +457,26 @@ impl<'a> FoldGuard<'a> {
         if !spikes.contains(&true) {
             return;
         }
+        let from = self.relax_spikes(pos, fixed, spikes, 1);
+        self.report.untangled_vertices = pos.iter().zip(&from).filter(|(a, b)| a != b).count();
+    }
+
+    /// `steps` guarded umbrella steps around the vertices marked in `spikes` (and their
+    /// one-ring), then the crossing check of the whole against the positions before; returns
+    /// those positions.
+    fn relax_spikes(
+        &mut self,
+        pos: &mut Vec<Point3<f64>>,
+        fixed: &[bool],
+        spikes: Vec<bool>,
+        steps: usize,
+    ) -> Vec<Point3<f64>> {
         let from = pos.clone();
         let held = std::mem::replace(&mut self.held, spikes);
-        self.relax_held(pos, fixed, 1);
+        self.relax_held(pos, fixed, steps);
         self.held = held;
         self.enforce(&from, pos, true);
-        self.report.untangled_vertices = pos.iter().zip(&from).filter(|(a, b)| a != b).count();
+        from
     }
 
     /// Untangles what still crosses at the end of a pass whose input crossed itself (inside the
@@ -500,11 +514,7 @@ impl<'a> FoldGuard<'a> {
                     spikes[v as usize] = true;
                 }
             }
-            let from = pos.clone();
-            let held = std::mem::replace(&mut self.held, spikes);
-            self.relax_held(pos, fixed, steps);
-            self.held = held;
-            self.enforce(&from, pos, true);
+            let from = self.relax_spikes(pos, fixed, spikes, steps);
             let after = crossing(self, pos);
             if after.len() >= pairs.len() {
                 *pos = from;
