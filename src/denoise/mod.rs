@@ -357,9 +357,10 @@ impl Pass<'_> {
         }
     }
 
-    fn sigma_c(&self, centroids: &[Point3<f64>]) -> f64 {
+    /// `bilateral.sigma_c`, else `scale` mean distances between adjacent face centroids.
+    fn sigma_c(&self, centroids: &[Point3<f64>], scale: f64) -> f64 {
         self.params.bilateral.sigma_c.unwrap_or_else(|| {
-            bilateral::mean_adjacent_centroid_distance(centroids, &self.topo.face_neighbors)
+            scale * bilateral::mean_adjacent_centroid_distance(centroids, &self.topo.face_neighbors)
         })
     }
 
@@ -381,13 +382,7 @@ impl Pass<'_> {
         let sigma_s = pre.sigma_s.unwrap_or(self.params.bilateral.sigma_s);
         for _ in 0..pre.rounds {
             let (areas, centroids, mut normals, _) = face_geometry(pos, self.faces);
-            let sigma_c = self.params.bilateral.sigma_c.unwrap_or_else(|| {
-                pre.sigma_c_scale
-                    * bilateral::mean_adjacent_centroid_distance(
-                        &centroids,
-                        &self.topo.face_neighbors,
-                    )
-            });
+            let sigma_c = self.sigma_c(&centroids, pre.sigma_c_scale);
             bilateral::bilateral_filter(
                 &nb,
                 &areas,
@@ -471,7 +466,7 @@ impl Pass<'_> {
         ir.patch_filter_seconds = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        ir.sigma_c = self.sigma_c(&centroids);
+        ir.sigma_c = self.sigma_c(&centroids, 1.0);
         bilateral::bilateral_filter(
             &nb,
             &areas,
