@@ -174,6 +174,8 @@ pub struct QpWorkspace {
     hp: Vec<f64>,
     ratio: Vec<f64>,
     red: Vec<f64>,
+    /// Reciprocals of the diagonal of the factor in `red`.
+    dinv: Vec<f64>,
     rg: Vec<f64>,
 }
 
@@ -192,6 +194,7 @@ impl QpWorkspace {
             &mut self.t,
             &mut self.ratio,
             &mut self.rg,
+            &mut self.dinv,
             &mut self.inv,
             &mut self.a2,
         ] {
@@ -503,6 +506,25 @@ fn dot(x: &[f64], y: &[f64]) -> f64 {
     x.iter().zip(y).map(|(a, b)| a * b).sum()
 }
 
+/// True when every entry is finite: `x * 0` is 0 (or -0) for finite `x` and NaN otherwise,
+/// summed in four lanes without an early exit so that the loop vectorises (every QP checks
+/// its `n x n` Hessian).
+#[inline]
+fn all_finite(x: &[f64]) -> bool {
+    let mut acc = [0.0f64; 4];
+    let mut chunks = x.chunks_exact(4);
+    for c in &mut chunks {
+        for l in 0..4 {
+            acc[l] += c[l] * 0.0;
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for &v in chunks.remainder() {
+        s += v * 0.0;
+    }
+    s == 0.0
+}
+
 /// Validates the problem data.
 fn check(p: &QpProblem, u: &[f64]) -> Result<(), QpError> {
     let n = p.n;
@@ -527,10 +549,10 @@ fn check(p: &QpProblem, u: &[f64]) -> Result<(), QpError> {
         }
         total += value;
     }
-    if p.h.iter().any(|x| !x.is_finite()) {
+    if !all_finite(p.h) {
         return Err(QpError::NonFinite { name: "h" });
     }
-    if p.b.iter().any(|x| !x.is_finite()) {
+    if !all_finite(p.b) {
         return Err(QpError::NonFinite { name: "b" });
     }
     if !(p.a0.is_finite() && p.a0 >= 0.0 && p.a0 <= total * (1.0 + 1e-12)) {
@@ -887,7 +909,7 @@ fn factor_face(p: &QpProblem, u: &[f64], ws: &mut QpWorkspace) -> Option<Face> {
         ws.hp.push(if eliminate { h[piv * n + j] } else { 0.0 });
     }
     let (ratio, hp) = (&ws.ratio[..m], &ws.hp[..m]);
-    let red = &mut ws.red[..m * m];
+    let (red, dinv) = (&mut ws.red[..m * m], &mut ws.dinv[..m]);
     for (jj, &j) in ridx.iter().enumerate() {
         let (rj, hjp) = (ratio[jj], hp[jj]);
         let hrow = &h[j * n..(j + 1) * n];
@@ -902,7 +924,7 @@ fn factor_face(p: &QpProblem, u: &[f64], ws: &mut QpWorkspace) -> Option<Face> {
         dmax = dmax.max(red[j * m + j].abs());
     }
     // Cholesky (lower) in place; fail when not clearly positive definite.
-    if !cholesky(red, m, 1e-11, 0.0) {
+    if !cholesky(red, dinv, m, 1e-11, 0.0) {
         return None;
     }
     Some(Face {
@@ -933,6 +955,11 @@ fn drop_variable(u: &[f64], ws: &mut QpWorkspace, f: Face, block: usize) -> Opti
     let m = f.m;
     if !cholesky_delete(&mut ws.red[..m * m], m, k, f.min_pivot) {
         return None;
+    }
+    // The diagonal from row k on changed or moved up one row.
+    let m1 = m - 1;
+    for i in k..m1 {
+        ws.dinv[i] = 1.0 / ws.red[i * m1 + i];
     }
     ws.free.retain(|&i| i != block);
     ws.ridx.remove(k);
@@ -992,19 +1019,20 @@ fn newton_step(p: &QpProblem, u: &mut [f64], ws: &mut QpWorkspace, f: &Face) -> 
     for (jj, &j) in ws.ridx.iter().enumerate() {
         ws.rg[jj] = -(ws.g[j] - ws.ratio[jj] * gp);
     }
-    // Solve L L^T dy = rg (rg holds -reduced gradient).
-    let red = &ws.red[..m * m];
+    // Solve L L^T dy = rg (rg holds -reduced gradient): forward by rows, backward by
+    // columns of L^T, i.e. rows of L (contiguous), with the diagonal's reciprocals.
+    let (red, dinv) = (&ws.red[..m * m], &ws.dinv[..m]);
     let y = &mut ws.rg[..m];
     for ii in 0..m {
         let s = y[ii] - dot4(&red[ii * m..ii * m + ii], &y[..ii]);
-        y[ii] = s / red[ii * m + ii];
+        y[ii] = s * dinv[ii];
     }
     for ii in (0..m).rev() {
-        let mut s = y[ii];
-        for kk in ii + 1..m {
-            s -= red[kk * m + ii] * y[kk];
+        let yi = y[ii] * dinv[ii];
+        y[ii] = yi;
+        for (yk, &l) in y[..ii].iter_mut().zip(&red[ii * m..ii * m + ii]) {
+            *yk -= l * yi;
         }
-        y[ii] = s / red[ii * m + ii];
     }
     // Full-space direction.
     ws.d.iter_mut().for_each(|x| *x = 0.0);
@@ -1073,7 +1101,7 @@ pub fn is_convex_on_plane(p: &QpProblem, scratch: &mut Vec<f64>) -> bool {
     let eliminate = a[piv] > 0.0;
     let m = if eliminate { n - 1 } else { n };
     scratch.clear();
-    scratch.resize(m * m, 0.0);
+    scratch.resize(m * m + m, 0.0);
     let idx = |jj: usize| if !eliminate || jj < piv { jj } else { jj + 1 };
     let ratio = |j: usize| if eliminate { a[j] / a[piv] } else { 0.0 };
     let hpp = h[piv * n + piv];
@@ -1091,7 +1119,8 @@ pub fn is_convex_on_plane(p: &QpProblem, scratch: &mut Vec<f64>) -> bool {
             scratch[jj * m + kk] = v;
         }
     }
-    cholesky(scratch, m, 0.0, 1e-10)
+    let (l, dinv) = scratch.split_at_mut(m * m);
+    cholesky(l, dinv, m, 0.0, 1e-10)
 }
 
 /// True when the feasible point `u` (a KKT point, such as [`solve_qp`] returns) passes the
@@ -1130,7 +1159,7 @@ pub fn is_second_order_point(p: &QpProblem, u: &[f64], scratch: &mut Vec<f64>) -
     let ratio = |j: usize| if eliminate { a[j] / a[piv] } else { 0.0 };
     let hpp = h[piv * n + piv];
     scratch.clear();
-    scratch.resize(m * m, 0.0);
+    scratch.resize(m * m + m, 0.0);
     for (jj, &j) in rest.iter().enumerate() {
         let rj = ratio(j);
         for (kk, &k) in rest.iter().enumerate().take(jj + 1) {
@@ -1142,15 +1171,19 @@ pub fn is_second_order_point(p: &QpProblem, u: &[f64], scratch: &mut Vec<f64>) -
             };
         }
     }
-    cholesky(scratch, m, 0.0, 1e-10)
+    let (l, dinv) = scratch.split_at_mut(m * m);
+    cholesky(l, dinv, m, 0.0, 1e-10)
 }
 
 avx2_twin! {
     /// In-place Cholesky factorisation (lower, row-major, rows contiguous) of the symmetric
-    /// `m x m` matrix whose lower triangle is in `l`. Fails (false) when a pivot is
+    /// `m x m` matrix whose lower triangle is in `l`, with the reciprocals of the factor's
+    /// diagonal in `dinv` (the divisions of the off-diagonal entries become multiplications,
+    /// off the dependency chain of the row). Fails (false) when a pivot is
     /// `<= rel_min * max|diag|`; `rel_shift * max|diag|` is added to the diagonal first.
     fn cholesky / cholesky_avx2 = cholesky_body(
         l: &mut [f64],
+        dinv: &mut [f64],
         m: usize,
         rel_min: f64,
         rel_shift: f64,
@@ -1158,7 +1191,8 @@ avx2_twin! {
 }
 
 #[inline(always)]
-fn cholesky_body(l: &mut [f64], m: usize, rel_min: f64, rel_shift: f64) -> bool {
+fn cholesky_body(l: &mut [f64], dinv: &mut [f64], m: usize, rel_min: f64, rel_shift: f64) -> bool {
+    let dinv = &mut dinv[..m];
     let mut dmax: f64 = 0.0;
     for j in 0..m {
         dmax = dmax.max(l[j * m + j].abs());
@@ -1169,15 +1203,17 @@ fn cholesky_body(l: &mut [f64], m: usize, rel_min: f64, rel_shift: f64) -> bool 
         let (done, rest) = l.split_at_mut(i * m);
         let row_i = &mut rest[..m];
         for j in 0..i {
-            let row_j = &done[j * m..j * m + j + 1];
-            let s = row_i[j] - dot4(&row_i[..j], &row_j[..j]);
-            row_i[j] = s / row_j[j];
+            let row_j = &done[j * m..j * m + j];
+            let s = row_i[j] - dot4(&row_i[..j], row_j);
+            row_i[j] = s * dinv[j];
         }
         let s = row_i[i] + shift - dot4(&row_i[..i], &row_i[..i]);
         if !(s > min_pivot) {
             return false;
         }
-        row_i[i] = s.sqrt();
+        let d = s.sqrt();
+        row_i[i] = d;
+        dinv[i] = 1.0 / d;
     }
     true
 }
@@ -1244,10 +1280,12 @@ mod tests {
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&y0), bits(&y1), "matvec, n = {n}");
             let (mut l0, mut l1) = (h.clone(), h.clone());
-            assert!(cholesky_body(&mut l0, n, 1e-11, 0.0));
+            let (mut d0, mut d1) = (vec![0.0; n], vec![0.0; n]);
+            assert!(cholesky_body(&mut l0, &mut d0, n, 1e-11, 0.0));
             // SAFETY: as above.
-            assert!(unsafe { cholesky_avx2(&mut l1, n, 1e-11, 0.0) });
+            assert!(unsafe { cholesky_avx2(&mut l1, &mut d1, n, 1e-11, 0.0) });
             assert_eq!(bits(&l0), bits(&l1), "cholesky, n = {n}");
+            assert_eq!(bits(&d0), bits(&d1), "cholesky's reciprocals, n = {n}");
         }
     }
 
@@ -1282,9 +1320,13 @@ mod tests {
             }
             a[i * m + i] += 1.0;
         }
+        let mut dinv = vec![0.0; m];
         for k in 0..m {
             let mut l = a.clone();
-            assert!(cholesky(&mut l, m, 1e-11, 0.0));
+            assert!(cholesky(&mut l, &mut dinv, m, 1e-11, 0.0));
+            for i in 0..m {
+                assert_eq!(dinv[i], 1.0 / l[i * m + i]);
+            }
             assert!(cholesky_delete(&mut l, m, k, 0.0));
             let keep: Vec<usize> = (0..m).filter(|&i| i != k).collect();
             let m1 = m - 1;
@@ -1294,7 +1336,7 @@ mod tests {
                     r[ii * m1 + jj] = a[i * m + j];
                 }
             }
-            assert!(cholesky(&mut r, m1, 1e-11, 0.0));
+            assert!(cholesky(&mut r, &mut dinv, m1, 1e-11, 0.0));
             for ii in 0..m1 {
                 for jj in 0..=ii {
                     let (x, y) = (l[ii * m1 + jj], r[ii * m1 + jj]);
@@ -1322,5 +1364,52 @@ mod tests {
             &mut QpWorkspace::new(),
         );
         assert!(matches!(e, Err(QpError::Infeasible { .. })));
+    }
+
+    #[test]
+    fn non_finite_hessian_or_linear_term_is_rejected() {
+        let n = 5;
+        for (which, at) in [(0, 0), (0, 7), (0, 24), (1, 1), (1, 4)] {
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                let mut h = vec![0.0; n * n];
+                for i in 0..n {
+                    h[i * n + i] = -3.5 + i as f64;
+                }
+                let mut b = vec![-1e300, 2.0, 0.0, -0.0, 1e-300];
+                if which == 0 {
+                    h[at] = bad;
+                } else {
+                    b[at] = bad;
+                }
+                let p = QpProblem {
+                    n,
+                    h: &h,
+                    b: &b,
+                    a: &[1.0; 5],
+                    a0: 1.0,
+                };
+                let mut u = [0.2; 5];
+                let e = solve_qp(
+                    &p,
+                    &mut u,
+                    &SolverParams::default(),
+                    &mut QpWorkspace::new(),
+                );
+                let name = if which == 0 { "h" } else { "b" };
+                assert_eq!(
+                    e.unwrap_err(),
+                    QpError::NonFinite { name },
+                    "{name}[{at}] = {bad}"
+                );
+            }
+        }
+        // Finite extremes pass the check.
+        assert!(all_finite(&[
+            f64::MAX,
+            -f64::MAX,
+            -0.0,
+            f64::MIN_POSITIVE,
+            1.0
+        ]));
     }
 }
