@@ -982,10 +982,10 @@ fn cholesky_delete(l: &mut [f64], m: usize, k: usize, min_pivot: f64) -> bool {
         if !(r > min_pivot) {
             return false;
         }
-        let (c, s) = (r / lii, xi / lii);
+        let (c, s, c_inv) = (r / lii, xi / lii, lii / r);
         l[i * m + i] = r;
         for j in i + 1..m {
-            let lji = (l[j * m + i] + s * l[j * m + k]) / c;
+            let lji = (l[j * m + i] + s * l[j * m + k]) * c_inv;
             l[j * m + k] = c * l[j * m + k] - s * lji;
             l[j * m + i] = lji;
         }
