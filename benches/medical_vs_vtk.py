@@ -80,12 +80,24 @@ VOLUME_SHAPES = ["metaballs", "torusknot"]
 ALL_SHAPES = C.MESH_SHAPES + ["metaballs2", "gyri", "mni_cortex"]
 
 
+MNI_BLOCKS = {"a": ((25, 105), (90, 170), (80, 140)), "b": ((90, 170), (40, 120), (60, 120)),
+              "c": ((50, 130), (120, 200), (40, 100))}
+MNI_THICK_VARIANTS = {
+    f"mni_wm_thick@{b}{'xyz'[axis]}{k}": {"block": blk, "axis": axis, "k": k}
+    for b, blk in MNI_BLOCKS.items() for axis in range(3) for k in (2, 3, 4)
+    if (b, axis, k) != ("a", 2, 3)  # that one is mni_wm_thick
+}
+
+
 def volume_case_factories():
     f = {}
     for s in ALL_SHAPES:
         for sp_name, sp in SPACINGS.items():
             f[f"{s}@{sp_name}"] = lambda work, s=s, sp=sp, **sim: C.case_from_mesh(work, s, spacing=sp, **sim)
     f["mni_wm_thick"] = lambda work, **sim: C.case_mni_wm_thick(work)
+    # More thick-slice MRI (not in the default list): other slice axes and thicknesses, other blocks.
+    for name, kw in MNI_THICK_VARIANTS.items():
+        f[name] = lambda work, name=name, kw=kw, **sim: C.case_mni_wm_thick(work, name=name, **kw)
     return f
 
 

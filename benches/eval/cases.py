@@ -168,12 +168,13 @@ def case_from_mesh(work: Path, shape: str, spacing=(0.5, 0.5, 2.0), seed=3, size
 # ---- MNI white matter, thick slices -----------------------------------------------------------
 
 
-def case_mni_wm_thick(work: Path, block=((25, 105), (90, 170), (80, 140)), level=127.5, margin_mm=4.0) -> VolumeCase:
-    """An 80x80x60 sub-block of the MNI152 white-matter map (1 mm), made thick-slice by averaging
-    each 3 consecutive z slices (1 x 1 x 3 mm). Truth: skimage marching cubes at 127.5 of the
-    original 1 mm block (zero-padded so it closes), in world mm. Both surfaces are capped where
-    white matter meets the block's faces, so metrics only count result elements more than
-    margin_mm inside the block."""
+def case_mni_wm_thick(work: Path, block=((25, 105), (90, 170), (80, 140)), level=127.5, margin_mm=4.0,
+                      axis=2, k=3, name="mni_wm_thick") -> VolumeCase:
+    """A sub-block of the MNI152 white-matter map (1 mm; by default 80x80x60), made thick-slice
+    by averaging each k consecutive slices along `axis` (by default 3 along z: 1 x 1 x 3 mm).
+    Truth: skimage marching cubes at 127.5 of the original 1 mm block (zero-padded so it
+    closes), in world mm. Both surfaces are capped where white matter meets the block's faces,
+    so metrics only count result elements more than margin_mm inside the block."""
     from skimage.measure import marching_cubes
 
     img = nib.load(str(SHARED / "volumes/nilearn/mni_icbm152_wm_tal_nlin_sym_09a_converted.nii.gz"))
@@ -182,15 +183,18 @@ def case_mni_wm_thick(work: Path, block=((25, 105), (90, 170), (80, 140)), level
     sub = a[x0:x1, y0:y1, z0:z1]
     A = img.affine.copy()
     A[:3, 3] = A[:3, :3] @ np.array([x0, y0, z0]) + A[:3, 3]  # voxel (0,0,0) of the block
-    nz = sub.shape[2] // 3
-    thick = sub[:, :, : 3 * nz].reshape(sub.shape[0], sub.shape[1], nz, 3).mean(axis=3)
+    moved = np.moveaxis(sub, axis, -1)
+    nk = moved.shape[-1] // k
+    thick = moved[..., : k * nk].reshape(moved.shape[:-1] + (nk, k)).mean(axis=-1)
+    thick = np.ascontiguousarray(np.moveaxis(thick, -1, axis))
     S = np.eye(4)
-    S[2, 2], S[2, 3] = 3.0, 1.0  # thick voxel k sits at old index 3k + 1
-    out = write_nifti(work / "mni_wm_thick.nii.gz", thick, A @ S)
+    S[axis, axis], S[axis, 3] = float(k), (k - 1) / 2.0  # thick voxel j sits at old index k j + (k - 1) / 2
+    out = write_nifti(work / f"{name}.nii.gz", thick, A @ S)
     v, f, _, _ = marching_cubes(np.pad(sub, 1), level)
     v = (v - 1.0) @ A[:3, :3].T + A[:3, 3]
     truth = flip_if_inward(Mesh(v.astype(np.float64), f.astype(np.int64)))
     lo = A[:3, 3] + margin_mm
     hi = A[:3, :3] @ (np.array(sub.shape) - 1.0) + A[:3, 3] - margin_mm
-    return VolumeCase("mni_wm_thick", f"MNI152 WM {sub.shape[0]}x{sub.shape[1]}x{sub.shape[2]} block, 3-slice average (1x1x3 mm), iso {level}",
+    spacing = "x".join("%g" % (k if i == axis else 1) for i in range(3))
+    return VolumeCase(name, f"MNI152 WM {sub.shape[0]}x{sub.shape[1]}x{sub.shape[2]} block {block}, {k}-slice average along {'xyz'[axis]} ({spacing} mm), iso {level}",
                       out, PIPELINES / "ultrasound.yaml", {"threshold.lower": level}, truth=truth, roi=(lo, hi))
