@@ -404,6 +404,61 @@ stages:
     );
 }
 
+/// `auto`'s noise pass runs one external iteration on what the staircase pass leaves of a clean
+/// image, two on a speckled one: the report records the marching-cubes surface's noise
+/// estimate it decided from.
+#[test]
+fn auto_noise_pass_counts_iterations_from_the_image_noise() {
+    let dir = Dir::new("pipe-source-noise");
+    let yaml = "\
+name: us
+input: us.nii.gz
+output: us.ply
+stages:
+  - load: {}
+  - threshold: { lower: 50, largest_component: true, fill_holes: true }
+  - marching_cubes: { surface: scalar }
+  - denoise: { name: staircase, preset: staircase }
+  - denoise: { name: noise, preset: auto }
+  - write_ply: {}
+";
+    let mut seen = Vec::new();
+    for speckle in [0.0, 0.5] {
+        let ph = phantom(&PhantomParams {
+            shape: PhantomShape::Ellipsoid,
+            dims: [64, 64, 20],
+            spacing: [0.5, 0.5, 2.0],
+            speckle,
+            blur: 0.75,
+            seed: 3,
+        })
+        .unwrap();
+        write_nifti(&dir.join("us.nii.gz"), &ph.volume, &WriteOptions::default()).unwrap();
+        let p = Pipeline::from_str(yaml, &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
+        let (report, result) = p.run();
+        result.unwrap();
+        let v = serde_json::to_value(&report).unwrap();
+        let noise = v["stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["name"] == "noise")
+            .unwrap()
+            .clone();
+        let auto = &noise["denoise"]["auto"];
+        let source = auto["source_noise_sigma"].as_f64().unwrap();
+        let iterations = auto["external_iterations"].as_u64().unwrap();
+        assert_eq!(
+            noise["denoise"]["params"]["external_iterations"].as_u64(),
+            Some(iterations)
+        );
+        seen.push((speckle, source, iterations));
+    }
+    let clean_limit = medsurf::denoise::adapt::CLEAN_SOURCE_NOISE;
+    assert!(seen[0].1 < clean_limit && seen[0].2 == 1, "{seen:?}");
+    assert!(seen[1].1 > clean_limit && seen[1].2 == 2, "{seen:?}");
+}
+
 /// The whole pipeline gives the same bytes with 1 and 2 threads.
 #[test]
 fn pipeline_output_does_not_depend_on_threads() {

@@ -32,6 +32,14 @@
 //!   noise as creases (torus knot at 0.5: 0.54 -> 2.02) and the tails of creased and smooth
 //!   surfaces overlap.
 //!
+//! - in a pipeline, for weak noise (below [`CREASE_NOISE_FLOOR`]) left from a clean image, one
+//!   external iteration instead of two: the pipeline hands over the noise estimate of its
+//!   marching-cubes surface, and below [`CLEAN_SOURCE_NOISE`] (0.12) what the staircase pass
+//!   left is the partial-volume shape of the image, which a second iteration smooths away
+//!   (thick-slice MRI of the MNI152 white-matter map, nine blocks and slice geometries: MSAE
+//!   0.87 -> 0.81 and distance 0.87 -> 0.78 x windowed sinc's on average); speckled images
+//!   read 0.17-0.22 there and keep two.
+//!
 //! # How long it smooths
 //! From a noise estimate of [`CREASE_NOISE_FLOOR`] on (so never on what a staircase pass
 //! leaves) and with the wide kernel (a creased surface under weak noise is not tried: on a
@@ -68,6 +76,15 @@ pub const STRONG_NOISE: f64 = 0.27;
 /// surfaces after a staircase pass read 0.96-1.26 in [`crease_tails`], around its threshold, and
 /// the narrow kernel did nothing for them: metaballs +0.5 % and +2.8 % MSAE, fandisk -0.4 %).
 pub const CREASE_NOISE_FLOOR: f64 = 0.16;
+
+/// The noise estimate of the surface as extracted (a pipeline's marching-cubes surface, placed
+/// by the intensities) below which a pass on weak noise runs one external iteration instead of
+/// two: the image had next to no noise, and what the staircase pass left is partial-volume
+/// shape, not noise. The marching-cubes surfaces of thick-slice MRI (the MNI152 white-matter
+/// map, 2-4 slices averaged along x, y or z, three blocks) read 0.06-0.085 and those of the
+/// speckled ultrasound phantoms 0.17-0.22 (docs/results.md, "One noise iteration on clean
+/// images").
+pub const CLEAN_SOURCE_NOISE: f64 = 0.12;
 
 /// The [`crease_tails`] at and above which weak noise gets the narrow range kernel.
 pub const CREASE_TAILS: f64 = 1.2;
@@ -111,6 +128,11 @@ pub struct AutoChoice {
     pub residual_rise: f64,
     /// The bilateral normal iterations chosen.
     pub bilateral_iterations: usize,
+    /// The noise estimate of the surface the pipeline extracted (its marching-cubes surface),
+    /// when the pass has one ([`CLEAN_SOURCE_NOISE`]).
+    pub source_noise_sigma: Option<f64>,
+    /// The external iterations chosen.
+    pub external_iterations: usize,
 }
 
 /// The robust noise level of `mesh` along its normals, in mean edge lengths (module docs);
@@ -305,6 +327,20 @@ pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
     (p, c)
 }
 
+/// [`auto_params`] for a pass whose input came from a surface with the noise estimate
+/// `source_noise` ([`estimate_noise`] of a pipeline's marching-cubes surface; `None`: unknown):
+/// on weak noise below [`CREASE_NOISE_FLOOR`] from a clean source (below
+/// [`CLEAN_SOURCE_NOISE`]), one external iteration.
+pub fn auto_params_from(mesh: &TriMesh, source_noise: Option<f64>) -> (DenoiseParams, AutoChoice) {
+    let (mut p, mut c) = auto_params(mesh);
+    c.source_noise_sigma = source_noise;
+    if c.noise_sigma < CREASE_NOISE_FLOOR && source_noise.is_some_and(|s| s < CLEAN_SOURCE_NOISE) {
+        p.external_iterations = 1;
+        c.external_iterations = 1;
+    }
+    (p, c)
+}
+
 /// [`auto_params`], and when the choice ran trial passes, the one with the chosen parameters:
 /// `medsurf denoise` then writes that output instead of running the same pass a third time
 /// (the pass is deterministic, so the result is the same).
@@ -361,6 +397,8 @@ pub fn auto_params_and_pass(
         sigma_s: p.bilateral.sigma_s,
         residual_rise: rise,
         bilateral_iterations: p.bilateral.iterations,
+        source_noise_sigma: None,
+        external_iterations: p.external_iterations,
     };
     (p, choice, kept)
 }
@@ -369,9 +407,19 @@ impl Preset {
     /// The preset's parameters for `mesh`: `auto` measures the mesh (and says what it chose),
     /// every other preset ignores it.
     pub fn params_for(self, mesh: &TriMesh) -> (DenoiseParams, Option<AutoChoice>) {
+        self.params_from(mesh, None)
+    }
+
+    /// [`Preset::params_for`] for a pass whose input came from a surface with the noise
+    /// estimate `source_noise` ([`auto_params_from`]).
+    pub fn params_from(
+        self,
+        mesh: &TriMesh,
+        source_noise: Option<f64>,
+    ) -> (DenoiseParams, Option<AutoChoice>) {
         match self {
             Preset::Auto => {
-                let (p, c) = auto_params(mesh);
+                let (p, c) = auto_params_from(mesh, source_noise);
                 (p, Some(c))
             }
             _ => (DenoiseParams::from_preset(self), None),
@@ -555,5 +603,38 @@ mod tests {
         noise.vertex_update.tangential_iterations = 2;
         assert_eq!(weak, noise);
         assert!(Preset::Noise.params_for(&clean).1.is_none());
+    }
+
+    #[test]
+    fn weak_noise_from_a_clean_image_gets_one_external_iteration() {
+        let weak = with_noise(&shapes::icosphere(4, 10.0), 0.05, 3);
+        let two = Preset::Auto.params_for(&weak).0.external_iterations;
+        assert_eq!(two, 2);
+        for (source, expected) in [
+            (None, two),
+            (Some(0.07), 1),
+            (Some(CLEAN_SOURCE_NOISE), two),
+            (Some(0.2), two),
+        ] {
+            let (p, c) = Preset::Auto.params_from(&weak, source);
+            let c = c.unwrap();
+            assert_eq!(
+                (p.external_iterations, c.external_iterations),
+                (expected, expected),
+                "{source:?}"
+            );
+            assert_eq!(c.source_noise_sigma, source);
+            // Nothing else changes.
+            let mut q = p;
+            q.external_iterations = two;
+            assert_eq!(q, Preset::Auto.params_for(&weak).0);
+        }
+        // Noise the pass itself measures keeps both iterations whatever the source read.
+        let noisy = with_noise(&shapes::icosphere(4, 10.0), 0.35, 3);
+        let (p, _) = Preset::Auto.params_from(&noisy, Some(0.05));
+        assert_eq!(p.external_iterations, two);
+        // Other presets ignore the source.
+        let (p, c) = Preset::Noise.params_from(&weak, Some(0.05));
+        assert!(c.is_none() && p == DenoiseParams::from_preset(Preset::Noise));
     }
 }

@@ -231,6 +231,9 @@ struct State {
     /// The marching-cubes surface, reference for distances and volume checks.
     mc: Option<TriMesh>,
     mc_volume: Option<f64>,
+    /// The noise estimate of `mc` (`denoise::adapt::estimate_noise`), measured for the first
+    /// `auto` pass that asks.
+    mc_noise: Option<f64>,
     voxel_volume: Option<f64>,
     /// The exact count of self-intersecting face pairs of `mesh`, made by the stage that last
     /// changed it (the next denoise pass's fold guard need not count them again).
@@ -559,6 +562,7 @@ impl Pipeline {
         let v = mesh::signed_volume(&m);
         st.mc_volume = Some(v);
         st.mc = Some(m.clone());
+        st.mc_noise = None;
         if st.keep_snapshots {
             st.snapshots.push((name.clone(), m.clone()));
         }
@@ -588,8 +592,12 @@ impl Pipeline {
         sr: &mut StageReport,
         report: &mut RunReport,
     ) -> Result<(), RunError> {
+        let auto_preset = s.params.preset.unwrap_or(denoise::Preset::Auto) == denoise::Preset::Auto;
+        if auto_preset && st.mc_noise.is_none() {
+            st.mc_noise = st.mc.as_ref().map(denoise::adapt::estimate_noise);
+        }
         let m = st.mesh.as_mut().expect("checked order");
-        let (params, auto): (DenoiseParams, _) = s.params.resolve_for(m);
+        let (params, auto): (DenoiseParams, _) = s.params.resolve_for(m, st.mc_noise);
         let v_in = mesh::signed_volume(m);
         // No face may turn by more than 90 degrees against the pass input (a marching-cubes
         // riser laid flat over two passes is a smoothed staircase, not a fold).
@@ -1060,7 +1068,7 @@ impl Pipeline {
     ) -> Result<(), RunError> {
         let ls = st.labels.as_mut().expect("label mode");
         let surfaces = ls.surfaces.as_mut().expect("checked order");
-        let (params, auto) = s.params.resolve_for(&surfaces.complex().0);
+        let (params, auto) = s.params.resolve_for(&surfaces.complex().0, None);
         // The fold guard's reference is the marching surface, as in `extract --labels --smooth`.
         let mut r =
             crate::denoise::joint::denoise_labels(surfaces, &params, Some(&ls.mc_positions))

@@ -134,10 +134,13 @@ impl DenoiseStageParams {
     }
 
     /// The parameters for `mesh` (what `auto` chose there, then the overrides) and, for `auto`,
-    /// what it measured.
+    /// what it measured. `source_noise`: the noise estimate of the pipeline's marching-cubes
+    /// surface, when there is one (`auto` runs one external iteration on the weak noise left
+    /// from a clean image, [`crate::denoise::adapt::auto_params_from`]).
     pub fn resolve_for(
         &self,
         mesh: &crate::mesh::TriMesh,
+        source_noise: Option<f64>,
     ) -> (
         crate::denoise::DenoiseParams,
         Option<crate::denoise::adapt::AutoChoice>,
@@ -145,7 +148,7 @@ impl DenoiseStageParams {
         let (mut p, auto) = self
             .preset
             .unwrap_or(crate::denoise::Preset::Auto)
-            .params_for(mesh);
+            .params_from(mesh, source_noise);
         self.overrides.apply(&mut p);
         (p, auto)
     }
