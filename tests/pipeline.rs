@@ -354,6 +354,16 @@ stages:
     );
 }
 
+/// The start of the recipes on the ultrasound-like phantoms below.
+const US_RECIPE_HEAD: &str = "\
+name: us
+input: us.nii.gz
+output: us.ply
+stages:
+  - load: {}
+  - threshold: { lower: 50, largest_component: true, fill_holes: true }
+";
+
 /// The thesis' two-pass recipe on an ultrasound-like phantom (thick slices, speckle) brings the
 /// surface closer to the analytic truth than raw marching cubes.
 #[test]
@@ -370,20 +380,17 @@ fn two_passes_approach_the_truth() {
     .unwrap();
     let input = dir.join("us.nii.gz");
     write_nifti(&input, &ph.volume, &WriteOptions::default()).unwrap();
-    let yaml = "\
-name: us
-input: us.nii.gz
-output: us.ply
-stages:
-  - load: {}
-  - threshold: { lower: 50, largest_component: true, fill_holes: true }
-  - marching_cubes: { surface: mask }
+    let yaml = [
+        US_RECIPE_HEAD,
+        "  - marching_cubes: { surface: mask }
   - write_ply: { name: raw, path: raw.ply }
   - denoise: { name: staircase, preset: staircase }
   - denoise: { name: noise, preset: noise }
   - write_ply: {}
-";
-    let p = Pipeline::from_str(yaml, &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
+",
+    ]
+    .concat();
+    let p = Pipeline::from_str(&yaml, &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
     let (_, result) = p.run();
     result.unwrap();
     let raw = read_mesh(dir.join("raw.ply")).unwrap();
@@ -410,18 +417,15 @@ stages:
 #[test]
 fn auto_noise_pass_counts_iterations_from_the_image_noise() {
     let dir = Dir::new("pipe-source-noise");
-    let yaml = "\
-name: us
-input: us.nii.gz
-output: us.ply
-stages:
-  - load: {}
-  - threshold: { lower: 50, largest_component: true, fill_holes: true }
-  - marching_cubes: { surface: scalar }
+    let yaml = [
+        US_RECIPE_HEAD,
+        "  - marching_cubes: { surface: scalar }
   - denoise: { name: staircase, preset: staircase }
   - denoise: { name: noise, preset: auto }
   - write_ply: {}
-";
+",
+    ]
+    .concat();
     let mut seen = Vec::new();
     for speckle in [0.0, 0.5] {
         let ph = phantom(&PhantomParams {
@@ -434,7 +438,7 @@ stages:
         })
         .unwrap();
         write_nifti(&dir.join("us.nii.gz"), &ph.volume, &WriteOptions::default()).unwrap();
-        let p = Pipeline::from_str(yaml, &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
+        let p = Pipeline::from_str(&yaml, &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
         let (report, result) = p.run();
         result.unwrap();
         let v = serde_json::to_value(&report).unwrap();
