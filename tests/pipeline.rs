@@ -456,6 +456,13 @@ fn auto_noise_pass_counts_iterations_from_the_image_noise() {
             noise["denoise"]["params"]["external_iterations"].as_u64(),
             Some(iterations)
         );
+        // One light iteration on a clean image, the noise preset's two full ones otherwise.
+        let steps = if iterations == 1 { 2 } else { 10 };
+        assert_eq!(
+            noise["denoise"]["params"]["vertex_update"]["iterations"].as_u64(),
+            Some(steps)
+        );
+        assert_eq!(auto["vertex_iterations"].as_u64(), Some(steps));
         seen.push((speckle, source, iterations));
     }
     let clean_limit = medsurf::denoise::adapt::CLEAN_SOURCE_NOISE;

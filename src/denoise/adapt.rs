@@ -33,12 +33,13 @@
 //!   surfaces overlap.
 //!
 //! - in a pipeline, for weak noise (below [`CREASE_NOISE_FLOOR`]) left from a clean image, one
-//!   external iteration instead of two: the pipeline hands over the noise estimate of its
-//!   marching-cubes surface, and below [`CLEAN_SOURCE_NOISE`] (0.12) what the staircase pass
-//!   left is the partial-volume shape of the image, which a second iteration smooths away
-//!   (thick-slice MRI of the MNI152 white-matter map, nine blocks and slice geometries: MSAE
-//!   0.87 -> 0.81 and distance 0.87 -> 0.78 x windowed sinc's on average); speckled images
-//!   read 0.17-0.22 there and keep two.
+//!   external iteration of 2 vertex steps instead of two of 10: the pipeline hands over the
+//!   noise estimate of its marching-cubes surface, and below [`CLEAN_SOURCE_NOISE`] (0.12) what
+//!   the staircase pass left is the partial-volume shape of the image, which a full noise pass
+//!   smooths away (thick-slice MRI of the MNI152 white-matter map in 27 blocks and slice
+//!   geometries: 0.80 x windowed sinc's MSAE and 0.72 x its distance on average, against
+//!   0.83 / 0.81 with one full iteration; on nine of them 0.79 / 0.70 against 0.87 / 0.87
+//!   with the full pass); speckled images read 0.17-0.22 there and keep the full pass.
 //!
 //! # How long it smooths
 //! From a noise estimate of [`CREASE_NOISE_FLOOR`] on (so never on what a staircase pass
@@ -79,12 +80,17 @@ pub const CREASE_NOISE_FLOOR: f64 = 0.16;
 
 /// The noise estimate of the surface as extracted (a pipeline's marching-cubes surface, placed
 /// by the intensities) below which a pass on weak noise runs one external iteration instead of
-/// two: the image had next to no noise, and what the staircase pass left is partial-volume
-/// shape, not noise. The marching-cubes surfaces of thick-slice MRI (the MNI152 white-matter
+/// two, with [`CLEAN_SOURCE_VERTEX_ITERATIONS`] vertex steps: the image had next to no noise,
+/// and what the staircase pass left is partial-volume shape, not noise. The marching-cubes surfaces of thick-slice MRI (the MNI152 white-matter
 /// map, 2-4 slices averaged along x, y or z, three blocks) read 0.06-0.085 and those of the
 /// speckled ultrasound phantoms 0.17-0.22 (docs/results.md, "One noise iteration on clean
 /// images").
 pub const CLEAN_SOURCE_NOISE: f64 = 0.12;
+
+/// The vertex steps of `auto`'s pass on weak noise from a clean image ([`CLEAN_SOURCE_NOISE`];
+/// the `noise` preset's are 10). On 27 thick-slice MRI cases 2 read better than 0, 5 and 10 in
+/// both MSAE and distance to the truth on every case tried (docs/results.md).
+pub const CLEAN_SOURCE_VERTEX_ITERATIONS: usize = 2;
 
 /// The [`crease_tails`] at and above which weak noise gets the narrow range kernel.
 pub const CREASE_TAILS: f64 = 1.2;
@@ -133,6 +139,8 @@ pub struct AutoChoice {
     pub source_noise_sigma: Option<f64>,
     /// The external iterations chosen.
     pub external_iterations: usize,
+    /// The vertex steps per external iteration chosen.
+    pub vertex_iterations: usize,
 }
 
 /// The robust noise level of `mesh` along its normals, in mean edge lengths (module docs);
@@ -330,13 +338,16 @@ pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
 /// [`auto_params`] for a pass whose input came from a surface with the noise estimate
 /// `source_noise` ([`estimate_noise`] of a pipeline's marching-cubes surface; `None`: unknown):
 /// on weak noise below [`CREASE_NOISE_FLOOR`] from a clean source (below
-/// [`CLEAN_SOURCE_NOISE`]), one external iteration.
+/// [`CLEAN_SOURCE_NOISE`]), one external iteration of [`CLEAN_SOURCE_VERTEX_ITERATIONS`] vertex
+/// steps.
 pub fn auto_params_from(mesh: &TriMesh, source_noise: Option<f64>) -> (DenoiseParams, AutoChoice) {
     let (mut p, mut c) = auto_params(mesh);
     c.source_noise_sigma = source_noise;
     if c.noise_sigma < CREASE_NOISE_FLOOR && source_noise.is_some_and(|s| s < CLEAN_SOURCE_NOISE) {
         p.external_iterations = 1;
+        p.vertex_update.iterations = CLEAN_SOURCE_VERTEX_ITERATIONS;
         c.external_iterations = 1;
+        c.vertex_iterations = CLEAN_SOURCE_VERTEX_ITERATIONS;
     }
     (p, c)
 }
@@ -399,6 +410,7 @@ pub fn auto_params_and_pass(
         bilateral_iterations: p.bilateral.iterations,
         source_noise_sigma: None,
         external_iterations: p.external_iterations,
+        vertex_iterations: p.vertex_update.iterations,
     };
     (p, choice, kept)
 }
@@ -624,9 +636,19 @@ mod tests {
                 "{source:?}"
             );
             assert_eq!(c.source_noise_sigma, source);
+            let steps = if expected == 1 {
+                CLEAN_SOURCE_VERTEX_ITERATIONS
+            } else {
+                10
+            };
+            assert_eq!(
+                (p.vertex_update.iterations, c.vertex_iterations),
+                (steps, steps)
+            );
             // Nothing else changes.
             let mut q = p;
             q.external_iterations = two;
+            q.vertex_update.iterations = 10;
             assert_eq!(q, Preset::Auto.params_for(&weak).0);
         }
         // Noise the pass itself measures keeps both iterations whatever the source read.
