@@ -81,10 +81,10 @@ pub const CREASE_NOISE_FLOOR: f64 = 0.16;
 /// The noise estimate of the surface as extracted (a pipeline's marching-cubes surface, placed
 /// by the intensities) below which a pass on weak noise runs one external iteration instead of
 /// two, with [`CLEAN_SOURCE_VERTEX_ITERATIONS`] vertex steps: the image had next to no noise,
-/// and what the staircase pass left is partial-volume shape, not noise. The marching-cubes surfaces of thick-slice MRI (the MNI152 white-matter
-/// map, 2-4 slices averaged along x, y or z, three blocks) read 0.06-0.085 and those of the
-/// speckled ultrasound phantoms 0.17-0.22 (docs/results.md, "One noise iteration on clean
-/// images").
+/// and what the staircase pass left is partial-volume shape, not noise. The marching-cubes
+/// surfaces of thick-slice MRI (the MNI152 white-matter map, 2-4 slices averaged along x, y or
+/// z, three blocks) read 0.06-0.085 and those of the speckled ultrasound phantoms 0.17-0.22
+/// (docs/results.md, "One noise iteration on clean images").
 pub const CLEAN_SOURCE_NOISE: f64 = 0.12;
 
 /// The vertex steps of `auto`'s pass on weak noise from a clean image ([`CLEAN_SOURCE_NOISE`];
