@@ -346,8 +346,8 @@ pub fn auto_params_from(mesh: &TriMesh, source_noise: Option<f64>) -> (DenoisePa
     if c.noise_sigma < CREASE_NOISE_FLOOR && source_noise.is_some_and(|s| s < CLEAN_SOURCE_NOISE) {
         p.external_iterations = 1;
         p.vertex_update.iterations = CLEAN_SOURCE_VERTEX_ITERATIONS;
-        c.external_iterations = 1;
-        c.vertex_iterations = CLEAN_SOURCE_VERTEX_ITERATIONS;
+        c.external_iterations = p.external_iterations;
+        c.vertex_iterations = p.vertex_update.iterations;
     }
     (p, c)
 }

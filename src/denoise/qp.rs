@@ -953,13 +953,8 @@ fn drop_variable(u: &[f64], ws: &mut QpWorkspace, f: Face, block: usize) -> Opti
     }
     let k = ws.ridx.iter().position(|&j| j == block)?;
     let m = f.m;
-    if !cholesky_delete(&mut ws.red[..m * m], m, k, f.min_pivot) {
+    if !cholesky_delete(&mut ws.red[..m * m], &mut ws.dinv[..m], m, k, f.min_pivot) {
         return None;
-    }
-    // The diagonal from row k on changed or moved up one row.
-    let m1 = m - 1;
-    for i in k..m1 {
-        ws.dinv[i] = 1.0 / ws.red[i * m1 + i];
     }
     ws.free.retain(|&i| i != block);
     ws.ridx.remove(k);
@@ -971,9 +966,10 @@ fn drop_variable(u: &[f64], ws: &mut QpWorkspace, f: Face, block: usize) -> Opti
 /// Deletes row and column `k` of the matrix `A = L L^T` from its lower Cholesky factor `l`
 /// (row-major `m x m`), leaving the factor of the `(m-1) x (m-1)` matrix in `l` (row-major
 /// `(m-1) x (m-1)`): the trailing block gets the rank-one update `L33 L33^T + l32 l32^T`
-/// (Givens-like rotations, Golub & Van Loan 6.5.4). False (and `l` undefined) when a new
-/// diagonal entry is `<= min_pivot`.
-fn cholesky_delete(l: &mut [f64], m: usize, k: usize, min_pivot: f64) -> bool {
+/// (Givens-like rotations, Golub & Van Loan 6.5.4), and the reciprocals of its diagonal in
+/// `dinv` (as [`cholesky`] leaves them). False (and `l`, `dinv` undefined) when a new diagonal
+/// entry is `<= min_pivot`.
+fn cholesky_delete(l: &mut [f64], dinv: &mut [f64], m: usize, k: usize, min_pivot: f64) -> bool {
     // Rank-one update of the trailing block (rows and columns k+1..m), x = L[k+1.., k].
     for i in k + 1..m {
         let lii = l[i * m + i];
@@ -1004,6 +1000,10 @@ fn cholesky_delete(l: &mut [f64], m: usize, k: usize, min_pivot: f64) -> bool {
             let jj = if j < k { j } else { j - 1 };
             l[ii * m1 + jj] = l[i * m + j];
         }
+    }
+    // The diagonal from row k on changed or moved up one row.
+    for i in k..m1 {
+        dinv[i] = 1.0 / l[i * m1 + i];
     }
     true
 }
@@ -1327,7 +1327,7 @@ mod tests {
             for i in 0..m {
                 assert_eq!(dinv[i], 1.0 / l[i * m + i]);
             }
-            assert!(cholesky_delete(&mut l, m, k, 0.0));
+            assert!(cholesky_delete(&mut l, &mut dinv, m, k, 0.0));
             let keep: Vec<usize> = (0..m).filter(|&i| i != k).collect();
             let m1 = m - 1;
             let mut r = vec![0.0; m1 * m1];

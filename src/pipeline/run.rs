@@ -592,8 +592,7 @@ impl Pipeline {
         sr: &mut StageReport,
         report: &mut RunReport,
     ) -> Result<(), RunError> {
-        let auto_preset = s.params.preset.unwrap_or(denoise::Preset::Auto) == denoise::Preset::Auto;
-        if auto_preset && st.mc_noise.is_none() {
+        if s.params.preset() == denoise::Preset::Auto && st.mc_noise.is_none() {
             st.mc_noise = st.mc.as_ref().map(denoise::adapt::estimate_noise);
         }
         let m = st.mesh.as_mut().expect("checked order");

@@ -123,12 +123,15 @@ pub struct DenoiseStageParams {
 }
 
 impl DenoiseStageParams {
+    /// The preset the stage starts from (`auto` when none is given).
+    pub fn preset(&self) -> crate::denoise::Preset {
+        self.preset.unwrap_or(crate::denoise::Preset::Auto)
+    }
+
     /// The preset (default `auto`) with the overrides applied, before seeing the mesh (`auto`
     /// gives its choice for weak noise).
     pub fn resolve(&self) -> crate::denoise::DenoiseParams {
-        let mut p = crate::denoise::DenoiseParams::from_preset(
-            self.preset.unwrap_or(crate::denoise::Preset::Auto),
-        );
+        let mut p = crate::denoise::DenoiseParams::from_preset(self.preset());
         self.overrides.apply(&mut p);
         p
     }
@@ -145,10 +148,7 @@ impl DenoiseStageParams {
         crate::denoise::DenoiseParams,
         Option<crate::denoise::adapt::AutoChoice>,
     ) {
-        let (mut p, auto) = self
-            .preset
-            .unwrap_or(crate::denoise::Preset::Auto)
-            .params_from(mesh, source_noise);
+        let (mut p, auto) = self.preset().params_from(mesh, source_noise);
         self.overrides.apply(&mut p);
         (p, auto)
     }
