@@ -12,7 +12,9 @@ output: ../out/brain.ply
 stages:
   - load: { xform: auto }
   - threshold: { lower: 20, largest_component: true, fill_holes: true }
-  - marching_cubes: { surface: scalar }   # mask topology, vertices placed by the intensities
+  - marching_cubes: { surface: scalar, upsample: auto }   # mask topology, vertices placed by the
+                                                         # intensities; thick slices of a clean
+                                                         # image upsampled first
   - denoise: { name: staircase, preset: staircase, max_vars: 20 }
   - denoise: { name: noise, preset: auto, max_vars: 20 }
   - volume_check: { reference: marching_cubes, tolerance: 0.01, on_violation: error }

@@ -11,7 +11,9 @@ output: ../out/us_phantom.ply
 stages:
   - load: {}
   - threshold: { lower: 50, largest_component: true, fill_holes: true }
-  - marching_cubes: { surface: scalar }   # mask topology, vertices placed by the intensities
+  - marching_cubes: { surface: scalar, upsample: auto }   # mask topology, vertices placed by the
+                                                         # intensities; thick slices of a clean
+                                                         # image upsampled first
   - denoise: { name: staircase, preset: staircase }
   - denoise: { name: noise, preset: auto }
   - volume_check: { reference: marching_cubes, tolerance: 0.02, on_violation: error }

@@ -210,6 +210,31 @@ fn bad_pipelines_name_the_line() {
     assert!(e.contains("line 11") && e.contains(".ply"), "{e}");
     let e = invalid("no-write", &BASIC.replace("  - write_ply: {}\n", ""), &[]);
     assert!(e.contains("write_ply"), "{e}");
+    let mc = "marching_cubes: { surface: mask }";
+    let e = invalid(
+        "bad-upsample",
+        &BASIC.replace(mc, "marching_cubes: { surface: mask, upsample: [1, 3] }"),
+        &[],
+    );
+    assert!(e.contains("line 7") && e.contains("three factors"), "{e}");
+    let e = invalid(
+        "bad-upsample2",
+        BASIC,
+        &["--set", "marching_cubes.upsample=cubic"],
+    );
+    assert!(e.contains("`none`, `auto`"), "{e}");
+    let labels = BASIC
+        .replace(
+            "lower: 50, largest_component: true, fill_holes: true",
+            "labels: all",
+        )
+        .replace(mc, "marching_cubes: { upsample: auto }")
+        .replace("out/surface.ply", "out/label_{label}.ply");
+    let e = invalid("label-upsample", &labels, &[]);
+    assert!(
+        e.contains("line 7") && e.contains("not interpolated"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -468,6 +493,73 @@ fn auto_noise_pass_counts_iterations_from_the_image_noise() {
     let clean_limit = medsurf::denoise::adapt::CLEAN_SOURCE_NOISE;
     assert!(seen[0].1 < clean_limit && seen[0].2 == 1, "{seen:?}");
     assert!(seen[1].1 > clean_limit && seen[1].2 == 2, "{seen:?}");
+}
+
+/// `upsample: auto` extracts a clean thick-slice image on a near-isotropic grid, which brings
+/// the smoothed surface closer to the truth, and leaves a speckled one on its grid; the report
+/// says which and why.
+#[test]
+fn upsampling_a_clean_thick_slice_image_approaches_the_truth() {
+    let dir = Dir::new("pipe-upsample");
+    let yaml = |up: &str| {
+        [
+            US_RECIPE_HEAD,
+            &format!("  - marching_cubes: {{ surface: scalar, upsample: {up} }}\n"),
+            "  - denoise: { name: staircase, preset: staircase }
+  - denoise: { name: noise, preset: auto }
+  - write_ply: {}
+",
+        ]
+        .concat()
+    };
+    let run = |up: &str, speckle: f64| {
+        let ph = phantom(&PhantomParams {
+            shape: PhantomShape::Torus,
+            dims: [56, 56, 16],
+            spacing: [1.0, 1.0, 3.0],
+            speckle,
+            blur: 0.5,
+            seed: 5,
+        })
+        .unwrap();
+        write_nifti(&dir.join("us.nii.gz"), &ph.volume, &WriteOptions::default()).unwrap();
+        let p =
+            Pipeline::from_str(&yaml(up), &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
+        let (report, result) = p.run();
+        result.unwrap();
+        let v = serde_json::to_value(&report).unwrap();
+        let mc = v["stages"][2].clone();
+        let out = read_mesh(dir.join("us.ply")).unwrap();
+        let m = medsurf::metrics::compare(&out, &ph.truth).unwrap();
+        (mc, m.msae_deg, m.mean_vertex_distance)
+    };
+    let (mc_none, msae_none, dist_none) = run("none", 0.0);
+    let (mc_up, msae_up, dist_up) = run("auto", 0.0);
+    assert!(mc_none.get("upsampled").is_none(), "{mc_none}");
+    let up = &mc_up["upsampled"];
+    assert_eq!(up["applied"], true, "{up}");
+    assert_eq!(up["factors"], serde_json::json!([1, 1, 3]));
+    assert_eq!(up["upsampled_dims"], serde_json::json!([56, 56, 48]));
+    assert!(
+        up["source_noise_sigma"].as_f64().unwrap()
+            < medsurf::surface::upsample::UPSAMPLE_MAX_SOURCE_NOISE
+    );
+    assert!(mc_up["faces"].as_u64() > mc_none["faces"].as_u64());
+    eprintln!("MSAE {msae_none} -> {msae_up}, distance {dist_none} -> {dist_up}");
+    assert!(msae_up < 0.6 * msae_none, "MSAE {msae_none} -> {msae_up}");
+    assert!(
+        dist_up < 0.8 * dist_none,
+        "distance {dist_none} -> {dist_up}"
+    );
+    // Speckle: the test reads the noise and keeps the grid.
+    let (mc_speckled, _, _) = run("auto", 0.5);
+    let up = &mc_speckled["upsampled"];
+    assert_eq!(up["applied"], false, "{up}");
+    assert!(up["upsampled_dims"].is_null());
+    assert!(
+        up["source_noise_sigma"].as_f64().unwrap()
+            >= medsurf::surface::upsample::UPSAMPLE_MAX_SOURCE_NOISE
+    );
 }
 
 /// The whole pipeline gives the same bytes with 1 and 2 threads.

@@ -354,6 +354,7 @@ fn scalar_mode_with_support_follows_the_support() {
     let params = McParams {
         surface: SurfaceKind::Scalar,
         space: Space::Ras,
+        ..McParams::default()
     };
     let m = marching_cubes(&v, &support, 0.0, &params).unwrap();
     assert_watertight(&m, "support");
@@ -386,6 +387,7 @@ fn extract_is_segment_then_marching_cubes_at_the_lower_bound() {
         let params = McParams {
             surface,
             space: Space::Lps,
+            ..McParams::default()
         };
         let ex = extract(&v, &tp, &params).unwrap();
         let seg = segment(&v, &tp).unwrap();
@@ -402,6 +404,7 @@ fn extract_is_segment_then_marching_cubes_at_the_lower_bound() {
     let scalar = McParams {
         surface: SurfaceKind::Scalar,
         space: Space::Ras,
+        ..McParams::default()
     };
     let none = ThresholdParams::default();
     assert!(matches!(
@@ -590,6 +593,45 @@ mod extract {
         assert_eq!(r["affine_source"], "sform");
         assert_eq!(r["affine"][0][3], -98.0);
         assert!(r["timings_ms"]["marching_cubes"].as_f64().unwrap() > 0.0);
+    }
+
+    /// `--upsample`: `auto` leaves an isotropic image alone; explicit factors extract on the
+    /// finer grid (the same volume, more faces) and the report says so.
+    #[test]
+    fn upsample_factors_refine_the_grid() {
+        let dir = Dir::new("mc-mni-upsample");
+        let (plain, _) = run_extract(&dir, "scalar", &[]);
+        let (auto, r) = run_extract(&dir, "scalar", &["--upsample", "auto"]);
+        assert_eq!(
+            auto, plain,
+            "auto on a 1 mm isotropic image changes nothing"
+        );
+        assert!(r.get("upsampled").is_none(), "{}", r["upsampled"]);
+        let (fine, r) = run_extract(&dir, "scalar", &["--upsample", "1,1,2"]);
+        let up = &r["upsampled"];
+        assert_eq!(up["applied"], true, "{up}");
+        assert_eq!(up["factors"], serde_json::json!([1, 1, 2]));
+        assert_eq!(up["upsampled_dims"], serde_json::json!([197, 233, 378]));
+        assert_eq!(
+            up["upsampled_spacing_mm"],
+            serde_json::json!([1.0, 1.0, 0.5])
+        );
+        assert_eq!(r["voxel_volume_mm3"], 0.5);
+        assert!(fine.n_faces() as f64 > 1.3 * plain.n_faces() as f64);
+        assert!(rel(signed_volume(&fine), signed_volume(&plain)) < 0.01);
+        assert_watertight(&fine, "MNI upsampled");
+        let o = medsurf([
+            "extract",
+            &repo_path(MNI).display().to_string(),
+            "-o",
+            &dir.join("bad.ply").display().to_string(),
+            "--lower",
+            "20",
+            "--upsample",
+            "1,2",
+        ]);
+        assert_exit(&o, 2);
+        assert!(stderr(&o).contains("three factors"), "{}", stderr(&o));
     }
 
     #[test]

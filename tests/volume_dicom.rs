@@ -182,6 +182,7 @@ fn mr_small_matches_simpleitk_nifti() {
             let mc = McParams {
                 surface,
                 space: Space::Ras,
+                ..McParams::default()
             };
             let a = marching_cubes(&l.volume, &sa.mask, 600.0, &mc).unwrap();
             let b = marching_cubes(&twin.volume, &sb.mask, 600.0, &mc).unwrap();

@@ -39,6 +39,7 @@ fn surfaces(l: &LoadedVolume) -> [TriMesh; 2] {
             &McParams {
                 surface,
                 space: Space::Ras,
+                ..McParams::default()
             },
         )
         .unwrap()

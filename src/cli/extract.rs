@@ -6,6 +6,7 @@ use super::ExitError;
 use anyhow::{Context, Result};
 use medsurf::mesh::io::{WriteOptions, write_mesh};
 use medsurf::mesh::{Topology, signed_volume, total_area};
+use medsurf::surface::upsample::upsampled_surface;
 use medsurf::surface::{ExtractError, McParams, Space, SurfaceKind, extract};
 use medsurf::volume::nifti::{LoadParams, XformChoice};
 use medsurf::volume::read::read_volume;
@@ -95,6 +96,11 @@ pub struct Args {
     /// DICOM: the SeriesInstanceUID to read when the folder holds several series.
     #[arg(long, value_name = "UID")]
     pub series: Option<String>,
+    /// Cubic B-spline upsampling of coarse (thick-slice) axes before extraction: none, auto
+    /// (clean images only, to a near-isotropic grid: 1x1x3 mm -> 1x1x1 mm) or factors FX,FY,FZ
+    /// per voxel axis. Not with --labels.
+    #[arg(long, default_value = "none", value_name = "none|auto|FX,FY,FZ")]
+    pub upsample: medsurf::volume::Upsample,
     /// Write a JSON report (affine, counts, volume, area, flags, timings).
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -125,9 +131,13 @@ struct Report {
     threshold: (f64, Option<f64>),
     /// Iso-level of the scalar surface (None in mask mode).
     level: Option<f32>,
+    /// Segmented voxels, of the upsampled grid when `upsampled.applied`.
     voxels: usize,
     voxel_volume_mm3: f64,
     segmented_volume_mm3: f64,
+    /// `--upsample`: the factors, the test and the grid used.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    upsampled: Option<medsurf::surface::upsample::UpsampleSummary>,
     components_removed: usize,
     holes_filled: usize,
     mesh_volume_mm3: f64,
@@ -176,7 +186,12 @@ pub fn run(args: Args) -> Result<()> {
     // (the reader has logged its warnings)
     let vol = &loaded.volume;
 
-    let ex = match extract(vol, &tp, &McParams { surface, space }) {
+    let mcp = McParams {
+        surface,
+        space,
+        upsample: args.upsample,
+    };
+    let ex = match extract(vol, &tp, &mcp) {
         Ok(ex) => ex,
         Err(ExtractError::EmptySegmentation { bounds, range }) => anyhow::bail!(
             "no voxel of {} passes the threshold {bounds}: {range}; choose another threshold \
@@ -192,7 +207,14 @@ pub fn run(args: Args) -> Result<()> {
     };
     timings.segment = ex.segment_seconds * 1e3;
     timings.marching_cubes = ex.surface_seconds * 1e3;
-    let (seg, level, mesh) = (ex.segmentation, ex.level, ex.mesh);
+    let (mut seg, level, mut mesh) = (ex.segmentation, ex.level, ex.mesh);
+    let t = Instant::now();
+    let (up, upsampled) = upsampled_surface(vol, &seg, &tp, &mesh, &mcp)
+        .with_context(|| format!("cannot extract {} upsampled", args.volume.display()))?;
+    if let Some(u) = up {
+        (seg, mesh) = (u.segmentation, u.mesh);
+    }
+    timings.marching_cubes += ms(t);
 
     let t = Instant::now();
     let val = Topology::build(&mesh).validate(&mesh);
@@ -224,8 +246,9 @@ pub fn run(args: Args) -> Result<()> {
         threshold: seg.threshold_used,
         level,
         voxels: seg.voxels,
-        voxel_volume_mm3: vol.voxel_volume(),
-        segmented_volume_mm3: seg.voxels as f64 * vol.voxel_volume(),
+        voxel_volume_mm3: seg.mask.voxel_volume(),
+        segmented_volume_mm3: seg.voxels as f64 * seg.mask.voxel_volume(),
+        upsampled,
         components_removed: seg.components_removed,
         holes_filled: seg.holes_filled,
         mesh_volume_mm3: mesh_volume,

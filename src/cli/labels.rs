@@ -112,6 +112,10 @@ pub fn run(args: Args, selection: &str) -> Result<()> {
             matches!(args.surface, super::extract::SurfaceArg::Scalar),
             "--surface scalar",
         ),
+        (
+            args.upsample != medsurf::volume::Upsample::None,
+            "--upsample (a label map is not interpolated)",
+        ),
     ];
     if let Some((_, name)) = conflicting.iter().find(|(on, _)| *on) {
         return Err(bad_args(format!(

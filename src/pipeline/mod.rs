@@ -163,7 +163,7 @@ pub fn stage_catalog() -> Vec<(&'static str, &'static str, Vec<spec::ParamDoc>)>
         ),
         (
             "marching_cubes",
-            "Closed, manifold, outward surface in world mm: mask (iso 0.5 of the segmentation: staircase) or scalar (iso-surface of the intensity at the threshold, inside the segmentation).",
+            "Closed, manifold, outward surface in world mm: mask (iso 0.5 of the segmentation: staircase) or scalar (iso-surface of the intensity at the threshold, inside the segmentation); `upsample: auto` extracts thick slices of a clean image on a near-isotropic grid (cubic B-spline).",
             spec::param_docs::<crate::surface::McParams>(),
         ),
         (
@@ -515,6 +515,15 @@ fn check_label_mode(
                     i,
                     format!("stage `{name}`: a label map has no intensity for `surface: scalar`"),
                     "; use `surface: mask` (the default) with `threshold: { labels: ... }`",
+                ));
+            }
+            StageSpec::MarchingCubes(m)
+                if label_mode && m.params.upsample != crate::volume::Upsample::None =>
+            {
+                return Err(at(
+                    i,
+                    format!("stage `{name}`: a label map is not interpolated (`upsample`)"),
+                    "; remove `upsample` (or set `upsample: none`) with `threshold: { labels: ... }`",
                 ));
             }
             StageSpec::Decimate(_) if label_mode => {

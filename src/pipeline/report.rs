@@ -77,6 +77,9 @@ pub struct StageReport {
     pub seconds: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub segmentation: Option<SegmentationSummary>,
+    /// Marching cubes with `upsample`: the factors, the test and the grid used.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub upsampled: Option<crate::surface::upsample::UpsampleSummary>,
     /// Signed enclosed volume of the surface after the stage (mesh stages).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub volume_mm3: Option<f64>,
@@ -162,6 +165,7 @@ impl StageReport {
             kind: kind.to_string(),
             seconds: 0.0,
             segmentation: None,
+            upsampled: None,
             volume_mm3: None,
             area_mm2: None,
             faces: None,

@@ -61,6 +61,11 @@ pub enum RunError {
         stage: String,
         source: crate::surface::SurfaceError,
     },
+    #[error("stage `{stage}` (marching_cubes): {source}")]
+    Upsample {
+        stage: String,
+        source: crate::surface::upsample::UpsampleError,
+    },
     #[error("stage `{stage}` (marching_cubes): the surface is empty")]
     EmptySurface { stage: String },
     #[error("stage `{stage}` (denoise): {source}")]
@@ -227,6 +232,8 @@ fn create_parent(path: &Path) -> std::io::Result<()> {
 struct State {
     volume: Option<LoadedVolume>,
     segmentation: Option<Segmentation>,
+    /// The threshold stage's parameters (marching cubes segments an upsampled grid again).
+    threshold: Option<crate::volume::threshold::ThresholdParams>,
     mesh: Option<TriMesh>,
     /// The marching-cubes surface, reference for distances and volume checks.
     mc: Option<TriMesh>,
@@ -536,6 +543,7 @@ impl Pipeline {
             intensity_range: range,
         });
         st.segmentation = Some(seg);
+        st.threshold = Some(s.params.threshold);
         Ok(())
     }
 
@@ -556,13 +564,42 @@ impl Pipeline {
                 source,
             }
         })?;
+        let threshold = st.threshold.as_ref().expect("checked order");
+        let (up, summary) = surface::upsample::upsampled_surface(
+            vol, seg, threshold, &m, &s.params,
+        )
+        .map_err(|source| RunError::Upsample {
+            stage: name.clone(),
+            source,
+        })?;
+        st.mc_noise = summary.as_ref().and_then(|u| u.source_noise_sigma);
+        if let Some(u) = &summary {
+            tracing::info!(
+                "stage `{name}`: upsample {:?} {} (source noise {:?})",
+                u.factors,
+                if u.applied {
+                    "applied"
+                } else {
+                    "skipped: the image is not clean"
+                },
+                u.source_noise_sigma
+            );
+        }
+        sr.upsampled = summary;
+        let m = match up {
+            Some(u) => {
+                let vv = u.segmentation.mask.voxel_volume();
+                st.voxel_volume = Some(u.segmentation.voxels as f64 * vv);
+                u.mesh
+            }
+            None => m,
+        };
         if m.is_empty() {
             return Err(RunError::EmptySurface { stage: name });
         }
         let v = mesh::signed_volume(&m);
         st.mc_volume = Some(v);
         st.mc = Some(m.clone());
-        st.mc_noise = None;
         if st.keep_snapshots {
             st.snapshots.push((name.clone(), m.clone()));
         }

@@ -62,6 +62,7 @@
 pub mod labels;
 pub(crate) mod marching_cubes;
 pub mod tables;
+pub mod upsample;
 
 use crate::mesh::TriMesh;
 use crate::volume::threshold::{
@@ -112,7 +113,8 @@ impl Space {
 
 /// Parameters of the `marching_cubes` stage.
 ///
-/// YAML: `marching_cubes: { surface: mask|scalar, space: ras|lps }`; both default (mask, ras).
+/// YAML: `marching_cubes: { surface: mask|scalar, space: ras|lps, upsample: none|auto|[fx, fy,
+/// fz] }`; defaults mask, ras, none.
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
 )]
@@ -122,6 +124,13 @@ pub struct McParams {
     pub surface: SurfaceKind,
     /// Output coordinate frame.
     pub space: Space,
+    /// Cubic B-spline upsampling of coarse (thick-slice) axes before extraction: `auto` gives
+    /// each axis with a spacing at least 1.5 times the finest the factor round(spacing /
+    /// finest), when the image is not speckled (the surface's noise estimate on the file's grid
+    /// below 0.155); `[fx, fy, fz]` always; `none` never. The stage report's `upsampled` says
+    /// what was done. (Applied by the pipeline stage and `medsurf extract` through
+    /// [`upsample::upsampled_surface`]; [`marching_cubes`] itself ignores it.)
+    pub upsample: crate::volume::resample::Upsample,
 }
 
 /// Errors of surface extraction.

@@ -17,6 +17,7 @@ pub mod nrrd;
 pub mod phantom;
 mod rawdata;
 pub mod read;
+pub mod resample;
 pub mod threshold;
 
 pub use dicom::{DicomError, DicomSeriesInfo, load_dicom};
@@ -30,6 +31,7 @@ pub use nrrd::{NrrdError, load_nrrd};
 pub use phantom::{Phantom, PhantomError, PhantomParams, PhantomShape, phantom};
 pub use rawdata::PayloadError;
 pub use read::{VolumeFormat, VolumeReadError, detect_format, read_volume};
+pub use resample::{ResampleError, Upsample, upsample_cubic};
 pub use threshold::{
     Segmentation, ThresholdError, ThresholdParams, intensity_range, otsu_threshold, segment,
 };
