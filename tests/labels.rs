@@ -554,6 +554,17 @@ mod cli {
         ]);
         assert_exit(&o, 2);
         assert!(stderr(&o).contains("--lower"), "{}", stderr(&o));
+        let o = run(&[
+            input.as_os_str(),
+            "--labels".as_ref(),
+            "all".as_ref(),
+            "--upsample".as_ref(),
+            "auto".as_ref(),
+            "-o".as_ref(),
+            d,
+        ]);
+        assert_exit(&o, 2);
+        assert!(stderr(&o).contains("not interpolated"), "{}", stderr(&o));
         // -o neither a folder nor a pattern.
         let missing = dir.join("nope");
         let o = run(&[

@@ -97,10 +97,8 @@ fn check_output(output: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Label mode of `medsurf extract` (`--labels` given).
-pub fn run(args: Args, selection: &str) -> Result<()> {
-    let t_total = Instant::now();
-    let sel = LabelSelection::parse(selection).map_err(|e| bad_args(format!("--labels: {e}")))?;
+/// The intensity options that label mode does not take: an error naming the first given.
+fn reject_intensity_options(args: &Args) -> Result<()> {
     let conflicting = [
         (args.lower.is_some(), "--lower"),
         (args.upper.is_some(), "--upper"),
@@ -122,6 +120,14 @@ pub fn run(args: Args, selection: &str) -> Result<()> {
             "--labels takes the labels of a label map as they are; {name} does not apply to it"
         )));
     }
+    Ok(())
+}
+
+/// Label mode of `medsurf extract` (`--labels` given).
+pub fn run(args: Args, selection: &str) -> Result<()> {
+    let t_total = Instant::now();
+    let sel = LabelSelection::parse(selection).map_err(|e| bad_args(format!("--labels: {e}")))?;
+    reject_intensity_options(&args)?;
     check_output(&args.output)?;
     if let Some(r) = &args.report {
         super::check_output_path(r, "report")?;
