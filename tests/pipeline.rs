@@ -567,7 +567,12 @@ fn upsampling_a_clean_thick_slice_image_approaches_the_truth() {
 fn pipeline_output_does_not_depend_on_threads() {
     let dir = Dir::new("pipe-threads");
     write_sphere(&dir.join("vol.nii.gz"), [24, 24, 24], [1.0, 1.0, 1.5]);
-    std::fs::write(dir.join("p.yaml"), BASIC).unwrap();
+    // With an upsampled grid too (the interpolation runs in parallel).
+    let yaml = BASIC.replace(
+        "{ surface: mask }",
+        "{ surface: scalar, upsample: [1, 2, 3] }",
+    );
+    std::fs::write(dir.join("p.yaml"), yaml).unwrap();
     let mut outputs = Vec::new();
     for threads in ["1", "2"] {
         let out = dir.join(&format!("t{threads}.ply"));
@@ -581,6 +586,8 @@ fn pipeline_output_does_not_depend_on_threads() {
         ]);
         assert_exit(&o, 0);
         outputs.push(std::fs::read(&out).unwrap());
+        let r = report(&dir.join(&format!("t{threads}.report.json")));
+        assert_eq!(r["stages"][2]["upsampled"]["applied"], true);
     }
     assert!(outputs[0] == outputs[1], "1 and 2 threads differ");
 }
