@@ -308,7 +308,14 @@ fn extract<'py>(
         fill_holes,
     };
     let ex = py
-        .detach(|| medsurf::surface::extract(&volume, &tp, &McParams { surface, space }))
+        .detach(|| {
+            let mc = McParams {
+                surface,
+                space,
+                ..McParams::default()
+            };
+            medsurf::surface::extract(&volume, &tp, &mc)
+        })
         .map_err(medsurf_err)?;
     Ok(mesh_arrays(py, &ex.mesh))
 }
