@@ -955,7 +955,10 @@ def make_surfaces(ms: Medsurf, volume, pipeline, sets, work: Path, first_pass=Tr
             fp_run = ms.run_pipeline(fp, volume, work / "medsurf_first.ply", work / "medsurf_first.report.json", sets, work)
             fp_name = ms.pipeline_stage_names(fp)["denoise"][0]
             if fp_run.output is not None:
-                methods[f"medsurf {fp_name} pass only"] = load_mesh(fp_run.output)
+                first = load_mesh(fp_run.output)
+                if first.F.shape != mc.F.shape or not np.array_equal(first.F, mc.F):
+                    first.meta["same_connectivity"] = False  # an upsampled grid
+                methods[f"medsurf {fp_name} pass only"] = first
     for pb in sinc_passbands:
         t = time.perf_counter()
         label = "windowed sinc (Slicer)" if pb == SLICER_PASSBAND and len(sinc_passbands) == 1 else f"windowed sinc pb {pb:g}"
