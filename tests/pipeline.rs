@@ -436,6 +436,21 @@ fn two_passes_approach_the_truth() {
     );
 }
 
+/// Writes the phantom as `us.nii.gz` in `dir`, runs `yaml` on it and returns the phantom and the
+/// run report.
+fn run_on_phantom(
+    dir: &Dir,
+    yaml: &str,
+    params: &PhantomParams,
+) -> (medsurf::volume::phantom::Phantom, serde_json::Value) {
+    let ph = phantom(params).unwrap();
+    write_nifti(&dir.join("us.nii.gz"), &ph.volume, &WriteOptions::default()).unwrap();
+    let p = Pipeline::from_str(yaml, &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
+    let (report, result) = p.run();
+    result.unwrap();
+    (ph, serde_json::to_value(&report).unwrap())
+}
+
 /// `auto`'s noise pass runs one external iteration on what the staircase pass leaves of a clean
 /// image, two on a speckled one: the report records the marching-cubes surface's noise
 /// estimate it decided from.
@@ -453,20 +468,15 @@ fn auto_noise_pass_counts_iterations_from_the_image_noise() {
     .concat();
     let mut seen = Vec::new();
     for speckle in [0.0, 0.5] {
-        let ph = phantom(&PhantomParams {
+        let params = PhantomParams {
             shape: PhantomShape::Ellipsoid,
             dims: [64, 64, 20],
             spacing: [0.5, 0.5, 2.0],
             speckle,
             blur: 0.75,
             seed: 3,
-        })
-        .unwrap();
-        write_nifti(&dir.join("us.nii.gz"), &ph.volume, &WriteOptions::default()).unwrap();
-        let p = Pipeline::from_str(&yaml, &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
-        let (report, result) = p.run();
-        result.unwrap();
-        let v = serde_json::to_value(&report).unwrap();
+        };
+        let (_, v) = run_on_phantom(&dir, &yaml, &params);
         let noise = v["stages"]
             .as_array()
             .unwrap()
@@ -513,21 +523,15 @@ fn upsampling_a_clean_thick_slice_image_approaches_the_truth() {
         .concat()
     };
     let run = |up: &str, speckle: f64| {
-        let ph = phantom(&PhantomParams {
+        let params = PhantomParams {
             shape: PhantomShape::Torus,
             dims: [56, 56, 16],
             spacing: [1.0, 1.0, 3.0],
             speckle,
             blur: 0.5,
             seed: 5,
-        })
-        .unwrap();
-        write_nifti(&dir.join("us.nii.gz"), &ph.volume, &WriteOptions::default()).unwrap();
-        let p =
-            Pipeline::from_str(&yaml(up), &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
-        let (report, result) = p.run();
-        result.unwrap();
-        let v = serde_json::to_value(&report).unwrap();
+        };
+        let (ph, v) = run_on_phantom(&dir, &yaml(up), &params);
         let mc = v["stages"][2].clone();
         let out = read_mesh(dir.join("us.ply")).unwrap();
         let m = medsurf::metrics::compare(&out, &ph.truth).unwrap();

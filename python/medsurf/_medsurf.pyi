@@ -69,6 +69,7 @@ def extract(
     fill_holes: bool = False,
     surface: Literal["mask", "scalar"] = "mask",
     space: Literal["ras", "lps"] = "ras",
+    upsample: Literal["none", "auto"] | tuple[int, int, int] | None = None,
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Segments a volume and extracts its closed, outward surface, as ``medsurf extract``.
 
@@ -77,6 +78,9 @@ def extract(
     Foreground: ``value >= lower`` (and ``<= upper``), one integer ``label``, or Otsu's
     threshold; exactly one of ``lower``, ``label``, ``otsu``. ``surface="scalar"`` places
     the vertices at the iso-value ``lower`` (sub-voxel). ``space="lps"`` negates x and y.
+    ``upsample``: ``"auto"`` extracts thick slices of an image that is not speckled on a
+    near-isotropic grid (cubic B-spline interpolation of the coarse axes), three factors per
+    voxel axis always, ``None`` / ``"none"`` never (as ``medsurf extract --upsample``).
     Returns ``(vertices (n, 3) float64 mm, faces (m, 3) int64)``, counter-clockwise seen from
     outside. Raises :class:`MedsurfError` for invalid thresholds or an empty segmentation,
     ``ValueError`` for arrays of the wrong shape.

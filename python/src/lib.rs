@@ -9,9 +9,9 @@ use medsurf::denoise::{DenoiseOverrides, Preset};
 use medsurf::mesh::TriMesh;
 use medsurf::pipeline::{Pipeline, RunOverrides};
 use medsurf::surface::{McParams, Space, SurfaceKind};
-use medsurf::volume::Volume;
 use medsurf::volume::nifti::{LoadParams, XformChoice};
 use medsurf::volume::threshold::ThresholdParams;
+use medsurf::volume::{Upsample, Volume};
 use nalgebra::{Matrix4, Point3};
 use numpy::ndarray::{Array2, Array3, ShapeBuilder};
 use numpy::{
@@ -254,7 +254,8 @@ fn load_volume(
 /// `(vertices (n, 3) float64, faces (m, 3) int64)`.
 #[pyfunction]
 #[pyo3(signature = (data, affine, *, lower = None, upper = None, label = None, otsu = false,
-    largest_component = false, fill_holes = false, surface = "mask", space = "ras"))]
+    largest_component = false, fill_holes = false, surface = "mask", space = "ras",
+    upsample = None))]
 #[allow(clippy::too_many_arguments)]
 fn extract<'py>(
     py: Python<'py>,
@@ -268,7 +269,9 @@ fn extract<'py>(
     fill_holes: bool,
     surface: &str,
     space: &str,
+    upsample: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<MeshArrays<'py>> {
+    let upsample = upsample_arg(upsample)?;
     let surface = match surface {
         "mask" => SurfaceKind::Mask,
         "scalar" => SurfaceKind::Scalar,
@@ -308,16 +311,53 @@ fn extract<'py>(
         fill_holes,
     };
     let ex = py
-        .detach(|| {
+        .detach(|| -> Result<TriMesh, String> {
             let mc = McParams {
                 surface,
                 space,
-                ..McParams::default()
+                upsample,
             };
-            medsurf::surface::extract(&volume, &tp, &mc)
+            let ex = medsurf::surface::extract(&volume, &tp, &mc).map_err(|e| chain_message(&e))?;
+            let (up, _) = medsurf::surface::upsample::upsampled_surface(
+                &volume,
+                &ex.segmentation,
+                &tp,
+                &ex.mesh,
+                &mc,
+            )
+            .map_err(|e| chain_message(&e))?;
+            Ok(up.map_or(ex.mesh, |u| u.mesh))
         })
-        .map_err(medsurf_err)?;
-    Ok(mesh_arrays(py, &ex.mesh))
+        .map_err(MedsurfError::new_err)?;
+    Ok(mesh_arrays(py, &ex))
+}
+
+/// `extract`'s `upsample`: None or "none", "auto", or three factors.
+fn upsample_arg(v: Option<&Bound<'_, PyAny>>) -> PyResult<Upsample> {
+    let Some(v) = v.filter(|v| !v.is_none()) else {
+        return Ok(Upsample::None);
+    };
+    let bad = || {
+        PyValueError::new_err(format!(
+            "upsample must be None, \"none\", \"auto\" or three factors such as (1, 1, 3), \
+             got {v}"
+        ))
+    };
+    if let Ok(s) = v.extract::<String>() {
+        return match s.as_str() {
+            "none" => Ok(Upsample::None),
+            "auto" => Ok(Upsample::Auto),
+            _ => Err(bad()),
+        };
+    }
+    let f: Vec<usize> = v.extract().map_err(|_| bad())?;
+    if f.len() != 3
+        || f.iter()
+            .any(|&x| x == 0 || x > medsurf::volume::resample::MAX_FACTOR)
+    {
+        return Err(bad());
+    }
+    Ok(Upsample::Factors([f[0], f[1], f[2]]))
 }
 
 /// Hurtado's adaptive-patch denoising of a triangle mesh: `(vertices, report)`; the faces are

@@ -34,6 +34,11 @@ EXTRACTIONS = [
         {"lower": 128.0, "largest_component": True, "fill_holes": True, "space": "lps"},
     ),
     ("mni_icbm152_t1_tal_nlin_sym_09a_converted.nii.gz", ["--otsu"], {"otsu": True}),
+    (
+        "us_phantom.nii.gz",
+        ["--lower", "50", "--surface", "scalar", "--upsample", "2,1,3"],
+        {"lower": 50.0, "surface": "scalar", "upsample": (2, 1, 3)},
+    ),
 ]
 
 
@@ -224,6 +229,11 @@ def test_unreadable_volumes_raise_medsurf_error_naming_the_file(tmp_path):
 def test_bad_extract_input_raises():
     vol = medsurf.load_volume(SAMPLES / "us_phantom.nii.gz")
     data, affine = vol.data, vol.affine
+    for bad in ["cubic", (1, 3), (0, 1, 1)]:
+        with pytest.raises(ValueError, match="upsample must be"):
+            medsurf.extract(data, affine, lower=50, upsample=bad)
+    with pytest.raises(medsurf.MedsurfError, match="not interpolated"):
+        medsurf.extract((data > 50).astype(np.uint8), affine, label=1, upsample="auto")
     with pytest.raises(ValueError, match=r"3D array.*\(64, 64\)"):
         medsurf.extract(data[:, :, 0], affine, lower=50)
     with pytest.raises(ValueError, match=r"affine must have shape \(4, 4\)"):
