@@ -82,6 +82,13 @@ fn run_guarded(dir: &Dir, pipeline: &str, input: &std::path::Path, sets: &[&str]
     for s in stages.iter().filter(|s| s["kind"] == "denoise") {
         passes += 1;
         let name = s["name"].as_str().unwrap();
+        if s["skipped"].is_string() {
+            // Only a staircase pass after an upsampled extraction is skipped.
+            assert_eq!(name, "staircase", "{pipeline}");
+            assert_eq!(stages[2]["upsampled"]["applied"], true, "{pipeline}");
+            assert_eq!(s["self_intersections"], 0, "{pipeline} {name}");
+            continue;
+        }
         assert_eq!(s["self_intersections"], 0, "{pipeline} {name}");
         // That 0 is the fold guard's (its input had no crossing, and its check judged the
         // output positions); the written surface is counted below.
@@ -274,12 +281,21 @@ fn thick_slice_thin_structures_do_not_fold() {
             "0.7",
         ],
     );
+    // On the file's grid (both passes) and upsampled (`auto`: the wire phantom is clean, so the
+    // staircase pass is skipped and the noise pass smooths the finer surface).
     run_guarded(
+        &dir,
+        "pipelines/mri_brain.yaml",
+        &vol,
+        &["threshold.lower=50", "marching_cubes.upsample=none"],
+    );
+    let r = run_guarded(
         &dir,
         "pipelines/mri_brain.yaml",
         &vol,
         &["threshold.lower=50"],
     );
+    assert!(r["stages"][3]["skipped"].is_string(), "{}", r["stages"][3]);
     let head = repo_path("tests/data/volumes/aniso_vox.nii.gz");
     let r = run_guarded(
         &dir,

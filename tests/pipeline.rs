@@ -533,6 +533,14 @@ fn upsampling_a_clean_thick_slice_image_approaches_the_truth() {
         };
         let (ph, v) = run_on_phantom(&dir, &yaml(up), &params);
         let mc = v["stages"][2].clone();
+        // The staircase pass runs unless the surface came from an upsampled grid.
+        let skipped = v["stages"][3]["skipped"].is_string();
+        assert_eq!(
+            skipped,
+            mc["upsampled"]["applied"] == true,
+            "{}",
+            v["stages"][3]
+        );
         let out = read_mesh(dir.join("us.ply")).unwrap();
         let m = medsurf::metrics::compare(&out, &ph.truth).unwrap();
         (mc, m.msae_deg, m.mean_vertex_distance)

@@ -118,6 +118,10 @@ pub struct StageReport {
     pub restore_volume_offset_mm: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub denoise: Option<DenoiseSummary>,
+    /// Why a denoise stage left the surface as it was (a `staircase` pass on a surface
+    /// extracted on an upsampled grid, which has no slice terraces).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub skipped: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub volume_check: Option<VolumeCheckReport>,
     /// What a decimate stage did, and the distance of its result to its input surface.
@@ -166,6 +170,7 @@ impl StageReport {
             seconds: 0.0,
             segmentation: None,
             upsampled: None,
+            skipped: None,
             volume_mm3: None,
             area_mm2: None,
             faces: None,

@@ -232,6 +232,8 @@ fn create_parent(path: &Path) -> std::io::Result<()> {
 struct State {
     volume: Option<LoadedVolume>,
     segmentation: Option<Segmentation>,
+    /// Whether marching cubes extracted the surface on an upsampled grid.
+    upsampled: bool,
     /// The threshold stage's parameters (marching cubes segments an upsampled grid again).
     threshold: Option<crate::volume::threshold::ThresholdParams>,
     mesh: Option<TriMesh>,
@@ -586,6 +588,7 @@ impl Pipeline {
             );
         }
         sr.upsampled = summary;
+        st.upsampled = up.is_some();
         let m = match up {
             Some(u) => {
                 let vv = u.segmentation.mask.voxel_volume();
@@ -629,6 +632,23 @@ impl Pipeline {
         sr: &mut StageReport,
         report: &mut RunReport,
     ) -> Result<(), RunError> {
+        if s.params.preset() == denoise::Preset::Staircase && st.upsampled {
+            // The cubic interpolant has no slice terraces, and smoothing them away costs shape:
+            // on 27 thick-slice MRI cases the pass raised MSAE and distance to the truth
+            // (docs/results.md, "Cubic upsampling of thick slices").
+            let why = "the surface was extracted on an upsampled grid, which has no slice \
+                       terraces: the staircase pass is skipped";
+            tracing::info!("stage `{name}`: {why}");
+            sr.skipped = Some(why.into());
+            sr.self_intersections = st.crossings;
+            if st.keep_snapshots {
+                let m = st.mesh.clone().expect("checked order");
+                st.snapshots.push((name, m));
+            }
+            let v = st.mesh.as_ref().map(mesh::signed_volume);
+            self.describe_mesh(st, sr, v);
+            return Ok(());
+        }
         if s.params.preset() == denoise::Preset::Auto && st.mc_noise.is_none() {
             st.mc_noise = st.mc.as_ref().map(denoise::adapt::estimate_noise);
         }

@@ -8,6 +8,9 @@
 //! ([`crate::volume::resample`]), the volume is segmented again with the same bounds and
 //! clean-up, and the surface is extracted on that grid.
 //!
+//! A pipeline then skips its `staircase` pass: the interpolant has no slice terraces, and on
+//! the thick-slice MRI cases the pass only cost shape (docs/results.md).
+//!
 //! `auto` does so only when the image is not speckled: when the noise estimate
 //! ([`crate::denoise::adapt::estimate_noise`]) of the scalar surface on the file's grid is
 //! below [`UPSAMPLE_MAX_SOURCE_NOISE`]. On thick-slice MRI of the MNI152 white-matter map
