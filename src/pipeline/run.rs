@@ -582,7 +582,7 @@ impl Pipeline {
                 if u.applied {
                     "applied"
                 } else {
-                    "skipped: the image is not clean"
+                    "not applied: the image reads as speckled"
                 },
                 u.source_noise_sigma
             );
