@@ -311,25 +311,16 @@ fn extract<'py>(
         fill_holes,
     };
     let ex = py
-        .detach(|| -> Result<TriMesh, String> {
+        .detach(|| {
             let mc = McParams {
                 surface,
                 space,
                 upsample,
             };
-            let ex = medsurf::surface::extract(&volume, &tp, &mc).map_err(|e| chain_message(&e))?;
-            let (up, _) = medsurf::surface::upsample::upsampled_surface(
-                &volume,
-                &ex.segmentation,
-                &tp,
-                &ex.mesh,
-                &mc,
-            )
-            .map_err(|e| chain_message(&e))?;
-            Ok(up.map_or(ex.mesh, |u| u.mesh))
+            medsurf::surface::extract(&volume, &tp, &mc)
         })
-        .map_err(MedsurfError::new_err)?;
-    Ok(mesh_arrays(py, &ex))
+        .map_err(medsurf_err)?;
+    Ok(mesh_arrays(py, &ex.mesh))
 }
 
 /// `extract`'s `upsample`: None or "none", "auto", or three factors.

@@ -6,7 +6,6 @@ use super::ExitError;
 use anyhow::{Context, Result};
 use medsurf::mesh::io::{WriteOptions, write_mesh};
 use medsurf::mesh::{Topology, signed_volume, total_area};
-use medsurf::surface::upsample::upsampled_surface;
 use medsurf::surface::{ExtractError, McParams, Space, SurfaceKind, extract};
 use medsurf::volume::nifti::{LoadParams, XformChoice};
 use medsurf::volume::read::read_volume;
@@ -207,14 +206,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     timings.segment = ex.segment_seconds * 1e3;
     timings.marching_cubes = ex.surface_seconds * 1e3;
-    let (mut seg, level, mut mesh) = (ex.segmentation, ex.level, ex.mesh);
-    let t = Instant::now();
-    let (up, upsampled) = upsampled_surface(vol, &seg, &tp, &mesh, &mcp)
-        .with_context(|| format!("cannot extract {} upsampled", args.volume.display()))?;
-    if let Some(u) = up {
-        (seg, mesh) = (u.segmentation, u.mesh);
-    }
-    timings.marching_cubes += ms(t);
+    let (seg, level, mesh, upsampled) = (ex.segmentation, ex.level, ex.mesh, ex.upsampled);
 
     let t = Instant::now();
     let val = Topology::build(&mesh).validate(&mesh);

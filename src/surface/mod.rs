@@ -128,7 +128,7 @@ pub struct McParams {
     /// each axis with a spacing at least 1.5 times the finest the factor round(spacing /
     /// finest), when the image is not speckled (the surface's noise estimate on the file's grid
     /// below 0.155); `[fx, fy, fz]` always; `none` never. The stage report's `upsampled` says
-    /// what was done. (Applied by the pipeline stage and `medsurf extract` through
+    /// what was done. (Applied by [`extract`] and the pipeline stage through
     /// [`upsample::upsampled_surface`]; [`marching_cubes`] itself ignores it.)
     pub upsample: crate::volume::resample::Upsample,
 }
@@ -242,8 +242,12 @@ pub struct Extraction {
     pub mesh: TriMesh,
     /// Wall time of the segmentation, seconds.
     pub segment_seconds: f64,
-    /// Wall time of marching cubes, seconds.
+    /// Wall time of marching cubes (with `upsample`, of both extractions and the upsampling),
+    /// seconds.
     pub surface_seconds: f64,
+    /// What `params.upsample` did ([`upsample::upsampled_surface`]); `segmentation` and `mesh`
+    /// are then those of the upsampled grid.
+    pub upsampled: Option<upsample::UpsampleSummary>,
 }
 
 /// Errors of [`extract`].
@@ -269,6 +273,9 @@ pub enum ExtractError {
     /// Marching cubes failed.
     #[error(transparent)]
     Surface(#[from] SurfaceError),
+    /// The upsampling failed (a label threshold, a grid too large).
+    #[error(transparent)]
+    Upsample(#[from] upsample::UpsampleError),
 }
 
 /// Segments `volume` by `threshold` and extracts the surface `params` asks for; the scalar
@@ -305,12 +312,19 @@ pub fn extract(
     };
     let t = std::time::Instant::now();
     let mesh = marching_cubes(volume, &segmentation.mask, level.unwrap_or(0.5), params)?;
+    let (up, upsampled) =
+        upsample::upsampled_surface(volume, &segmentation, threshold, &mesh, params)?;
+    let (segmentation, mesh) = match up {
+        Some(u) => (u.segmentation, u.mesh),
+        None => (segmentation, mesh),
+    };
     Ok(Extraction {
         segmentation,
         level,
         mesh,
         segment_seconds,
         surface_seconds: t.elapsed().as_secs_f64(),
+        upsampled,
     })
 }
 
