@@ -13,6 +13,7 @@ pub mod mesh_phantom;
 pub mod metaimage;
 pub mod nifti;
 pub mod nifti_write;
+pub mod noise;
 pub mod nrrd;
 pub mod phantom;
 mod rawdata;
@@ -27,6 +28,7 @@ pub use nifti::{
     AffineSource, HeaderSummary, LoadParams, LoadedVolume, NiftiError, XformChoice, load_nifti,
 };
 pub use nifti_write::{NiftiWriteError, WriteOptions, write_nifti};
+pub use noise::{CLEAN_IMAGE_NOISE, ImageNoise, image_noise};
 pub use nrrd::{NrrdError, load_nrrd};
 pub use phantom::{Phantom, PhantomError, PhantomParams, PhantomShape, phantom};
 pub use rawdata::PayloadError;
