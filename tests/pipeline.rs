@@ -852,3 +852,118 @@ fn single_commands_check_the_output_folder_before_any_work() {
         assert!(!dir.join("missing").exists());
     }
 }
+
+/// `volume` averaged over blocks of `k` x `k` x `k` voxels (the partial-volume sampling of a
+/// scanner with `k` times the voxel size); the new voxel `j` sits at old index `k j + (k-1)/2`.
+fn average_blocks(volume: &Volume<f32>, k: usize) -> Volume<f32> {
+    let [nx, ny, nz] = volume.dims();
+    let [mx, my, mz] = [nx / k, ny / k, nz / k];
+    let mut data = vec![0f32; mx * my * mz];
+    for (l, out) in data.iter_mut().enumerate() {
+        let (i, j, kk) = (l % mx, (l / mx) % my, l / (mx * my));
+        let mut s = 0.0;
+        for c in 0..k {
+            for b in 0..k {
+                for a in 0..k {
+                    s += f64::from(*volume.get(k * i + a, k * j + b, k * kk + c));
+                }
+            }
+        }
+        *out = (s / (k * k * k) as f64) as f32;
+    }
+    let mut scale = Matrix4::identity();
+    for d in 0..3 {
+        scale[(d, d)] = k as f64;
+        scale[(d, 3)] = (k as f64 - 1.0) / 2.0;
+    }
+    Volume::new([mx, my, mz], data, volume.voxel_to_world() * scale).unwrap()
+}
+
+/// The scalar surface of a clean image on a near-isotropic grid is the image's own smooth
+/// interpolant: the staircase pass is skipped and the noise pass runs its light form (one
+/// external iteration of two vertex steps). On the MNI152 white-matter probability map
+/// averaged to 3 mm (a real map without noise; `tests/data/volumes/mni_wm_block.nii.gz`) that
+/// keeps the gyri: the distance to the 1 mm map's surface is pinned at its measured value.
+/// The same image with noise added keeps both passes.
+#[test]
+fn a_clean_near_isotropic_image_skips_the_staircase_pass() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let dir = Dir::new("pipe-clean-image");
+    let block = crate::util::repo_path("tests/data/volumes/mni_wm_block.nii.gz");
+    let fine = medsurf::volume::read_volume(&block, &Default::default())
+        .unwrap()
+        .volume;
+    let truth = dir.join("truth.ply");
+    let o = medsurf([
+        "-q",
+        "extract",
+        block.to_str().unwrap(),
+        "-o",
+        truth.to_str().unwrap(),
+        "--lower",
+        "127.5",
+        "--surface",
+        "scalar",
+    ]);
+    assert_exit(&o, 0);
+    let truth = read_mesh(&truth).unwrap();
+    let coarse = average_blocks(&fine, 3);
+    let yaml = "\
+name: wm
+input: us.nii.gz
+output: us.ply
+stages:
+  - load: {}
+  - threshold: { lower: 127.5, largest_component: true, fill_holes: true }
+  - marching_cubes: { surface: scalar }
+  - denoise: { name: staircase, preset: staircase }
+  - denoise: { name: noise, preset: auto }
+  - write_ply: {}
+";
+    let run = |v: &Volume<f32>| {
+        write_nifti(&dir.join("us.nii.gz"), v, &WriteOptions::default()).unwrap();
+        let p = Pipeline::from_str(yaml, &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
+        let (report, result) = p.run();
+        result.unwrap();
+        let v = serde_json::to_value(&report).unwrap();
+        let out = read_mesh(dir.join("us.ply")).unwrap();
+        let m = medsurf::metrics::compare(&out, &truth).unwrap();
+        (v, m.msae_deg, m.mean_vertex_distance)
+    };
+    let (v, msae, dist) = run(&coarse);
+    eprintln!("clean: MSAE {msae}, distance {dist}");
+    let noise = &v["stages"][2]["image_noise"];
+    assert!(
+        noise["relative"].as_f64().unwrap() < medsurf::volume::CLEAN_IMAGE_NOISE,
+        "{noise}"
+    );
+    assert!(v["stages"][3]["skipped"].is_string(), "{}", v["stages"][3]);
+    let auto = &v["stages"][4]["denoise"]["auto"];
+    assert_eq!(auto["clean_image"], true, "{auto}");
+    assert_eq!(auto["external_iterations"], 1, "{auto}");
+    // Measured 2026-12-24: 23.9 deg and 0.490 mm (whole surfaces, the block's caps included);
+    // with both passes in full, as before the image was measured, 30.5 deg and 0.690 mm.
+    assert!(msae < 1.05 * 23.91, "MSAE {msae}");
+    assert!(dist < 1.05 * 0.4903, "distance {dist}");
+    // Gaussian noise of 5 % of the map's range: not clean, both passes run.
+    let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+    let g = Normal::new(0.0, 0.05 * 255.0).unwrap();
+    let noisy = coarse
+        .with_data(
+            coarse
+                .data()
+                .iter()
+                .map(|&x| x + g.sample(&mut rng) as f32)
+                .collect(),
+        )
+        .unwrap();
+    let (v, _, _) = run(&noisy);
+    let noise = &v["stages"][2]["image_noise"];
+    assert!(
+        noise["relative"].as_f64().unwrap() > 2.0 * medsurf::volume::CLEAN_IMAGE_NOISE,
+        "{noise}"
+    );
+    assert!(v["stages"][3]["skipped"].is_null(), "{}", v["stages"][3]);
+    assert_eq!(v["stages"][4]["denoise"]["auto"]["clean_image"], false);
+}

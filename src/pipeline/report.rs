@@ -80,6 +80,10 @@ pub struct StageReport {
     /// Marching cubes with `upsample`: the factors, the test and the grid used.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub upsampled: Option<crate::surface::upsample::UpsampleSummary>,
+    /// Marching cubes: the image's noise inside the segmentation (`volume::noise`), on the
+    /// file's grid.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub image_noise: Option<crate::volume::ImageNoise>,
     /// Signed enclosed volume of the surface after the stage (mesh stages).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub volume_mm3: Option<f64>,
@@ -170,6 +174,7 @@ impl StageReport {
             seconds: 0.0,
             segmentation: None,
             upsampled: None,
+            image_noise: None,
             skipped: None,
             volume_mm3: None,
             area_mm2: None,

@@ -234,6 +234,10 @@ struct State {
     segmentation: Option<Segmentation>,
     /// Whether marching cubes extracted the surface on an upsampled grid.
     upsampled: bool,
+    /// Whether marching cubes placed the vertices by the intensities (`surface: scalar`) of an
+    /// image that reads as clean (`volume::noise`), on a near-isotropic grid (the file's or an
+    /// upsampled one): its surface is the image's own interpolant.
+    clean_scalar: bool,
     /// The threshold stage's parameters (marching cubes segments an upsampled grid again).
     threshold: Option<crate::volume::threshold::ThresholdParams>,
     mesh: Option<TriMesh>,
@@ -566,6 +570,29 @@ impl Pipeline {
                 source,
             }
         })?;
+        // Measured on the file's grid, before any upsampling, for a surface placed by the
+        // intensities.
+        let noise = (s.params.surface == surface::SurfaceKind::Scalar)
+            .then(|| crate::volume::image_noise(vol, &seg.mask))
+            .flatten();
+        if let Some(n) = &noise {
+            tracing::info!(
+                "stage `{name}`: image noise {:.4} of the contrast {:.3} ({})",
+                n.relative,
+                n.contrast,
+                if n.is_clean() { "clean" } else { "noisy" }
+            );
+        }
+        // On a grid of thick slices the image's interpolant still runs straight between them
+        // (the upsampling below refines it); only a near-isotropic one is its own best surface.
+        let sp = crate::volume::resample::spacing(vol.voxel_to_world());
+        let (fine, coarse) = (
+            sp.iter().copied().fold(f64::INFINITY, f64::min),
+            sp.iter().copied().fold(0.0, f64::max),
+        );
+        let isotropic = coarse < crate::volume::resample::AUTO_MIN_RATIO * fine;
+        let clean = noise.is_some_and(|n| n.is_clean());
+        sr.image_noise = noise;
         let threshold = st.threshold.as_ref().expect("checked order");
         let (up, summary) = surface::upsample::upsampled_surface(
             vol, seg, threshold, &m, &s.params,
@@ -589,6 +616,7 @@ impl Pipeline {
         }
         sr.upsampled = summary;
         st.upsampled = up.is_some();
+        st.clean_scalar = clean && (isotropic || st.upsampled);
         let m = match up {
             Some(u) => {
                 let vv = u.segmentation.mask.voxel_volume();
@@ -632,12 +660,18 @@ impl Pipeline {
         sr: &mut StageReport,
         report: &mut RunReport,
     ) -> Result<(), RunError> {
-        if s.params.preset() == denoise::Preset::Staircase && st.upsampled {
+        if s.params.preset() == denoise::Preset::Staircase && (st.upsampled || st.clean_scalar) {
             // The cubic interpolant has no slice terraces, and smoothing them away costs shape:
             // on 27 thick-slice MRI cases the pass raised MSAE and distance to the truth
-            // (docs/results.md, "Cubic upsampling of thick slices").
-            let why = "the surface was extracted on an upsampled grid, which has no slice \
-                       terraces: the staircase pass is skipped";
+            // (docs/results.md, "Cubic upsampling of thick slices"). The same holds for the
+            // scalar surface of a clean image (docs/results.md, "Clean images").
+            let why = if st.upsampled {
+                "the surface was extracted on an upsampled grid, which has no slice terraces: \
+                 the staircase pass is skipped"
+            } else {
+                "the surface was placed by the intensities of a clean image on a near-isotropic \
+                 grid, its own smooth interpolant: the staircase pass is skipped"
+            };
             tracing::info!("stage `{name}`: {why}");
             sr.skipped = Some(why.into());
             sr.self_intersections = st.crossings;
@@ -653,7 +687,8 @@ impl Pipeline {
             st.mc_noise = st.mc.as_ref().map(denoise::adapt::estimate_noise);
         }
         let m = st.mesh.as_mut().expect("checked order");
-        let (params, auto): (DenoiseParams, _) = s.params.resolve_for(m, st.mc_noise);
+        let (params, auto): (DenoiseParams, _) =
+            s.params.resolve_for(m, st.mc_noise, st.clean_scalar);
         let v_in = mesh::signed_volume(m);
         // No face may turn by more than 90 degrees against the pass input (a marching-cubes
         // riser laid flat over two passes is a smoothed staircase, not a fold).
@@ -1124,7 +1159,7 @@ impl Pipeline {
     ) -> Result<(), RunError> {
         let ls = st.labels.as_mut().expect("label mode");
         let surfaces = ls.surfaces.as_mut().expect("checked order");
-        let (params, auto) = s.params.resolve_for(&surfaces.complex().0, None);
+        let (params, auto) = s.params.resolve_for(&surfaces.complex().0, None, false);
         // The fold guard's reference is the marching surface, as in `extract --labels --smooth`.
         let mut r =
             crate::denoise::joint::denoise_labels(surfaces, &params, Some(&ls.mc_positions))

@@ -144,11 +144,12 @@ impl DenoiseStageParams {
         &self,
         mesh: &crate::mesh::TriMesh,
         source_noise: Option<f64>,
+        clean_image: bool,
     ) -> (
         crate::denoise::DenoiseParams,
         Option<crate::denoise::adapt::AutoChoice>,
     ) {
-        let (mut p, auto) = self.preset().params_from(mesh, source_noise);
+        let (mut p, auto) = self.preset().params_from(mesh, source_noise, clean_image);
         self.overrides.apply(&mut p);
         (p, auto)
     }
