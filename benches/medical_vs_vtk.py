@@ -30,7 +30,7 @@ Each table is followed by the ratio medsurf / best peer (windowed sinc or Taubin
 for medsurf) per row and its mean.
 
 Usage: python3 benches/medical_vs_vtk.py [--mode volume|noisy|both] [--cases all|a,b]
-       [--simulator python|cli] [--seed N] [--denoise-args ARGS] [--out-dir DIR] [--medsurf PATH]
+       [--simulator python|cli] [--seed N] [--denoise-args ARGS] [--out-dir DIR] [--medsurf PATH] [--pipeline YAML]
        [--json FILE] [--list]
 
 A noisy case is MESH@SIGMA (noise seed 1, or --seed) or MESH@SIGMA@SEED; any sigma > 0 can be
@@ -89,6 +89,10 @@ MNI_THICK_VARIANTS = {
 }
 
 
+ISO_SPACINGS = {"1x1x1": (1.0, 1.0, 1.0), "2x2x2": (2.0, 2.0, 2.0)}
+CLEAN_ISO_SHAPES = ["metaballs", "torusknot", "gyri", "mni_cortex", "fandisk"]
+
+
 def volume_case_factories():
     f = {}
     for s in ALL_SHAPES:
@@ -98,12 +102,27 @@ def volume_case_factories():
     # More thick-slice MRI (not in the default list): other slice axes and thicknesses, other blocks.
     for name, kw in MNI_THICK_VARIANTS.items():
         f[name] = lambda work, name=name, kw=kw, **sim: C.case_mni_wm_thick(work, name=name, **kw)
+    # Clean isotropic images: the white-matter map averaged to 2 and 3 mm, and the mesh phantoms
+    # without speckle at 1 and 2 mm (the case set `clean-iso`).
+    for b, blk in MNI_BLOCKS.items():
+        for k in (2, 3):
+            f[f"mni_wm_iso@{b}{k}"] = lambda work, b=b, blk=blk, k=k, **sim: C.case_mni_wm_iso(
+                work, block=blk, k=k, name=f"mni_wm_iso_{b}{k}")
+    for s in CLEAN_ISO_SHAPES:
+        for sp_name, sp in ISO_SPACINGS.items():
+            f[f"{s}@{sp_name}@clean"] = lambda work, s=s, sp=sp, **sim: C.case_from_mesh(
+                work, s, spacing=sp, speckle_std=0.0, **sim)
     return f
 
 
 VOLUME_CASES = volume_case_factories()
 # the default list is cut to stay under ~5 minutes on 2 cores; every other case runs by name
 VOLUME_DEFAULT = [f"{s}@{sp}" for s in VOLUME_SHAPES for sp in SPACINGS] + ["fandisk@0.5x0.5x2", "mni_wm_thick"]
+VOLUME_SETS = {
+    "mri-thick": ["mni_wm_thick"] + list(MNI_THICK_VARIANTS),
+    "clean-iso": [f"mni_wm_iso@{b}{k}" for b in MNI_BLOCKS for k in (2, 3)]
+    + [f"{s}@{sp}@clean" for s in CLEAN_ISO_SHAPES for sp in ISO_SPACINGS],
+}
 
 NOISY_MESHES = {
     **{s: (lambda s=s: mesh_library()[s]()) for s in ALL_SHAPES},
@@ -136,14 +155,14 @@ def restrict(mesh: Mesh, roi):
     return Mesh(mesh.V, mesh.F[keep]), mesh.V[vk]
 
 
-def volume_mode(ms, names, out, simulator="python"):
+def volume_mode(ms, names, out, simulator="python", pipeline=None):
     rows, infos = [], []
     for n in names:
         log(f"== volume {n}")
         t0 = time.perf_counter()
         try:
             case = VOLUME_CASES[n](out / "volumes", simulator=simulator, medsurf=ms)
-            cs = make_surfaces(ms, case.volume, case.pipeline, case.sets, out / n.replace("@", "_"), first_pass=False)
+            cs = make_surfaces(ms, case.volume, Path(pipeline) if pipeline else case.pipeline, case.sets, out / n.replace("@", "_"), first_pass=False)
         except Exception as e:
             log(f"case {n} failed: {e}")
             infos.append({"case": n, "error": str(e)})
@@ -279,6 +298,8 @@ def main():
     ap.add_argument("--denoise-args", default="",
                     help="extra arguments of `medsurf denoise` in the noisy mode, one string, e.g. "
                          "'--param sigma_s=0.5' (for experiments; the tables use none)")
+    ap.add_argument("--pipeline", help="volume mode: run every case through this pipeline instead of its own "
+                    "(pipelines/ultrasound.yaml for all but none), e.g. pipelines/mri_brain.yaml")
     ap.add_argument("--json", help="also write all rows as JSON")
     ap.add_argument("--list", action="store_true", help="list every known case (default ones marked *) and exit")
     a = ap.parse_args()
@@ -286,6 +307,7 @@ def main():
     if a.list:
         print("volume cases:", ", ".join(c + ("*" if c in VOLUME_DEFAULT else "") for c in VOLUME_CASES))
         print("noisy cases:", ", ".join(c + ("*" if c in NOISY_DEFAULT else "") for c in NOISY_CASES))
+        print("volume case sets:", ", ".join(f"{k} ({len(v)} cases)" for k, v in VOLUME_SETS.items()))
         print("noisy case sets:", ", ".join(f"{k} ({len(v)} cases)" for k, v in NOISY_SETS.items()))
         return
     if a.cases == "all":
@@ -293,7 +315,7 @@ def main():
         noisy_names = NOISY_DEFAULT if a.mode in ("noisy", "both") else []
     else:
         names = [c.strip() for c in a.cases.split(",") if c.strip()]
-        names = [n for c in names for n in NOISY_SETS.get(c, [c])]
+        names = [n for c in names for n in {**NOISY_SETS, **VOLUME_SETS}.get(c, [c])]
         vol_names = [c for c in names if c in VOLUME_CASES and a.mode != "noisy"]
         noisy_names = [c for c in names if parse_noisy_case(c) and a.mode != "volume"]
         unknown = [c for c in names if c not in VOLUME_CASES and not parse_noisy_case(c)]
@@ -312,7 +334,7 @@ def main():
     t_all = time.perf_counter()
     if vol_names:
         t = time.perf_counter()
-        rows, infos = volume_mode(ms, vol_names, out, a.simulator)
+        rows, infos = volume_mode(ms, vol_names, out, a.simulator, a.pipeline)
         print("## volume mode: against the truth surface\n")
         print(markdown_table(rows, [
             ("case", "case", 0), ("method", "method", 0), ("faces", "faces", 0), ("MSAE deg", "msae_deg", 2),

@@ -168,6 +168,32 @@ def case_from_mesh(work: Path, shape: str, spacing=(0.5, 0.5, 2.0), seed=3, size
 # ---- MNI white matter, thick slices -----------------------------------------------------------
 
 
+def case_mni_wm_iso(work: Path, block=((25, 105), (90, 170), (80, 140)), k=3, level=127.5, margin_mm=4.0,
+                    name="mni_wm_iso") -> VolumeCase:
+    """A sub-block of the MNI152 white-matter map (1 mm) averaged over k x k x k voxels: a clean,
+    isotropic k mm image of real anatomy. Truth, ROI and pipeline as case_mni_wm_thick."""
+    img = nib.load(str(SHARED / "volumes/nilearn/mni_icbm152_wm_tal_nlin_sym_09a_converted.nii.gz"))
+    a = np.asarray(img.dataobj, dtype=np.float32)
+    (x0, x1), (y0, y1), (z0, z1) = block
+    sub = a[x0:x1, y0:y1, z0:z1]
+    A = img.affine.copy()
+    A[:3, 3] = A[:3, :3] @ np.array([x0, y0, z0]) + A[:3, 3]
+    n = [d // k for d in sub.shape]
+    avg = sub[: n[0] * k, : n[1] * k, : n[2] * k].reshape(n[0], k, n[1], k, n[2], k).mean(axis=(1, 3, 5))
+    S = np.eye(4)
+    for i in range(3):
+        S[i, i], S[i, 3] = float(k), (k - 1) / 2.0
+    out = write_nifti(work / f"{name}.nii.gz", np.ascontiguousarray(avg), A @ S)
+    from skimage.measure import marching_cubes
+    v, f, _, _ = marching_cubes(np.pad(sub, 1), level)
+    v = (v - 1.0) @ A[:3, :3].T + A[:3, 3]
+    truth = flip_if_inward(Mesh(v.astype(np.float64), f.astype(np.int64)))
+    lo = A[:3, 3] + margin_mm
+    hi = A[:3, :3] @ (np.array(sub.shape) - 1.0) + A[:3, 3] - margin_mm
+    return VolumeCase(name, f"MNI152 WM {sub.shape[0]}x{sub.shape[1]}x{sub.shape[2]} block {block}, averaged to {k} mm isotropic, iso {level}",
+                      out, PIPELINES / "ultrasound.yaml", {"threshold.lower": level}, truth=truth, roi=(lo, hi))
+
+
 def case_mni_wm_thick(work: Path, block=((25, 105), (90, 170), (80, 140)), level=127.5, margin_mm=4.0,
                       axis=2, k=3, name="mni_wm_thick") -> VolumeCase:
     """A sub-block of the MNI152 white-matter map (1 mm; by default 80x80x60), made thick-slice
