@@ -880,13 +880,13 @@ fn average_blocks(volume: &Volume<f32>, k: usize) -> Volume<f32> {
 }
 
 /// The scalar surface of a clean image on a near-isotropic grid is the image's own smooth
-/// interpolant: the staircase pass is skipped and the noise pass runs its light form (one
-/// external iteration of two vertex steps). On the MNI152 white-matter probability map
-/// averaged to 3 mm (a real map without noise; `tests/data/volumes/mni_wm_block.nii.gz`) that
-/// keeps the gyri: the distance to the 1 mm map's surface is pinned at its measured value.
-/// The same image with noise added keeps both passes.
+/// interpolant: the staircase pass and the `auto` noise pass are skipped. On the MNI152
+/// white-matter probability map averaged to 3 mm (a real map without noise;
+/// `tests/data/volumes/mni_wm_block.nii.gz`) that keeps the gyri: the angle and distance to the
+/// 1 mm map's surface are pinned at their measured values. The same image with noise added
+/// keeps both passes.
 #[test]
-fn a_clean_near_isotropic_image_skips_the_staircase_pass() {
+fn a_clean_near_isotropic_image_skips_both_passes() {
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
     let dir = Dir::new("pipe-clean-image");
@@ -938,14 +938,19 @@ stages:
         noise["relative"].as_f64().unwrap() < medsurf::volume::CLEAN_IMAGE_NOISE,
         "{noise}"
     );
-    assert!(v["stages"][3]["skipped"].is_string(), "{}", v["stages"][3]);
-    let auto = &v["stages"][4]["denoise"]["auto"];
-    assert_eq!(auto["clean_image"], true, "{auto}");
-    assert_eq!(auto["external_iterations"], 1, "{auto}");
-    // Measured 2026-12-24: 23.9 deg and 0.490 mm (whole surfaces, the block's caps included);
-    // with both passes in full, as before the image was measured, 30.5 deg and 0.690 mm.
-    assert!(msae < 1.05 * 23.91, "MSAE {msae}");
-    assert!(dist < 1.05 * 0.4903, "distance {dist}");
+    for pass in [3, 4] {
+        assert!(
+            v["stages"][pass]["skipped"].is_string(),
+            "{}",
+            v["stages"][pass]
+        );
+        assert!(v["stages"][pass]["denoise"].is_null());
+    }
+    // Measured 2026-12-24: 23.4 deg and 0.362 mm (whole surfaces, the block's caps included);
+    // with both passes, as before the image was measured, 30.5 deg and 0.690 mm; with the
+    // noise pass's light form, 23.9 deg and 0.490 mm.
+    assert!(msae < 1.05 * 23.40, "MSAE {msae}");
+    assert!(dist < 1.05 * 0.3621, "distance {dist}");
     // Gaussian noise of 5 % of the map's range: not clean, both passes run.
     let mut rng = rand::rngs::StdRng::seed_from_u64(4);
     let g = Normal::new(0.0, 0.05 * 255.0).unwrap();
@@ -964,6 +969,12 @@ stages:
         noise["relative"].as_f64().unwrap() > 2.0 * medsurf::volume::CLEAN_IMAGE_NOISE,
         "{noise}"
     );
-    assert!(v["stages"][3]["skipped"].is_null(), "{}", v["stages"][3]);
-    assert_eq!(v["stages"][4]["denoise"]["auto"]["clean_image"], false);
+    for pass in [3, 4] {
+        assert!(
+            v["stages"][pass]["skipped"].is_null(),
+            "{}",
+            v["stages"][pass]
+        );
+    }
+    assert!(v["stages"][4]["denoise"]["auto"].is_object());
 }

@@ -40,10 +40,10 @@
 //!   geometries: 0.80 x windowed sinc's MSAE and 0.72 x its distance on average, against
 //!   0.83 / 0.81 with one full iteration; on nine of them 0.79 / 0.70 against 0.87 / 0.87
 //!   with the full pass); speckled images read 0.17-0.22 there and keep the full pass.
-//!   The same light form runs whatever the surfaces read when the pipeline found the image
-//!   itself clean on a near-isotropic grid (`volume::noise`, `clean_image`): on the MNI152
-//!   white-matter map averaged to 3 mm isotropic, whose fine gyri read 0.13-0.16 as surface
-//!   noise, the full pass gave 1.09-1.15 x windowed sinc's MSAE and the light one 0.81-0.83
+//!   A pipeline whose marching-cubes stage found the image itself clean, on a near-isotropic
+//!   grid (`volume::noise`), skips an `auto` pass altogether: the surface placed by the
+//!   intensities is then the image's own smooth interpolant, and on 16 clean isotropic images
+//!   and 9 upsampled thick-slice ones even this light pass moved it away from the truth
 //!   (docs/results.md, "Clean images").
 //!
 //! # How long it smooths
@@ -142,9 +142,6 @@ pub struct AutoChoice {
     /// The noise estimate of the surface the pipeline extracted (its marching-cubes surface),
     /// when the pass has one ([`CLEAN_SOURCE_NOISE`]).
     pub source_noise_sigma: Option<f64>,
-    /// Whether the pipeline read the image itself as clean (`volume::noise`): the pass then
-    /// runs its light form whatever the surface reads.
-    pub clean_image: bool,
     /// The external iterations chosen.
     pub external_iterations: usize,
     /// The vertex steps per external iteration chosen.
@@ -346,20 +343,12 @@ pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
 /// [`auto_params`] for a pass whose input came from a surface with the noise estimate
 /// `source_noise` ([`estimate_noise`] of a pipeline's marching-cubes surface; `None`: unknown):
 /// on weak noise below [`CREASE_NOISE_FLOOR`] from a clean source (below
-/// [`CLEAN_SOURCE_NOISE`]), or whatever the surface reads when the image itself is clean
-/// (`clean_image`, [`crate::volume::noise`]), one external iteration of
-/// [`CLEAN_SOURCE_VERTEX_ITERATIONS`] vertex steps.
-pub fn auto_params_from(
-    mesh: &TriMesh,
-    source_noise: Option<f64>,
-    clean_image: bool,
-) -> (DenoiseParams, AutoChoice) {
+/// [`CLEAN_SOURCE_NOISE`]), one external iteration of [`CLEAN_SOURCE_VERTEX_ITERATIONS`] vertex
+/// steps.
+pub fn auto_params_from(mesh: &TriMesh, source_noise: Option<f64>) -> (DenoiseParams, AutoChoice) {
     let (mut p, mut c) = auto_params(mesh);
     c.source_noise_sigma = source_noise;
-    c.clean_image = clean_image;
-    let weak_from_clean =
-        c.noise_sigma < CREASE_NOISE_FLOOR && source_noise.is_some_and(|s| s < CLEAN_SOURCE_NOISE);
-    if clean_image || weak_from_clean {
+    if c.noise_sigma < CREASE_NOISE_FLOOR && source_noise.is_some_and(|s| s < CLEAN_SOURCE_NOISE) {
         p.external_iterations = 1;
         p.vertex_update.iterations = CLEAN_SOURCE_VERTEX_ITERATIONS;
         c.external_iterations = p.external_iterations;
@@ -425,7 +414,6 @@ pub fn auto_params_and_pass(
         residual_rise: rise,
         bilateral_iterations: p.bilateral.iterations,
         source_noise_sigma: None,
-        clean_image: false,
         external_iterations: p.external_iterations,
         vertex_iterations: p.vertex_update.iterations,
     };
@@ -436,20 +424,19 @@ impl Preset {
     /// The preset's parameters for `mesh`: `auto` measures the mesh (and says what it chose),
     /// every other preset ignores it.
     pub fn params_for(self, mesh: &TriMesh) -> (DenoiseParams, Option<AutoChoice>) {
-        self.params_from(mesh, None, false)
+        self.params_from(mesh, None)
     }
 
     /// [`Preset::params_for`] for a pass whose input came from a surface with the noise
-    /// estimate `source_noise`, from an image read as clean or not ([`auto_params_from`]).
+    /// estimate `source_noise` ([`auto_params_from`]).
     pub fn params_from(
         self,
         mesh: &TriMesh,
         source_noise: Option<f64>,
-        clean_image: bool,
     ) -> (DenoiseParams, Option<AutoChoice>) {
         match self {
             Preset::Auto => {
-                let (p, c) = auto_params_from(mesh, source_noise, clean_image);
+                let (p, c) = auto_params_from(mesh, source_noise);
                 (p, Some(c))
             }
             _ => (DenoiseParams::from_preset(self), None),
@@ -646,7 +633,7 @@ mod tests {
             (Some(CLEAN_SOURCE_NOISE), two),
             (Some(0.2), two),
         ] {
-            let (p, c) = Preset::Auto.params_from(&weak, source, false);
+            let (p, c) = Preset::Auto.params_from(&weak, source);
             let c = c.unwrap();
             assert_eq!(
                 (p.external_iterations, c.external_iterations),
@@ -671,20 +658,10 @@ mod tests {
         }
         // Noise the pass itself measures keeps both iterations whatever the source read.
         let noisy = with_noise(&shapes::icosphere(4, 10.0), 0.35, 3);
-        let (p, _) = Preset::Auto.params_from(&noisy, Some(0.05), false);
+        let (p, _) = Preset::Auto.params_from(&noisy, Some(0.05));
         assert_eq!(p.external_iterations, two);
-        // Unless the image itself read as clean: then whatever the surfaces read.
-        for (mesh, source) in [(&noisy, Some(0.3)), (&weak, None)] {
-            let (p, c) = Preset::Auto.params_from(mesh, source, true);
-            let c = c.unwrap();
-            assert!(c.clean_image);
-            assert_eq!(
-                (p.external_iterations, p.vertex_update.iterations),
-                (1, CLEAN_SOURCE_VERTEX_ITERATIONS)
-            );
-        }
         // Other presets ignore the source.
-        let (p, c) = Preset::Noise.params_from(&weak, Some(0.05), true);
+        let (p, c) = Preset::Noise.params_from(&weak, Some(0.05));
         assert!(c.is_none() && p == DenoiseParams::from_preset(Preset::Noise));
     }
 }

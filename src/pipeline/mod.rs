@@ -168,7 +168,7 @@ pub fn stage_catalog() -> Vec<(&'static str, &'static str, Vec<spec::ParamDoc>)>
         ),
         (
             "denoise",
-            "An adaptive-patch denoising pass (Hurtado 2018): a preset plus overrides; staircase (delta 0) then noise (delta > 0, bilateral) is the thesis' medical recipe. A `staircase` pass is skipped (and the report says so) when marching cubes extracted the surface on an upsampled grid, which has no slice terraces, or placed it by the intensities of a clean image on a near-isotropic grid (the marching-cubes stage's `image_noise`).",
+            "An adaptive-patch denoising pass (Hurtado 2018): a preset plus overrides; staircase (delta 0) then noise (delta > 0, bilateral) is the thesis' medical recipe. A `staircase` pass is skipped (and the report says so) when marching cubes extracted the surface on an upsampled grid, which has no slice terraces, or placed it by the intensities of a clean image on a near-isotropic grid (the file's or an upsampled one; the marching-cubes stage's `image_noise`), where an `auto` pass is skipped too: the surface is then the image's own smooth interpolant.",
             spec::param_docs::<stages::DenoiseStageParams>(),
         ),
         (

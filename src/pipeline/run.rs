@@ -660,18 +660,28 @@ impl Pipeline {
         sr: &mut StageReport,
         report: &mut RunReport,
     ) -> Result<(), RunError> {
-        if s.params.preset() == denoise::Preset::Staircase && (st.upsampled || st.clean_scalar) {
+        let why = match s.params.preset() {
             // The cubic interpolant has no slice terraces, and smoothing them away costs shape:
             // on 27 thick-slice MRI cases the pass raised MSAE and distance to the truth
-            // (docs/results.md, "Cubic upsampling of thick slices"). The same holds for the
-            // scalar surface of a clean image (docs/results.md, "Clean images").
-            let why = if st.upsampled {
+            // (docs/results.md, "Cubic upsampling of thick slices").
+            denoise::Preset::Staircase if st.upsampled => Some(
                 "the surface was extracted on an upsampled grid, which has no slice terraces: \
-                 the staircase pass is skipped"
-            } else {
+                 the staircase pass is skipped",
+            ),
+            // A clean image's scalar surface is its own smooth interpolant, which either pass
+            // only moves away from the anatomy (docs/results.md, "Clean images").
+            denoise::Preset::Staircase if st.clean_scalar => Some(
                 "the surface was placed by the intensities of a clean image on a near-isotropic \
-                 grid, its own smooth interpolant: the staircase pass is skipped"
-            };
+                 grid, its own smooth interpolant: the staircase pass is skipped",
+            ),
+            denoise::Preset::Auto if st.clean_scalar => Some(
+                "the image reads as clean (the marching-cubes stage's `image_noise`) and the \
+                 surface was placed by its intensities on a near-isotropic grid: there is no \
+                 noise for `auto` to remove, and the pass is skipped (`preset: noise` would run)",
+            ),
+            _ => None,
+        };
+        if let Some(why) = why {
             tracing::info!("stage `{name}`: {why}");
             sr.skipped = Some(why.into());
             sr.self_intersections = st.crossings;
@@ -687,8 +697,7 @@ impl Pipeline {
             st.mc_noise = st.mc.as_ref().map(denoise::adapt::estimate_noise);
         }
         let m = st.mesh.as_mut().expect("checked order");
-        let (params, auto): (DenoiseParams, _) =
-            s.params.resolve_for(m, st.mc_noise, st.clean_scalar);
+        let (params, auto): (DenoiseParams, _) = s.params.resolve_for(m, st.mc_noise);
         let v_in = mesh::signed_volume(m);
         // No face may turn by more than 90 degrees against the pass input (a marching-cubes
         // riser laid flat over two passes is a smoothed staircase, not a fold).
@@ -1159,7 +1168,7 @@ impl Pipeline {
     ) -> Result<(), RunError> {
         let ls = st.labels.as_mut().expect("label mode");
         let surfaces = ls.surfaces.as_mut().expect("checked order");
-        let (params, auto) = s.params.resolve_for(&surfaces.complex().0, None, false);
+        let (params, auto) = s.params.resolve_for(&surfaces.complex().0, None);
         // The fold guard's reference is the marching surface, as in `extract --labels --smooth`.
         let mut r =
             crate::denoise::joint::denoise_labels(surfaces, &params, Some(&ls.mc_positions))

@@ -144,12 +144,11 @@ impl DenoiseStageParams {
         &self,
         mesh: &crate::mesh::TriMesh,
         source_noise: Option<f64>,
-        clean_image: bool,
     ) -> (
         crate::denoise::DenoiseParams,
         Option<crate::denoise::adapt::AutoChoice>,
     ) {
-        let (mut p, auto) = self.preset().params_from(mesh, source_noise, clean_image);
+        let (mut p, auto) = self.preset().params_from(mesh, source_noise);
         self.overrides.apply(&mut p);
         (p, auto)
     }
