@@ -584,13 +584,9 @@ impl Pipeline {
             );
         }
         // On a grid of thick slices the image's interpolant still runs straight between them
-        // (the upsampling below refines it); only a near-isotropic one is its own best surface.
-        let sp = crate::volume::resample::spacing(vol.voxel_to_world());
-        let (fine, coarse) = (
-            sp.iter().copied().fold(f64::INFINITY, f64::min),
-            sp.iter().copied().fold(0.0, f64::max),
-        );
-        let isotropic = coarse < crate::volume::resample::AUTO_MIN_RATIO * fine;
+        // (the upsampling below refines it); only a near-isotropic one, which `upsample: auto`
+        // leaves as it is, is its own best surface.
+        let isotropic = crate::volume::Upsample::Auto.factors(vol.voxel_to_world()) == [1, 1, 1];
         let clean = noise.is_some_and(|n| n.is_clean());
         sr.image_noise = noise;
         let threshold = st.threshold.as_ref().expect("checked order");
