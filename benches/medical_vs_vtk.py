@@ -25,6 +25,8 @@ noisy   Clean meshes (generated organic shapes and the meshes in /work/shared/da
         mesh: MSAE with the same connectivity (face i vs face i, area-weighted), medsurf
         compare's own MSAE (nearest face, unweighted, eq. 6-16), mean vertex distance to the
         clean surface.
+        The case set `open` has open meshes (a border): pyvista's airplane, a hemisphere, gyri
+        and metaballs cut by a plane, a height field, a tube without end caps.
 
 Each table is followed by the ratio medsurf / best peer (windowed sinc or Taubin; lower is better
 for medsurf) per row and its mean.
@@ -65,6 +67,7 @@ from eval.common import (  # noqa: E402
     make_surfaces,
     markdown_table,
     mesh_library,
+    open_mesh_library,
     msae_same_connectivity_deg,
     msae_to_truth_deg,
     normalize_mesh,
@@ -77,6 +80,8 @@ from eval.common import (  # noqa: E402
 
 SPACINGS = {"0.5x0.5x2": (0.5, 0.5, 2.0), "1x1x3": (1.0, 1.0, 3.0), "0.4x0.4x1.6": (0.4, 0.4, 1.6)}
 VOLUME_SHAPES = ["metaballs", "torusknot"]
+# open meshes (a border) for the noisy mode only: the case set `open`
+OPEN_SHAPES = ["airplane", "hemisphere", "gyri_cut", "metaballs_cut", "terrain", "tube_open"]
 ALL_SHAPES = C.MESH_SHAPES + ["metaballs2", "gyri", "mni_cortex"]
 
 
@@ -126,20 +131,24 @@ VOLUME_SETS = {
 
 NOISY_MESHES = {
     **{s: (lambda s=s: mesh_library()[s]()) for s in ALL_SHAPES},
+    **{s: (lambda s=s: open_mesh_library()[s]()) for s in OPEN_SHAPES},
     "sphere": lambda: normalize_mesh(load_mesh("/work/shared/data/meshes/pyvista/sphere.ply"), 50.0),
 }
 NOISY_SIGMAS = (0.2, 0.5)
 NOISY_DEFAULT = [f"{m}@{s:g}" for m in ["metaballs", "torusknot", "sharpsphere", "fandisk", "sphere"] for s in NOISY_SIGMAS]
-NOISY_CASES = [f"{m}@{s:g}" for m in NOISY_MESHES for s in NOISY_SIGMAS]
+NOISY_CASES = [f"{m}@{s:g}" for m in NOISY_MESHES if m not in OPEN_SHAPES for s in NOISY_SIGMAS]
 # the case sets of docs/results.md: set A = every mesh at 0.2 and 0.5 with seed 1 (22 cases), set B =
 # every mesh at 0.2, 0.35 and 0.5 with seeds 2 and 3 (66 cases, other draws and a level between)
 NOISY_SETS = {
     "set-a": NOISY_CASES,
-    "set-b": [f"{m}@{s}@{seed}" for seed in (2, 3) for m in NOISY_MESHES for s in ("0.2", "0.35", "0.5")],
+    "set-b": [f"{m}@{s}@{seed}" for seed in (2, 3) for m in NOISY_MESHES if m not in OPEN_SHAPES
+              for s in ("0.2", "0.35", "0.5")],
+    "open": [f"{m}@{s}@{seed}" for seed in (5, 6) for m in OPEN_SHAPES for s in ("0.2", "0.35", "0.5")],
 }
 
 # the two classes of docs/results.md's summaries of the noisy cases
-ORGANIC_MESHES = ("metaballs", "metaballs2", "gyri", "mni_cortex", "sphere", "torusknot")
+ORGANIC_MESHES = ("metaballs", "metaballs2", "gyri", "mni_cortex", "sphere", "torusknot",
+                  "hemisphere", "gyri_cut", "metaballs_cut", "terrain", "tube_open")
 PEERS_VOLUME = ("windowed sinc (Slicer)", "taubin")
 PEERS_NOISY = ("taubin", "windowed sinc pb 0.01", "windowed sinc pb 0.1")
 

@@ -869,6 +869,109 @@ fn auto_preset_adapts_to_the_noise_and_beats_taubin_on_an_organic_shape() {
 const AUTO_TORUS_02: f64 = 1.495;
 const AUTO_TORUS_05: f64 = 3.384;
 
+/// The upper half (`z > 0`) of a sphere of radius 10: an open surface with one border loop.
+fn hemisphere() -> TriMesh {
+    let s = mesh::shapes::icosphere(4, 10.0);
+    let mut index = vec![u32::MAX; s.n_vertices()];
+    let mut positions = Vec::new();
+    let mut faces = Vec::new();
+    for t in s.faces() {
+        let c = t.iter().map(|&v| s.positions()[v as usize].z).sum::<f64>() / 3.0;
+        if c > 0.0 {
+            faces.push(t.map(|v| {
+                if index[v as usize] == u32::MAX {
+                    index[v as usize] = positions.len() as u32;
+                    positions.push(s.positions()[v as usize]);
+                }
+                index[v as usize]
+            }));
+        }
+    }
+    TriMesh::new(positions, faces).unwrap()
+}
+
+/// The length of the border of `m` (the edges with one face).
+fn border_length(m: &TriMesh, topo: &medsurf::Topology) -> f64 {
+    (0..topo.edges.len())
+        .filter(|&e| topo.edge_faces(e).len() == 1)
+        .map(|e| {
+            let [a, b] = topo.edges[e];
+            (m.positions()[a as usize] - m.positions()[b as usize]).norm()
+        })
+        .sum()
+}
+
+#[test]
+fn an_open_surface_has_its_border_denoised_and_its_hole_kept() {
+    // An open mesh's border vertices take part in vertex updating (default), without sliding
+    // along the surface; `fix_boundary` holds them, as before 2026-12-24.
+    let clean = hemisphere();
+    let topo = medsurf::Topology::build(&clean);
+    let border = topo.boundary_vertices(clean.n_vertices());
+    let n_border = border.iter().filter(|&&b| b).count();
+    assert!(n_border > 50, "{n_border}");
+    let noisy = add_noise(&clean, 0.35, 3);
+    // Distance of the border vertices to the sphere, mean.
+    let off = |m: &TriMesh| {
+        let d: f64 = (0..m.n_vertices())
+            .filter(|&v| border[v])
+            .map(|v| (m.positions()[v].coords.norm() - 10.0).abs())
+            .sum();
+        d / n_border as f64
+    };
+    let (params, _) = Preset::Auto.params_for(&noisy);
+    let mut free = noisy.clone();
+    let rep = denoise::denoise(&mut free, &params).unwrap();
+    assert_eq!(rep.free_boundary_vertices, n_border);
+    // No enclosed volume to keep once the border moves: the correction is off and said so.
+    assert_eq!(rep.params.volume.mode, denoise::volume::VolumeMode::Off);
+    assert!(rep.volume.is_none());
+    let mut held_params = params;
+    held_params.vertex_update.fix_boundary = true;
+    let mut held = noisy.clone();
+    let rep_held = denoise::denoise(&mut held, &held_params).unwrap();
+    assert_eq!(rep_held.free_boundary_vertices, 0);
+    for v in (0..noisy.n_vertices()).filter(|&v| border[v]) {
+        assert_eq!(
+            held.positions()[v],
+            noisy.positions()[v],
+            "held border vertex {v} moved"
+        );
+    }
+    let (m_free, m_held, m_noisy) = (
+        msae(&clean, &free),
+        msae(&clean, &held),
+        msae(&clean, &noisy),
+    );
+    let mut t = noisy.clone();
+    medsurf::compare::run("taubin", &mut t, &Default::default()).unwrap();
+    let m_taubin = msae(&clean, &t);
+    eprintln!(
+        "hemisphere at 0.35: MSAE noisy {m_noisy:.3}, border free {m_free:.3}, held {m_held:.3}, \
+         taubin {m_taubin:.3}; border offset noisy {:.4}, free {:.4}",
+        off(&noisy),
+        off(&free)
+    );
+    // The border is denoised: its vertices come about half-way back to the sphere (0.53 of
+    // the noisy offset measured; a held border keeps all of it).
+    assert!(
+        off(&free) < 0.6 * off(&noisy),
+        "{} {}",
+        off(&free),
+        off(&noisy)
+    );
+    // The hole does not grow: the border keeps its length (a tangential slide would shorten it).
+    let (l_clean, l_free) = (border_length(&clean, &topo), border_length(&free, &topo));
+    assert!((l_free / l_clean - 1.0).abs() < 0.01, "{l_free} {l_clean}");
+    // Pinned about 5 % above the value measured on 2026-12-24.
+    assert!(m_free <= 1.05 * OPEN_HEMISPHERE_035, "{m_free}");
+    assert!(
+        m_free < 0.8 * m_held && m_free < m_taubin,
+        "{m_free} {m_held} {m_taubin}"
+    );
+}
+const OPEN_HEMISPHERE_035: f64 = 2.531;
+
 /// Writes `$TMPDIR/medsurf_ico6_noisy.ply` (81,920 faces, noise 0.1) for the whole-process
 /// speed check of docs/denoiser.md (run with `--ignored`).
 #[test]

@@ -868,6 +868,55 @@ def mesh_library(size_mm=50.0) -> dict:
     return lib
 
 
+def cut_mesh(mesh: Mesh, keep) -> Mesh:
+    """The faces of `mesh` whose centroid passes `keep` (an (n, 3) -> bool mask), vertices
+    compacted: an open surface."""
+    c = mesh.V[mesh.F].mean(axis=1)
+    F = mesh.F[keep(c)]
+    used = np.unique(F)
+    index = -np.ones(len(mesh.V), dtype=np.int64)
+    index[used] = np.arange(len(used))
+    return Mesh(mesh.V[used], index[F])
+
+
+def terrain(n=90) -> Mesh:
+    """A height field z = f(x, y) over 50 x 50 mm (one open border)."""
+    x, y = np.meshgrid(np.linspace(-25, 25, n), np.linspace(-25, 25, n), indexing="ij")
+    z = 4 * np.sin(x / 6) * np.cos(y / 7) + 2 * np.exp(-((x - 8) ** 2 + (y + 5) ** 2) / 40)
+    V = np.stack([x.ravel(), y.ravel(), z.ravel()], 1)
+    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    a = (i * n + j).ravel()
+    F = np.concatenate([np.stack([a, a + n, a + n + 1], 1), np.stack([a, a + n + 1, a + 1], 1)])
+    return Mesh(V, F.astype(np.int64))
+
+
+def open_tube(n_v=24) -> Mesh:
+    """A bent tube of radius 4 mm without end caps (two open borders)."""
+    t = np.linspace(0, np.pi, 300)
+    P = np.stack([20 * np.cos(t), 20 * np.sin(t), 5 * np.sin(2 * t)], 1)
+    m = tube_mesh(P, 4.0, n_v=n_v, closed=False)
+    return Mesh(m.V[:-2], m.F[: -2 * n_v])
+
+
+def open_mesh_library(size_mm=50.0) -> dict:
+    """name -> callable returning an open mesh (with a border) scaled to ~size_mm: pyvista's
+    airplane (a CAD model of seven open parts) and open surfaces made by cutting or in code."""
+    import trimesh
+
+    def ico(level):
+        m = trimesh.creation.icosphere(level)
+        return Mesh(np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64))
+
+    return {
+        "airplane": lambda: normalize_mesh(load_mesh(SHARED / "meshes/pyvista/airplane.ply"), size_mm),
+        "hemisphere": lambda: cut_mesh(normalize_mesh(ico(5), size_mm), lambda c: c[:, 2] > 0),
+        "gyri_cut": lambda: cut_mesh(normalize_mesh(gyri(seed=5), size_mm), lambda c: c[:, 2] > -5),
+        "metaballs_cut": lambda: cut_mesh(normalize_mesh(metaballs(seed=7), size_mm), lambda c: c[:, 0] < 3),
+        "terrain": lambda: normalize_mesh(terrain(), size_mm),
+        "tube_open": lambda: normalize_mesh(open_tube(), size_mm),
+    }
+
+
 # --------------------------------------------------------------------------------------------
 # one volume through medsurf and the peers
 # --------------------------------------------------------------------------------------------

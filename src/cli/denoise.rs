@@ -79,9 +79,14 @@ pub struct Args {
     /// (`true`, the default, or `false` for the thesis' unguarded vertex updating).
     #[arg(long)]
     pub guard: Option<bool>,
-    /// Volume preservation: `local` (default of the staircase, noise and auto presets) or `off`.
+    /// Volume preservation: `local` (default of the staircase, noise and auto presets) or `off`
+    /// (always off on an open surface whose border moves: it encloses no volume).
     #[arg(long, value_parser = parse_volume_mode)]
     pub volume: Option<medsurf::denoise::volume::VolumeMode>,
+    /// Hold the border vertices of an open surface at their input positions (`true`), or
+    /// denoise them too (`false`, the default; they never slide along the surface).
+    #[arg(long)]
+    pub fix_boundary: Option<bool>,
     /// Worker threads (default: all cores). The output is identical for any value.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -117,6 +122,7 @@ impl Args {
             prefilter_rounds: self.prefilter_rounds,
             guard: self.guard,
             volume: self.volume,
+            fix_boundary: self.fix_boundary,
             ..DenoiseOverrides::default()
         }
     }
@@ -258,6 +264,14 @@ pub fn run(args: Args) -> Result<()> {
     }
     .with_context(|| format!("cannot denoise {}", input.display()))?;
     let report = medsurf::denoise::DenoiseReport { auto, ..report };
+    if report.free_boundary_vertices > 0 {
+        tracing::info!(
+            "open surface: its {} border vertices were denoised too and the volume correction \
+             was off (an open surface whose border moves encloses no volume); \
+             `--fix-boundary true` holds the border",
+            report.free_boundary_vertices
+        );
+    }
     let mut options = WriteOptions::default();
     if MeshFormat::from_path(&input)? == MeshFormat::Ply {
         options.comments = read_ply_comments(&input)?;

@@ -180,10 +180,9 @@ pub fn denoise_with(
             &built
         }
     };
-    let mut fixed = topo.boundary_vertices(mesh.n_vertices());
-    for (f, &x) in fixed.iter_mut().zip(extra_fixed.unwrap_or(&[])) {
-        *f |= x;
-    }
+    let held = Held::of(topo, mesh.n_vertices(), params, extra_fixed);
+    let resolved = held.resolve(params);
+    let (params, fixed) = (&resolved, &held.fixed);
     let original: Vec<Point3<f64>> = mesh.positions().to_vec();
     let (lo, hi) = crate::mesh::bounding_box(mesh).unwrap_or((Point3::origin(), Point3::origin()));
     let center = nalgebra::center(&lo, &hi);
@@ -194,20 +193,18 @@ pub fn denoise_with(
         .collect();
     let faces = mesh.faces().to_vec();
     let mut report = DenoiseReport::new(params, mesh, mel);
+    report.free_boundary_vertices = held.free_boundary;
     let input_pos = pos.clone();
     // Small closed components stay still through the adaptive steps (see `volume`).
     let small = (params.volume.mode != volume::VolumeMode::Off).then(|| {
         volume::SmallComponents::find(
             &faces,
             &pos,
-            &fixed,
+            fixed,
             volume::SMALL_EXTENT * params.volume.radius,
         )
     });
-    let still: Vec<bool> = match &small {
-        Some(sc) if sc.count > 0 => (0..pos.len()).map(|v| fixed[v] || sc.contains(v)).collect(),
-        _ => fixed.clone(),
-    };
+    let (still, anchored) = held.still_and_anchored(small.as_ref());
     if let Some(sc) = &small {
         report.small_components = sc.count;
         report.small_component_vertices = sc.vertices;
@@ -221,7 +218,7 @@ pub fn denoise_with(
         center,
         original: &original,
         normalised: &input_pos,
-        fixed: &fixed,
+        fixed,
     };
     if let Some(g) = fold_guard.as_mut() {
         g.set_output_frame(frame);
@@ -233,13 +230,14 @@ pub fn denoise_with(
         faces: &faces,
         topo,
         still: &still,
+        anchored: &anchored,
         params,
     };
     report.prefilter_seconds = pass.prefilter(&mut pos, fold_guard.as_mut());
     // After the prefilter, whose rounds resolve part of a noisy input's tangle (on the thesis'
     // Fandisk 2.395 -> 2.364 degrees against untangling first).
     if let Some(g) = fold_guard.as_mut() {
-        g.untangle(&mut pos, &still);
+        g.untangle(&mut pos, &anchored);
     }
     let mut all_stats = QpTally::default();
     let mut previous: Option<patches::Neighborhoods> = None;
@@ -278,6 +276,87 @@ pub fn denoise_with(
     release_free_heap();
     report.total_seconds = t_start.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// Which vertices a pass holds: `fixed` (an open surface's border with `fix_boundary`, and the
+/// caller's `extra_fixed`), the border itself, and how many border vertices move.
+struct Held {
+    fixed: Vec<bool>,
+    boundary: Vec<bool>,
+    free_boundary: usize,
+}
+
+impl Held {
+    fn of(
+        topo: &Topology,
+        n_vertices: usize,
+        params: &DenoiseParams,
+        extra_fixed: Option<&[bool]>,
+    ) -> Held {
+        // An open surface's border vertices take part in vertex updating unless held
+        // (`fix_boundary`); they never slide along the surface (`still_and_anchored`).
+        let boundary = topo.boundary_vertices(n_vertices);
+        let mut fixed = if params.vertex_update.fix_boundary {
+            boundary.clone()
+        } else {
+            vec![false; n_vertices]
+        };
+        for (f, &x) in fixed.iter_mut().zip(extra_fixed.unwrap_or(&[])) {
+            *f |= x;
+        }
+        let free_boundary = boundary
+            .iter()
+            .zip(&fixed)
+            .filter(|(b, f)| **b && !**f)
+            .count();
+        Held {
+            fixed,
+            boundary,
+            free_boundary,
+        }
+    }
+
+    /// `params` with the volume correction off when the border moves: the enclosed volume of
+    /// an open surface whose border moves depends on the origin, so there is nothing to keep
+    /// (nor small closed components to single out).
+    fn resolve(&self, params: &DenoiseParams) -> DenoiseParams {
+        let mut p = *params;
+        if self.free_boundary > 0 && p.volume.mode != volume::VolumeMode::Off {
+            p.volume.mode = volume::VolumeMode::Off;
+            tracing::debug!(
+                "open surface: its {} border vertices are denoised too, and the volume \
+                 correction is off (an open surface whose border moves encloses no volume); \
+                 `fix_boundary: true` holds the border and keeps the correction",
+                self.free_boundary
+            );
+        }
+        p
+    }
+
+    /// What the vertex updates hold (`fixed` and the small closed components), and what the
+    /// umbrella and tangential steps hold: that and the border, which they would pull inwards
+    /// (a hole grows).
+    fn still_and_anchored(
+        &self,
+        small: Option<&volume::SmallComponents>,
+    ) -> (Vec<bool>, Vec<bool>) {
+        let still: Vec<bool> = match small {
+            Some(sc) if sc.count > 0 => (0..self.fixed.len())
+                .map(|v| self.fixed[v] || sc.contains(v))
+                .collect(),
+            _ => self.fixed.clone(),
+        };
+        let anchored = if self.free_boundary > 0 {
+            still
+                .iter()
+                .zip(&self.boundary)
+                .map(|(&s, &b)| s || b)
+                .collect()
+        } else {
+            still.clone()
+        };
+        (still, anchored)
+    }
 }
 
 /// Hands the heap memory freed by the pass's iterations back to the operating system. The
@@ -331,7 +410,10 @@ fn check_input(
 struct Pass<'a> {
     faces: &'a [[u32; 3]],
     topo: &'a Topology,
+    /// Held by the vertex updates (eq. 5-4).
     still: &'a [bool],
+    /// Held by the umbrella and tangential steps too: `still` and an open surface's boundary.
+    anchored: &'a [bool],
     params: &'a DenoiseParams,
 }
 
@@ -508,6 +590,7 @@ impl Pass<'_> {
         report: &mut DenoiseReport,
     ) {
         let (faces, topo, params, still) = (self.faces, self.topo, self.params, self.still);
+        let anchored = self.anchored;
         for round in 0..4 {
             let start = if round == 0 {
                 input_pos.to_vec()
@@ -515,14 +598,14 @@ impl Pass<'_> {
                 pos.clone()
             };
             if let (Some(g), 0) = (fold_guard.as_deref_mut(), round) {
-                g.relax_held(pos, still, params.guard.relax_iterations);
+                g.relax_held(pos, anchored, params.guard.relax_iterations);
             }
             if round == 0 {
                 vertex_update::relax_tangentially(
                     faces,
                     topo,
                     pos,
-                    still,
+                    anchored,
                     params.vertex_update.tangential_iterations,
                     fold_guard.as_deref_mut(),
                 );
@@ -554,7 +637,7 @@ impl Pass<'_> {
         }
         // Inside the input's tangle faces may cross again: untangle what still crosses.
         if let Some(g) = fold_guard
-            && g.untangle_remaining(pos, still, guard::FINAL_UNTANGLE_ROUNDS)
+            && g.untangle_remaining(pos, anchored, guard::FINAL_UNTANGLE_ROUNDS)
             && let Some(vr) = report.volume.as_mut()
         {
             vr.change_after = volume::relative_change(faces, input_pos, pos);

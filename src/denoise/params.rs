@@ -146,6 +146,12 @@ pub struct VertexUpdateParams {
     /// Tangential relaxation steps at the end of the pass (triangle shape only; 5 in the
     /// staircase and noise presets, 0 in the thesis presets).
     pub tangential_iterations: usize,
+    /// Hold the boundary vertices of an open surface at their input positions (default false:
+    /// they take part in vertex updating like the others, which denoises the border too, and
+    /// never slide along the surface, so holes do not grow). The volume correction needs a held
+    /// boundary: an open surface whose boundary moves encloses no defined volume, and the pass
+    /// then skips it. A closed surface has no boundary, so this changes nothing there.
+    pub fix_boundary: bool,
 }
 
 impl Default for VertexUpdateParams {
@@ -153,6 +159,7 @@ impl Default for VertexUpdateParams {
         VertexUpdateParams {
             iterations: 10,
             tangential_iterations: 0,
+            fix_boundary: false,
         }
     }
 }
@@ -400,6 +407,7 @@ impl DenoiseParams {
                     Preset::Staircase | Preset::Noise | Preset::Auto => 5,
                     _ => 0,
                 },
+                fix_boundary: false,
             },
             prefilter: PrefilterParams::thesis(pre),
             guard: guard::GuardParams {
@@ -568,6 +576,9 @@ pub struct DenoiseOverrides {
     /// Tangential relaxation steps at the end of the pass (5 in the staircase, noise and auto
     /// presets).
     pub tangential_iterations: Option<usize>,
+    /// Hold the boundary vertices of an open surface still (default false: they are denoised
+    /// too, and the volume correction, undefined there, is skipped).
+    pub fix_boundary: Option<bool>,
     /// Volume preservation: `local` (the medical presets' default) or `off` (thesis presets).
     pub volume: Option<volume::VolumeMode>,
     /// Width of the local volume correction, in mean edge lengths (default 4).
@@ -611,6 +622,7 @@ impl DenoiseOverrides {
         set!(max_turn_degrees => guard.max_turn_degrees);
         set!(relax_iterations => guard.relax_iterations);
         set!(tangential_iterations => vertex_update.tangential_iterations);
+        set!(fix_boundary => vertex_update.fix_boundary);
         set!(volume => volume.mode);
         set!(volume_radius => volume.radius);
         set!(report_convexity => report_convexity);

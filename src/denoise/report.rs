@@ -180,6 +180,11 @@ pub struct DenoiseReport {
     /// them: the input was declared crossing-free ([`super::PassInput::crossing_free`]) and the
     /// fold guard's whole-pass check judged every moved face at its output position.
     pub output_crossing_free: bool,
+    /// Boundary vertices of an open surface that took part in vertex updating
+    /// ([`super::VertexUpdateParams::fix_boundary`] false). When there were any, the volume
+    /// correction did not run (an open surface whose boundary moves encloses no defined volume)
+    /// and `params.volume.mode` reads `off`.
+    pub free_boundary_vertices: usize,
 }
 
 impl DenoiseReport {
@@ -201,6 +206,7 @@ impl DenoiseReport {
             total_seconds: 0.0,
             auto: None,
             output_crossing_free: false,
+            free_boundary_vertices: 0,
         }
     }
 }
