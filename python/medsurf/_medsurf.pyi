@@ -99,7 +99,8 @@ def denoise(
     ``preset``: ``auto`` (the default, as in ``medsurf denoise``: the noise pass adapted to
     the noise it measures), ``staircase``, ``noise`` or a thesis preset (``medsurf denoise
     --help``); ``params`` override it with the keys of a pipeline's ``denoise`` stage (``medsurf
-    stages``), e.g. ``delta=10, external_iterations=2, volume="off"``. ``threads``: worker
+    stages``), e.g. ``delta=10, external_iterations=2, volume="off"``; on an open mesh the
+    border is denoised too, and ``fix_boundary=True`` holds it instead. ``threads``: worker
     threads (default: all cores; the result is the same for any number).
     Returns ``(vertices (n, 3) float64, report)``; the report is the CLI's ``--report`` JSON.
     """
