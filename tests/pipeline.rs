@@ -978,3 +978,82 @@ stages:
     }
     assert!(v["stages"][4]["denoise"]["auto"].is_object());
 }
+
+/// A capsule along z: an icosphere of radius 8 mm whose halves are moved 15 mm apart (the
+/// equator's triangles stretched into the cylinder).
+fn capsule() -> TriMesh {
+    let s = mesh::shapes::icosphere(4, 8.0);
+    let positions = s
+        .positions()
+        .iter()
+        .map(|p| {
+            let mut q = *p;
+            q.z += if p.z > 0.0 { 15.0 } else { -15.0 };
+            q
+        })
+        .collect();
+    TriMesh::new(positions, s.faces().to_vec()).unwrap()
+}
+
+#[test]
+fn a_speckled_image_whose_surface_reads_smooth_keeps_its_grid_and_the_full_noise_pass() {
+    // A large smooth shape under the simulator's speckle of 0.25 at 0.5 x 0.5 x 2 mm: its
+    // marching-cubes surface reads a noise estimate below `upsample: auto`'s limit, the image
+    // itself reads 0.37. Upsampled, with the light noise pass, it came out at 1.8 x windowed
+    // sinc's MSAE (docs/results.md, "Speckled images that read smooth").
+    use medsurf::volume::{MeshPhantomParams, phantom_from_mesh};
+    let dir = Dir::new("pipe-speckled-smooth");
+    let params = MeshPhantomParams {
+        spacing: [0.5, 0.5, 2.0],
+        blur: 0.75,
+        speckle: 0.25,
+        seed: 5,
+        ..Default::default()
+    };
+    let vol = phantom_from_mesh(&capsule(), &params).unwrap().volume;
+    write_nifti(&dir.join("us.nii.gz"), &vol, &WriteOptions::default()).unwrap();
+    let yaml = "\
+name: capsule
+input: us.nii.gz
+output: us.ply
+stages:
+  - load: {}
+  - threshold: { lower: 50, largest_component: true, fill_holes: true }
+  - marching_cubes: { surface: scalar, upsample: auto }
+  - denoise: { name: staircase, preset: staircase }
+  - denoise: { name: noise, preset: auto }
+  - write_ply: {}
+";
+    let p = Pipeline::from_str(yaml, &dir.join("p.yaml"), &RunOverrides::default()).unwrap();
+    let (report, result) = p.run();
+    result.unwrap();
+    let v = serde_json::to_value(&report).unwrap();
+    let up = &v["stages"][2]["upsampled"];
+    // The surface alone would have let it through; the image does not.
+    assert!(
+        up["source_noise_sigma"].as_f64().unwrap()
+            < medsurf::surface::upsample::UPSAMPLE_MAX_SOURCE_NOISE,
+        "{up}"
+    );
+    assert!(
+        up["image_noise"].as_f64().unwrap() >= medsurf::surface::upsample::UPSAMPLE_MAX_IMAGE_NOISE,
+        "{up}"
+    );
+    assert_eq!(up["applied"], false, "{up}");
+    // So the staircase pass runs, and the noise pass runs in full (two external iterations),
+    // not the light pass of a clean source.
+    assert!(v["stages"][3]["skipped"].is_null(), "{}", v["stages"][3]);
+    let noise = &v["stages"][4]["denoise"];
+    assert_eq!(
+        noise["params"]["external_iterations"], 2,
+        "{}",
+        noise["auto"]
+    );
+    // On the surface's reading alone the light pass would have run.
+    assert!(
+        noise["auto"]["source_noise_sigma"].as_f64().unwrap()
+            < medsurf::denoise::adapt::CLEAN_SOURCE_NOISE,
+        "{}",
+        noise["auto"]
+    );
+}

@@ -140,7 +140,8 @@ pub struct AutoChoice {
     /// The bilateral normal iterations chosen.
     pub bilateral_iterations: usize,
     /// The noise estimate of the surface the pipeline extracted (its marching-cubes surface),
-    /// when the pass has one ([`CLEAN_SOURCE_NOISE`]).
+    /// when the pass has one ([`CLEAN_SOURCE_NOISE`]; a pipeline hands it over for the light
+    /// pass only when the image itself does not read noisy, and records it either way).
     pub source_noise_sigma: Option<f64>,
     /// The external iterations chosen.
     pub external_iterations: usize,

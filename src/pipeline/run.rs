@@ -247,6 +247,9 @@ struct State {
     /// The noise estimate of `mc` (`denoise::adapt::estimate_noise`), measured for the first
     /// `auto` pass that asks.
     mc_noise: Option<f64>,
+    /// Whether the image read clean (`volume::noise`; `None`: no reading, a mask surface or a
+    /// region without interior).
+    image_clean: Option<bool>,
     voxel_volume: Option<f64>,
     /// The exact count of self-intersecting face pairs of `mesh`, made by the stage that last
     /// changed it (the next denoise pass's fold guard need not count them again).
@@ -588,6 +591,7 @@ impl Pipeline {
         // leaves as it is, is its own best surface.
         let isotropic = crate::volume::Upsample::Auto.factors(vol.voxel_to_world()) == [1, 1, 1];
         let clean = noise.is_some_and(|n| n.is_clean());
+        st.image_clean = noise.as_ref().map(|n| n.is_clean());
         sr.image_noise = noise;
         let threshold = st.threshold.as_ref().expect("checked order");
         let (up, summary) = surface::upsample::upsampled_surface(
@@ -693,7 +697,15 @@ impl Pipeline {
             st.mc_noise = st.mc.as_ref().map(denoise::adapt::estimate_noise);
         }
         let m = st.mesh.as_mut().expect("checked order");
-        let (params, auto): (DenoiseParams, _) = s.params.resolve_for(m, st.mc_noise);
+        // `auto`'s light pass is for a clean source; a surface that reads smooth from an image
+        // that reads noisy (a large smooth shape under speckle) gets the full pass
+        // (docs/results.md, "Speckled images that read smooth").
+        let source_noise = st.mc_noise.filter(|_| st.image_clean != Some(false));
+        let (params, mut auto): (DenoiseParams, _) = s.params.resolve_for(m, source_noise);
+        if let Some(a) = auto.as_mut() {
+            // Recorded whether or not it decided.
+            a.source_noise_sigma = st.mc_noise;
+        }
         let v_in = mesh::signed_volume(m);
         // No face may turn by more than 90 degrees against the pass input (a marching-cubes
         // riser laid flat over two passes is a smoothed staircase, not a fold).

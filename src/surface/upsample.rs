@@ -19,6 +19,13 @@
 //! under ultrasound-like speckle (0.17-0.22) the interpolant turns the speckle into smooth
 //! bumps on a finer mesh, which the passes keep as shape (MSAE against the truth up to 2.4
 //! times worse), so speckled images keep their grid.
+//!
+//! The surface's estimate depends on the shape: a large smooth one reads low under heavy
+//! speckle (a capsule under speckle 0.25 reads 0.11, an ellipsoid 0.26), and upsampled it came
+//! out at 1.5-1.8 times windowed sinc's MSAE. So `auto` also asks the image itself
+//! ([`crate::volume::image_noise`], the robust spread of the intensities inside over the
+//! boundary contrast) and keeps the grid from [`UPSAMPLE_MAX_IMAGE_NOISE`] on, when the image
+//! has an interior to read.
 
 use super::{McParams, SurfaceError, SurfaceKind, marching_cubes};
 use crate::denoise::adapt::estimate_noise;
@@ -34,6 +41,13 @@ use serde::Serialize;
 /// 0.170).
 pub const UPSAMPLE_MAX_SOURCE_NOISE: f64 = 0.155;
 
+/// The image's own noise reading ([`crate::volume::ImageNoise::relative`]) from which `auto`
+/// keeps the file's grid: between the images where upsampling helped (thick-slice MRI with
+/// Gaussian noise of up to 13 % of the contrast, 0.20-0.215; mesh phantoms under speckle 0.15,
+/// 0.22-0.24) and simulated speckle of 0.25 (0.36-0.40), where it did not (docs/results.md,
+/// "Speckled images that read smooth").
+pub const UPSAMPLE_MAX_IMAGE_NOISE: f64 = 0.3;
+
 /// What the upsampling did, for reports.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct UpsampleSummary {
@@ -46,6 +60,10 @@ pub struct UpsampleSummary {
     /// `auto`: the noise estimate of the scalar surface on the file's grid (mean edge lengths).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub source_noise_sigma: Option<f64>,
+    /// `auto`: the image's own noise reading on the file's grid (relative to the boundary
+    /// contrast), when the segmented region has an interior to read.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub image_noise: Option<f64>,
     /// Whether the surface was extracted on the upsampled grid (`auto` skips noisy images).
     pub applied: bool,
     /// The spacing of the grid the surface was extracted on (mm).
@@ -114,17 +132,24 @@ pub fn upsampled_surface(
         }),
         _ => None,
     };
+    let image_noise = match params.upsample {
+        Upsample::Auto => crate::volume::image_noise(volume, &seg.mask).map(|n| n.relative),
+        _ => None,
+    };
     let mut summary = UpsampleSummary {
         mode: params.upsample,
         factors,
         spacing_mm: spacing(volume.voxel_to_world()),
         source_noise_sigma,
+        image_noise,
         applied: false,
         upsampled_spacing_mm: None,
         upsampled_dims: None,
         seconds: 0.0,
     };
-    if source_noise_sigma.is_some_and(|s| s.is_nan() || s >= UPSAMPLE_MAX_SOURCE_NOISE) {
+    if source_noise_sigma.is_some_and(|s| s.is_nan() || s >= UPSAMPLE_MAX_SOURCE_NOISE)
+        || image_noise.is_some_and(|x| x.is_nan() || x >= UPSAMPLE_MAX_IMAGE_NOISE)
+    {
         summary.seconds = t.elapsed().as_secs_f64();
         return Ok((None, Some(summary)));
     }
