@@ -96,6 +96,7 @@ MNI_THICK_VARIANTS = {
 
 ISO_SPACINGS = {"1x1x1": (1.0, 1.0, 1.0), "2x2x2": (2.0, 2.0, 2.0)}
 CLEAN_ISO_SHAPES = ["metaballs", "torusknot", "gyri", "mni_cortex", "fandisk"]
+CHECK_SHAPES = ["capsule", "helix", "ellipsoid"]
 
 
 def volume_case_factories():
@@ -113,6 +114,10 @@ def volume_case_factories():
         for k in (2, 3):
             f[f"mni_wm_iso@{b}{k}"] = lambda work, b=b, blk=blk, k=k, **sim: C.case_mni_wm_iso(
                 work, block=blk, k=k, name=f"mni_wm_iso_{b}{k}")
+    # The check of 2026-12-24 (case set `check`): shapes not used for tuning, speckle draw 5.
+    for s in CHECK_SHAPES:
+        for sp_name, sp in SPACINGS.items():
+            f[f"{s}@{sp_name}@5"] = lambda work, s=s, sp=sp, **sim: C.case_from_mesh(work, s, spacing=sp, seed=5, **sim)
     for s in CLEAN_ISO_SHAPES:
         for sp_name, sp in ISO_SPACINGS.items():
             f[f"{s}@{sp_name}@clean"] = lambda work, s=s, sp=sp, **sim: C.case_from_mesh(
@@ -127,6 +132,7 @@ VOLUME_SETS = {
     "mri-thick": ["mni_wm_thick"] + list(MNI_THICK_VARIANTS),
     "clean-iso": [f"mni_wm_iso@{b}{k}" for b in MNI_BLOCKS for k in (2, 3)]
     + [f"{s}@{sp}@clean" for s in CLEAN_ISO_SHAPES for sp in ISO_SPACINGS],
+    "check": [f"{s}@{sp}@5" for s in CHECK_SHAPES for sp in SPACINGS],
 }
 
 NOISY_MESHES = {

@@ -865,7 +865,36 @@ def mesh_library(size_mm=50.0) -> dict:
     lib["torusknot"] = lambda: normalize_mesh(torus_knot(), size_mm)
     lib["gyri"] = lambda: normalize_mesh(gyri(), size_mm)
     lib["mni_cortex"] = lambda: mni_cortex()
+    # shapes of the check of 2026-12-24 (the volume case set `check`), none used for tuning
+    lib["capsule"] = lambda: normalize_mesh(capsule_mesh(), size_mm)
+    lib["helix"] = lambda: normalize_mesh(helix_tube(), size_mm)
+    lib["ellipsoid"] = lambda: normalize_mesh(ellipsoid_mesh(), size_mm)
     return lib
+
+
+def capsule_mesh() -> Mesh:
+    """A capsule (cylinder of radius 8, 30 long, round ends) along z, its faces subdivided to
+    edges of at most 1 mm (the exact distances need no long thin faces)."""
+    import trimesh
+
+    m = trimesh.creation.capsule(height=30, radius=8, count=[64, 64])
+    v, f = trimesh.remesh.subdivide_to_size(m.vertices, m.faces, max_edge=1.0)
+    return Mesh(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64))
+
+
+def helix_tube() -> Mesh:
+    """A tube of radius 3 around three turns of a helix (radius 12, pitch 13.8), flat ends."""
+    t = np.linspace(0, 6 * np.pi, 500)
+    P = np.stack([12 * np.cos(t), 12 * np.sin(t), 2.2 * t], 1)
+    return tube_mesh(P, 3.0, n_v=20, closed=False)
+
+
+def ellipsoid_mesh() -> Mesh:
+    """An icosphere (level 5) scaled to axes 1 : 0.7 : 0.45."""
+    import trimesh
+
+    m = trimesh.creation.icosphere(5)
+    return Mesh(np.asarray(m.vertices, dtype=np.float64) * [1.0, 0.7, 0.45], np.asarray(m.faces, dtype=np.int64))
 
 
 def cut_mesh(mesh: Mesh, keep) -> Mesh:

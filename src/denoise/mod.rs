@@ -266,7 +266,7 @@ pub fn denoise_with(
     report.output_crossing_free = crossing_free && fold_guard.is_some();
     report.guard =
         fold_guard.map(|g| g.finish(&pos, |p| Point3::from(p.coords * mel + center.coords)));
-    // Undo the normalisation; boundary vertices, and vertices that did not move, keep their
+    // Undo the normalisation; held vertices, and vertices that did not move, keep their
     // exact input positions.
     for (v, p) in mesh.positions_mut().iter_mut().enumerate() {
         *p = frame.place(v, &pos[v]);
