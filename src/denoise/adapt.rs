@@ -341,15 +341,39 @@ pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
     (p, c)
 }
 
-/// [`auto_params`] for a pass whose input came from a surface with the noise estimate
-/// `source_noise` ([`estimate_noise`] of a pipeline's marching-cubes surface; `None`: unknown):
-/// on weak noise below [`CREASE_NOISE_FLOOR`] from a clean source (below
-/// [`CLEAN_SOURCE_NOISE`]), one external iteration of [`CLEAN_SOURCE_VERTEX_ITERATIONS`] vertex
-/// steps.
-pub fn auto_params_from(mesh: &TriMesh, source_noise: Option<f64>) -> (DenoiseParams, AutoChoice) {
+/// What a pipeline read of the surface a pass's input came from, and of its image
+/// ([`auto_params_from`]). The default knows nothing (`medsurf denoise`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Source {
+    /// [`estimate_noise`] of the marching-cubes surface.
+    pub surface_noise: Option<f64>,
+    /// Whether its image reads clean ([`crate::volume::ImageNoise::is_clean`]); `None`: not
+    /// read (a mask surface, or no interior to read).
+    pub image_clean: Option<bool>,
+}
+
+impl Source {
+    /// A source known only by its surface's noise estimate.
+    pub fn surface(noise: f64) -> Source {
+        Source {
+            surface_noise: Some(noise),
+            image_clean: None,
+        }
+    }
+}
+
+/// [`auto_params`] for a pass whose input came from `source`: on weak noise below
+/// [`CREASE_NOISE_FLOOR`] from a clean source (a surface estimate below [`CLEAN_SOURCE_NOISE`],
+/// and an image that does not read noisy), one external iteration of
+/// [`CLEAN_SOURCE_VERTEX_ITERATIONS`] vertex steps. A surface that reads smooth from an image
+/// that reads noisy (a large smooth shape under speckle) gets the full pass (docs/results.md,
+/// "Speckled images that read smooth"). The surface estimate is recorded either way.
+pub fn auto_params_from(mesh: &TriMesh, source: Source) -> (DenoiseParams, AutoChoice) {
     let (mut p, mut c) = auto_params(mesh);
-    c.source_noise_sigma = source_noise;
-    if c.noise_sigma < CREASE_NOISE_FLOOR && source_noise.is_some_and(|s| s < CLEAN_SOURCE_NOISE) {
+    c.source_noise_sigma = source.surface_noise;
+    let clean_source = source.surface_noise.is_some_and(|s| s < CLEAN_SOURCE_NOISE)
+        && source.image_clean != Some(false);
+    if c.noise_sigma < CREASE_NOISE_FLOOR && clean_source {
         p.external_iterations = 1;
         p.vertex_update.iterations = CLEAN_SOURCE_VERTEX_ITERATIONS;
         c.external_iterations = p.external_iterations;
@@ -425,19 +449,18 @@ impl Preset {
     /// The preset's parameters for `mesh`: `auto` measures the mesh (and says what it chose),
     /// every other preset ignores it.
     pub fn params_for(self, mesh: &TriMesh) -> (DenoiseParams, Option<AutoChoice>) {
-        self.params_from(mesh, None)
+        self.params_from(mesh, Source::default())
     }
 
-    /// [`Preset::params_for`] for a pass whose input came from a surface with the noise
-    /// estimate `source_noise` ([`auto_params_from`]).
+    /// [`Preset::params_for`] for a pass whose input came from `source` ([`auto_params_from`]).
     pub fn params_from(
         self,
         mesh: &TriMesh,
-        source_noise: Option<f64>,
+        source: Source,
     ) -> (DenoiseParams, Option<AutoChoice>) {
         match self {
             Preset::Auto => {
-                let (p, c) = auto_params_from(mesh, source_noise);
+                let (p, c) = auto_params_from(mesh, source);
                 (p, Some(c))
             }
             _ => (DenoiseParams::from_preset(self), None),
@@ -634,7 +657,11 @@ mod tests {
             (Some(CLEAN_SOURCE_NOISE), two),
             (Some(0.2), two),
         ] {
-            let (p, c) = Preset::Auto.params_from(&weak, source);
+            let from = Source {
+                surface_noise: source,
+                image_clean: None,
+            };
+            let (p, c) = Preset::Auto.params_from(&weak, from);
             let c = c.unwrap();
             assert_eq!(
                 (p.external_iterations, c.external_iterations),
@@ -657,12 +684,23 @@ mod tests {
             q.vertex_update.iterations = 10;
             assert_eq!(q, Preset::Auto.params_for(&weak).0);
         }
+        // An image that reads noisy keeps both iterations whatever its surface read (the
+        // estimate is still recorded); one that reads clean does not change the surface's verdict.
+        for (image_clean, expected) in [(Some(false), two), (Some(true), 1), (None, 1)] {
+            let from = Source {
+                surface_noise: Some(0.07),
+                image_clean,
+            };
+            let (p, c) = Preset::Auto.params_from(&weak, from);
+            assert_eq!(p.external_iterations, expected, "{image_clean:?}");
+            assert_eq!(c.unwrap().source_noise_sigma, Some(0.07));
+        }
         // Noise the pass itself measures keeps both iterations whatever the source read.
         let noisy = with_noise(&shapes::icosphere(4, 10.0), 0.35, 3);
-        let (p, _) = Preset::Auto.params_from(&noisy, Some(0.05));
+        let (p, _) = Preset::Auto.params_from(&noisy, Source::surface(0.05));
         assert_eq!(p.external_iterations, two);
         // Other presets ignore the source.
-        let (p, c) = Preset::Noise.params_from(&weak, Some(0.05));
+        let (p, c) = Preset::Noise.params_from(&weak, Source::surface(0.05));
         assert!(c.is_none() && p == DenoiseParams::from_preset(Preset::Noise));
     }
 }

@@ -573,12 +573,14 @@ impl Pipeline {
                 source,
             }
         })?;
-        // Measured on the file's grid, before any upsampling, for a surface placed by the
-        // intensities.
-        let noise = (s.params.surface == surface::SurfaceKind::Scalar)
+        // Measured on the file's grid, before any upsampling: reported for a surface placed by
+        // the intensities, and read by `upsample: auto` for either kind.
+        let scalar = s.params.surface == surface::SurfaceKind::Scalar;
+        let noise = (scalar || s.params.upsample == crate::volume::Upsample::Auto)
             .then(|| crate::volume::image_noise(vol, &seg.mask))
             .flatten();
-        if let Some(n) = &noise {
+        let reported = noise.filter(|_| scalar);
+        if let Some(n) = &reported {
             tracing::info!(
                 "stage `{name}`: image noise {:.4} of the contrast {:.3} ({})",
                 n.relative,
@@ -590,12 +592,16 @@ impl Pipeline {
         // (the upsampling below refines it); only a near-isotropic one, which `upsample: auto`
         // leaves as it is, is its own best surface.
         let isotropic = crate::volume::Upsample::Auto.factors(vol.voxel_to_world()) == [1, 1, 1];
-        let clean = noise.is_some_and(|n| n.is_clean());
-        st.image_clean = noise.as_ref().map(|n| n.is_clean());
-        sr.image_noise = noise;
+        st.image_clean = reported.as_ref().map(|n| n.is_clean());
+        sr.image_noise = reported;
         let threshold = st.threshold.as_ref().expect("checked order");
         let (up, summary) = surface::upsample::upsampled_surface(
-            vol, seg, threshold, &m, &s.params,
+            vol,
+            seg,
+            threshold,
+            &m,
+            &s.params,
+            noise.as_ref(),
         )
         .map_err(|source| RunError::Upsample {
             stage: name.clone(),
@@ -616,7 +622,7 @@ impl Pipeline {
         }
         sr.upsampled = summary;
         st.upsampled = up.is_some();
-        st.clean_scalar = clean && (isotropic || st.upsampled);
+        st.clean_scalar = st.image_clean == Some(true) && (isotropic || st.upsampled);
         let m = match up {
             Some(u) => {
                 let vv = u.segmentation.mask.voxel_volume();
@@ -697,15 +703,11 @@ impl Pipeline {
             st.mc_noise = st.mc.as_ref().map(denoise::adapt::estimate_noise);
         }
         let m = st.mesh.as_mut().expect("checked order");
-        // `auto`'s light pass is for a clean source; a surface that reads smooth from an image
-        // that reads noisy (a large smooth shape under speckle) gets the full pass
-        // (docs/results.md, "Speckled images that read smooth").
-        let source_noise = st.mc_noise.filter(|_| st.image_clean != Some(false));
-        let (params, mut auto): (DenoiseParams, _) = s.params.resolve_for(m, source_noise);
-        if let Some(a) = auto.as_mut() {
-            // Recorded whether or not it decided.
-            a.source_noise_sigma = st.mc_noise;
-        }
+        let source = denoise::adapt::Source {
+            surface_noise: st.mc_noise,
+            image_clean: st.image_clean,
+        };
+        let (params, auto): (DenoiseParams, _) = s.params.resolve_for(m, source);
         let v_in = mesh::signed_volume(m);
         // No face may turn by more than 90 degrees against the pass input (a marching-cubes
         // riser laid flat over two passes is a smoothed staircase, not a fold).
@@ -1176,7 +1178,9 @@ impl Pipeline {
     ) -> Result<(), RunError> {
         let ls = st.labels.as_mut().expect("label mode");
         let surfaces = ls.surfaces.as_mut().expect("checked order");
-        let (params, auto) = s.params.resolve_for(&surfaces.complex().0, None);
+        let (params, auto) = s
+            .params
+            .resolve_for(&surfaces.complex().0, Default::default());
         // The fold guard's reference is the marching surface, as in `extract --labels --smooth`.
         let mut r =
             crate::denoise::joint::denoise_labels(surfaces, &params, Some(&ls.mc_positions))

@@ -137,18 +137,18 @@ impl DenoiseStageParams {
     }
 
     /// The parameters for `mesh` (what `auto` chose there, then the overrides) and, for `auto`,
-    /// what it measured. `source_noise`: the noise estimate of the pipeline's marching-cubes
-    /// surface, when there is one (`auto` runs one external iteration on the weak noise left
-    /// from a clean image, [`crate::denoise::adapt::auto_params_from`]).
+    /// what it measured. `source`: what the pipeline read of the marching-cubes surface and its
+    /// image (`auto` runs one external iteration on the weak noise left from a clean image,
+    /// [`crate::denoise::adapt::auto_params_from`]).
     pub fn resolve_for(
         &self,
         mesh: &crate::mesh::TriMesh,
-        source_noise: Option<f64>,
+        source: crate::denoise::adapt::Source,
     ) -> (
         crate::denoise::DenoiseParams,
         Option<crate::denoise::adapt::AutoChoice>,
     ) {
-        let (mut p, auto) = self.preset().params_from(mesh, source_noise);
+        let (mut p, auto) = self.preset().params_from(mesh, source);
         self.overrides.apply(&mut p);
         (p, auto)
     }

@@ -312,8 +312,17 @@ pub fn extract(
     };
     let t = std::time::Instant::now();
     let mesh = marching_cubes(volume, &segmentation.mask, level.unwrap_or(0.5), params)?;
-    let (up, upsampled) =
-        upsample::upsampled_surface(volume, &segmentation, threshold, &mesh, params)?;
+    let image_noise = (params.upsample == crate::volume::Upsample::Auto)
+        .then(|| crate::volume::image_noise(volume, &segmentation.mask))
+        .flatten();
+    let (up, upsampled) = upsample::upsampled_surface(
+        volume,
+        &segmentation,
+        threshold,
+        &mesh,
+        params,
+        image_noise.as_ref(),
+    )?;
     let (segmentation, mesh) = match up {
         Some(u) => (u.segmentation, u.mesh),
         None => (segmentation, mesh),

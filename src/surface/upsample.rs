@@ -30,9 +30,9 @@
 use super::{McParams, SurfaceError, SurfaceKind, marching_cubes};
 use crate::denoise::adapt::estimate_noise;
 use crate::mesh::TriMesh;
-use crate::volume::Volume;
 use crate::volume::resample::{ResampleError, Upsample, spacing, upsample_cubic};
 use crate::volume::threshold::{Segmentation, ThresholdError, ThresholdParams, segment};
+use crate::volume::{ImageNoise, Volume};
 use serde::Serialize;
 
 /// The noise estimate of the surface on the file's grid (mean edge lengths) below which `auto`
@@ -99,14 +99,18 @@ pub struct Upsampled {
 }
 
 /// Applies `params.upsample` (module docs) to the extraction of `coarse` from `volume` with
-/// segmentation `seg` (made by `threshold`). Returns the new surface when the grid changed and
-/// the summary whenever some axis has a factor above 1.
+/// segmentation `seg` (made by `threshold`). `image_noise` is the image's reading on the file's
+/// grid ([`crate::volume::image_noise`] of `volume` and `seg.mask`, `None` when it has no
+/// interior to read); only `auto` uses it, so a caller with other factors may pass `None`
+/// without reading. Returns the new surface when the grid changed and the summary whenever
+/// some axis has a factor above 1.
 pub fn upsampled_surface(
     volume: &Volume<f32>,
     seg: &Segmentation,
     threshold: &ThresholdParams,
     coarse: &TriMesh,
     params: &McParams,
+    image_noise: Option<&ImageNoise>,
 ) -> Result<(Option<Upsampled>, Option<UpsampleSummary>), UpsampleError> {
     let factors = params.upsample.factors(volume.voxel_to_world());
     if factors == [1; 3] {
@@ -133,7 +137,7 @@ pub fn upsampled_surface(
         _ => None,
     };
     let image_noise = match params.upsample {
-        Upsample::Auto => crate::volume::image_noise(volume, &seg.mask).map(|n| n.relative),
+        Upsample::Auto => image_noise.map(|n| n.relative),
         _ => None,
     };
     let mut summary = UpsampleSummary {
