@@ -1057,3 +1057,92 @@ stages:
         noise["auto"]
     );
 }
+
+/// `largest_component` on a structure in pieces (four beads, as a thin vessel across thick
+/// slices breaks up at the threshold) keeps one of them: the report and stderr say so once,
+/// with what to do. One bead larger than the other three together gives no warning.
+#[test]
+fn a_largest_component_that_discards_most_of_the_foreground_warns() {
+    let dir = Dir::new("pipe-pieces");
+    let yaml = "\
+name: pieces
+input: vol.nii.gz
+output: out.ply
+stages:
+  - load: {}
+  - threshold: { lower: 50, largest_component: true }
+  - marching_cubes: { surface: mask }
+  - write_ply: {}
+";
+    std::fs::write(dir.join("p.yaml"), yaml).unwrap();
+    let dims = [16, 16, 48];
+    for (first_side, warns) in [(4, true), (8, false)] {
+        let mut data = vec![0f32; dims[0] * dims[1] * dims[2]];
+        for bead in 0..4 {
+            let side = if bead == 0 { first_side } else { 4 };
+            let z0 = 2 + 11 * bead;
+            for k in z0..z0 + side {
+                for j in 4..4 + side {
+                    for i in 4..4 + side {
+                        data[i + dims[0] * (j + dims[1] * k)] = 100.0;
+                    }
+                }
+            }
+        }
+        let v = Volume::new(dims, data, Matrix4::identity()).unwrap();
+        write_nifti(&dir.join("vol.nii.gz"), &v, &WriteOptions::default()).unwrap();
+        let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap()]);
+        assert_exit(&out, 0);
+        let rep = report(&dir.join("out.report.json"));
+        let seg = &rep["stages"][1]["segmentation"];
+        assert_eq!(seg["voxels"], first_side * first_side * first_side);
+        assert_eq!(seg["voxels_removed"], 3 * 64);
+        assert_eq!(seg["components_removed"], 3);
+        let w = rep["warnings"].as_array().unwrap();
+        let n = w
+            .iter()
+            .filter(|w| w.as_str().unwrap().contains("broken into pieces"))
+            .count();
+        assert_eq!(n, usize::from(warns), "{w:?}");
+        assert_eq!(
+            stderr(&out).matches("broken into pieces").count(),
+            usize::from(warns),
+            "{}",
+            stderr(&out)
+        );
+        // `medsurf extract` says the same.
+        let e = medsurf([
+            "extract",
+            dir.join("vol.nii.gz").to_str().unwrap(),
+            "-o",
+            dir.join("e.ply").to_str().unwrap(),
+            "--lower",
+            "50",
+            "--largest-component",
+            "--report",
+            dir.join("e.json").to_str().unwrap(),
+        ]);
+        assert_exit(&e, 0);
+        let er = report(&dir.join("e.json"));
+        assert_eq!(er["voxels_removed"], 3 * 64);
+        let ew = er["warnings"].as_array().unwrap();
+        assert_eq!(ew.len(), usize::from(warns), "{ew:?}");
+        assert_eq!(
+            stderr(&e).matches("broken into pieces").count(),
+            usize::from(warns)
+        );
+        if warns {
+            let text = ew[0].as_str().unwrap();
+            assert!(text.contains("leaving out `--largest-component`"), "{text}");
+        }
+        if warns {
+            let text = w[0].as_str().unwrap();
+            assert!(
+                text.contains("kept 64 voxels and 192 were discarded"),
+                "{text}"
+            );
+            assert!(text.contains("75 %"), "{text}");
+            assert!(text.contains("largest_component: false"), "{text}");
+        }
+    }
+}

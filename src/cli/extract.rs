@@ -138,6 +138,8 @@ struct Report {
     #[serde(skip_serializing_if = "Option::is_none")]
     upsampled: Option<medsurf::surface::upsample::UpsampleSummary>,
     components_removed: usize,
+    /// Foreground voxels in the components `--largest-component` discarded.
+    voxels_removed: usize,
     holes_filled: usize,
     mesh_volume_mm3: f64,
     mesh_area_mm2: f64,
@@ -222,6 +224,11 @@ pub fn run(args: Args) -> Result<()> {
 
     let m = vol.voxel_to_world();
     let affine = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
+    // `--largest-component` on a structure in pieces.
+    let fragmented = seg.fragmented_warning("leaving out `--largest-component`");
+    if let Some(w) = &fragmented {
+        tracing::warn!("{w}");
+    }
     let report = Report {
         input: args.volume.display().to_string(),
         output: args.output.display().to_string(),
@@ -242,6 +249,7 @@ pub fn run(args: Args) -> Result<()> {
         segmented_volume_mm3: seg.voxels as f64 * seg.mask.voxel_volume(),
         upsampled,
         components_removed: seg.components_removed,
+        voxels_removed: seg.voxels_removed,
         holes_filled: seg.holes_filled,
         mesh_volume_mm3: mesh_volume,
         mesh_area_mm2: mesh_area,
@@ -253,7 +261,12 @@ pub fn run(args: Args) -> Result<()> {
         oriented: val.is_oriented(),
         watertight: val.is_watertight(),
         genus: val.genus(),
-        warnings: loaded.warnings.clone(),
+        warnings: loaded
+            .warnings
+            .iter()
+            .cloned()
+            .chain(fragmented.clone())
+            .collect(),
         timings_ms: timings,
     };
     tracing::info!(

@@ -33,6 +33,8 @@ pub struct SegmentationSummary {
     pub threshold: (f64, Option<f64>),
     pub voxels: usize,
     pub components_removed: usize,
+    /// Foreground voxels in the components `largest_component` discarded.
+    pub voxels_removed: usize,
     pub holes_filled: usize,
     /// The finite intensity range of the volume.
     pub intensity_range: Option<(f32, f32)>,

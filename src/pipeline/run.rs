@@ -548,9 +548,15 @@ impl Pipeline {
             threshold: (lo, up),
             voxels: seg.voxels,
             components_removed: seg.components_removed,
+            voxels_removed: seg.voxels_removed,
             holes_filled: seg.holes_filled,
             intensity_range: range,
         });
+        if let Some(w) = seg.fragmented_warning("`largest_component: false`") {
+            let w = format!("stage `{name}`: {w}");
+            tracing::warn!("{w}");
+            report.warnings.push(w);
+        }
         st.segmentation = Some(seg);
         st.threshold = Some(s.params.threshold);
         Ok(())

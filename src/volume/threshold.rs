@@ -343,6 +343,26 @@ fn flood(
     n
 }
 
+impl Segmentation {
+    /// A warning when `largest_component` discarded more foreground than it kept: the
+    /// structure is likely in pieces (a thin structure sampled by thick slices breaks up at the
+    /// threshold), and the surface shows only one of them. `keep_all` says how the caller's
+    /// user keeps every piece (a YAML key or a command-line flag).
+    pub fn fragmented_warning(&self, keep_all: &str) -> Option<String> {
+        let (kept, removed) = (self.voxels, self.voxels_removed);
+        (removed > kept).then(|| {
+            format!(
+                "the largest component kept {kept} voxels and {removed} were discarded in {} \
+                 other components ({:.0} % of the segmented voxels): the structure may be broken \
+                 into pieces (a thin structure across thick slices breaks up at the threshold); \
+                 {keep_all} keeps every piece, a lower threshold may join them",
+                self.components_removed,
+                100.0 * removed as f64 / (kept + removed) as f64
+            )
+        })
+    }
+}
+
 /// Keeps the largest 6-connected component of a 0/1 mask (ties: lowest first voxel index).
 /// Returns (components removed, voxels removed).
 pub fn keep_largest_component(data: &mut [u8], dims: [usize; 3]) -> (usize, usize) {
