@@ -83,7 +83,8 @@ def extract(
     voxel axis always, ``None`` / ``"none"`` never (as ``medsurf extract --upsample``).
     Returns ``(vertices (n, 3) float64 mm, faces (m, 3) int64)``, counter-clockwise seen from
     outside. Raises :class:`MedsurfError` for invalid thresholds or an empty segmentation,
-    ``ValueError`` for arrays of the wrong shape.
+    ``ValueError`` for arrays of the wrong shape. Warns (``UserWarning``) when
+    ``largest_component`` discards more voxels than it keeps: the structure may be in pieces.
     """
 
 def denoise(

@@ -19,7 +19,7 @@ use numpy::{
     PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::create_exception;
-use pyo3::exceptions::{PyException, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyException, PyTypeError, PyUserWarning, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
 use std::path::PathBuf;
@@ -320,6 +320,13 @@ fn extract<'py>(
             medsurf::surface::extract(&volume, &tp, &mc)
         })
         .map_err(medsurf_err)?;
+    if let Some(w) = ex
+        .segmentation
+        .fragmented_warning("`largest_component=False`")
+    {
+        let text = std::ffi::CString::new(w).expect("the warning has no NUL byte");
+        PyErr::warn(py, &py.get_type::<PyUserWarning>(), &text, 1)?;
+    }
     Ok(mesh_arrays(py, &ex.mesh))
 }
 

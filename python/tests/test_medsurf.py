@@ -8,6 +8,7 @@ import json
 import re
 import threading
 import time
+import warnings
 from importlib import resources
 from pathlib import Path
 
@@ -224,6 +225,23 @@ def test_unreadable_volumes_raise_medsurf_error_naming_the_file(tmp_path):
         medsurf.load_volume(SAMPLES / "us_phantom.nii.gz", series="1.2.3")
     with pytest.raises(ValueError, match="xform"):
         medsurf.load_volume(SAMPLES / "us_phantom.nii.gz", xform="best")
+
+
+def test_extract_warns_when_the_largest_component_is_a_minority():
+    # Four beads of 64 voxels: the largest component keeps one and drops three quarters.
+    data = np.zeros((16, 16, 48), np.float32)
+    for z0 in (2, 13, 24, 35):
+        data[4:8, 4:8, z0 : z0 + 4] = 100
+    match = r"kept 64 voxels and 192 were discarded.*largest_component=False"
+    with pytest.warns(UserWarning, match=match):
+        v, f = medsurf.extract(data, np.eye(4), lower=50, largest_component=True)
+    whole = medsurf.extract(data, np.eye(4), lower=50)
+    assert signed_volume(v, f) == pytest.approx(signed_volume(*whole) / 4, rel=1e-9)
+    # One bead larger than the other three together: no warning.
+    data[4:12, 4:12, 2:10] = 100
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        medsurf.extract(data, np.eye(4), lower=50, largest_component=True)
 
 
 def test_bad_extract_input_raises():
