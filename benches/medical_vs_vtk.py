@@ -139,16 +139,22 @@ NOISY_MESHES = {
     **{s: (lambda s=s: mesh_library()[s]()) for s in ALL_SHAPES},
     **{s: (lambda s=s: open_mesh_library()[s]()) for s in OPEN_SHAPES},
     "sphere": lambda: normalize_mesh(load_mesh("/work/shared/data/meshes/pyvista/sphere.ply"), 50.0),
+    **{s: (lambda s=s: mesh_library()[s]()) for s in ("capsule", "sliver_torus")},
 }
 NOISY_SIGMAS = (0.2, 0.5)
 NOISY_DEFAULT = [f"{m}@{s:g}" for m in ["metaballs", "torusknot", "sharpsphere", "fandisk", "sphere"] for s in NOISY_SIGMAS]
-NOISY_CASES = [f"{m}@{s:g}" for m in NOISY_MESHES if m not in OPEN_SHAPES for s in NOISY_SIGMAS]
+SLIVER_MESHES = ("capsule", "sliver_torus")
+NOISY_CASES = [f"{m}@{s:g}" for m in NOISY_MESHES if m not in OPEN_SHAPES + list(SLIVER_MESHES)
+               for s in NOISY_SIGMAS]
 # the case sets of docs/results.md: set A = every mesh at 0.2 and 0.5 with seed 1 (22 cases), set B =
 # every mesh at 0.2, 0.35 and 0.5 with seeds 2 and 3 (66 cases, other draws and a level between)
 NOISY_SETS = {
     "set-a": NOISY_CASES,
-    "set-b": [f"{m}@{s}@{seed}" for seed in (2, 3) for m in NOISY_MESHES if m not in OPEN_SHAPES
-              for s in ("0.2", "0.35", "0.5")],
+    "set-b": [f"{m}@{s}@{seed}" for seed in (2, 3) for m in NOISY_MESHES
+              if m not in OPEN_SHAPES + list(SLIVER_MESHES) for s in ("0.2", "0.35", "0.5")],
+    # meshes of long thin faces, whose own normals noise tips over: the capsule (its cylinder's
+    # faces 30 times longer than wide), a torus of slivers and the airplane's coarse CAD parts
+    "slivers": [f"{m}@{s}@5" for m in ("capsule", "sliver_torus", "airplane") for s in ("0.2", "0.35", "0.5")],
     "open": [f"{m}@{s}@{seed}" for seed in (5, 6) for m in OPEN_SHAPES for s in ("0.2", "0.35", "0.5")],
 }
 

@@ -869,6 +869,8 @@ def mesh_library(size_mm=50.0) -> dict:
     lib["capsule"] = lambda: normalize_mesh(capsule_mesh(), size_mm)
     lib["helix"] = lambda: normalize_mesh(helix_tube(), size_mm)
     lib["ellipsoid"] = lambda: normalize_mesh(ellipsoid_mesh(), size_mm)
+    # a torus of slivers (the noisy case set `slivers`)
+    lib["sliver_torus"] = lambda: normalize_mesh(sliver_torus(), size_mm)
     return lib
 
 
@@ -880,6 +882,19 @@ def capsule_mesh() -> Mesh:
     m = trimesh.creation.capsule(height=30, radius=8, count=[64, 64])
     v, f = trimesh.remesh.subdivide_to_size(m.vertices, m.faces, max_edge=1.0)
     return Mesh(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64))
+
+
+def sliver_torus(nu: int = 400, nv: int = 12) -> Mesh:
+    """A torus (radii 10 and 3) cut `nu` times around and `nv` times across its tube: faces
+    about 12 times longer than wide, as CAD exports of round parts have."""
+    u, v = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv, indexing="ij")
+    w = 10.0 + 3.0 * np.cos(v)
+    V = np.stack([w * np.cos(u), w * np.sin(u), 3.0 * np.sin(v)], -1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return Mesh(V.astype(np.float64), F.astype(np.int64))
 
 
 def helix_tube() -> Mesh:
