@@ -19,7 +19,11 @@
 //!   all of them flattens detail (cortex 1.11 -> 0.99 x the best peer without it);
 //! - for strong noise (`sigma >= 0.27` edge lengths) the thesis' prefilter (section 5.6,
 //!   3 bilateral normal + 7 vertex iterations), so that the adaptive patches start from normals
-//!   the noise has not tipped over (torus knot at 0.5: 1.38 -> 0.54 x the best peer);
+//!   the noise has not tipped over (torus knot at 0.5: 1.38 -> 0.54 x the best peer). A
+//!   `sigma` from 0.16 to 0.27 is read again along the normals of the input after 20 Taubin
+//!   steps, and strong noise by either reading runs the prefilter: on slivers the input's own
+//!   normals are mostly noise and the first reading misses it (`Smoothed::noise`; a sliver
+//!   capsule at noise 0.35: 31.3 -> 3.4 degrees MSAE, docs/results.md "Slivers");
 //! - for weak noise 2 tangential relaxation steps instead of 5: weak noise distorts the
 //!   triangles little, and relaxing them further slides the faces along the surface (UV sphere
 //!   at 0.2: 1.10 -> 0.98 x the best peer); strong noise keeps 5;
@@ -119,7 +123,12 @@ pub const WHITE_RESIDUAL_RISE: f64 = 0.015;
 pub struct AutoChoice {
     /// The estimated noise level along the normals, in mean edge lengths (module docs).
     pub noise_sigma: f64,
-    /// True when `noise_sigma >= STRONG_NOISE`: the prefilter runs.
+    /// The same reading along the normals of the input after 20 Taubin steps (taken when
+    /// `noise_sigma` is from [`CREASE_NOISE_FLOOR`] to [`STRONG_NOISE`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_sigma_smoothed_normals: Option<f64>,
+    /// True when `noise_sigma` or `noise_sigma_smoothed_normals` is at least [`STRONG_NOISE`]:
+    /// the prefilter runs.
     pub strong_noise: bool,
     /// Prefilter bilateral normal iterations chosen.
     pub prefilter_normal_iterations: usize,
@@ -158,7 +167,8 @@ pub fn estimate_noise(mesh: &TriMesh) -> f64 {
     }
     let topo = Topology::build(mesh);
     let (off, ring) = super::vertex_update::vertex_rings(mesh.faces(), &topo, mesh.n_vertices());
-    let mut d: Vec<f64> = umbrella_offsets(mesh.positions(), mesh.faces(), (&off, &ring))
+    let normals = crate::mesh::vertex_normals_of(mesh.positions(), mesh.faces());
+    let mut d: Vec<f64> = umbrella_offsets(mesh.positions(), &normals, (&off, &ring))
         .into_iter()
         .map(|x| x / l)
         .filter(|x| x.is_finite())
@@ -170,15 +180,14 @@ pub fn estimate_noise(mesh: &TriMesh) -> f64 {
 }
 
 /// The offsets `n_v · (p_v - c_v)` of every vertex with neighbours and a normal from the
-/// centroid of its neighbours (`rings` as [`super::vertex_update::vertex_rings`]), along its
-/// area-weighted normal; only finite values.
+/// centroid of its neighbours (`rings` as [`super::vertex_update::vertex_rings`]), along
+/// `normals` (area-weighted vertex normals, of `pos` or of a smoothed copy); only finite values.
 fn umbrella_offsets(
     pos: &[nalgebra::Point3<f64>],
-    faces: &[[u32; 3]],
+    normals: &[nalgebra::Vector3<f64>],
     rings: (&[u32], &[u32]),
 ) -> Vec<f64> {
     let (off, ring) = rings;
-    let normals = crate::mesh::vertex_normals_of(pos, faces);
     (0..pos.len())
         .filter_map(|v| {
             let r = &ring[off[v] as usize..off[v + 1] as usize];
@@ -212,41 +221,88 @@ pub fn crease_tails(mesh: &TriMesh) -> f64 {
     if mesh.n_faces() == 0 {
         return 1.0;
     }
-    let faces = mesh.faces();
-    let topo = Topology::build(mesh);
-    let (off, ring) = super::vertex_update::vertex_rings(faces, &topo, mesh.n_vertices());
-    let mut pos = mesh.positions().to_vec();
-    let mut next = pos.clone();
-    for _ in 0..TAUBIN_STEPS {
-        for f in [0.5, -0.53] {
-            let cur = &pos;
-            next.par_iter_mut().enumerate().for_each(|(v, out)| {
-                let r = &ring[off[v] as usize..off[v + 1] as usize];
-                if r.is_empty() {
-                    *out = cur[v];
-                    return;
-                }
-                let c = r.iter().fold(nalgebra::Vector3::zeros(), |s, &u| {
-                    s + cur[u as usize].coords
-                }) / r.len() as f64;
-                *out = cur[v] + (c - cur[v].coords) * f;
-            });
-            std::mem::swap(&mut pos, &mut next);
+    Smoothed::of(mesh).tails()
+}
+
+/// `mesh` after the [`TAUBIN_STEPS`] of [`crease_tails`], with its vertex rings: what the
+/// crease statistic and the noise reading along smoothed normals ([`Smoothed::noise`]) share.
+struct Smoothed<'a> {
+    mesh: &'a TriMesh,
+    off: Vec<u32>,
+    ring: Vec<u32>,
+    pos: Vec<nalgebra::Point3<f64>>,
+}
+
+impl<'a> Smoothed<'a> {
+    fn of(mesh: &'a TriMesh) -> Smoothed<'a> {
+        let faces = mesh.faces();
+        let topo = Topology::build(mesh);
+        let (off, ring) = super::vertex_update::vertex_rings(faces, &topo, mesh.n_vertices());
+        let mut pos = mesh.positions().to_vec();
+        let mut next = pos.clone();
+        for _ in 0..TAUBIN_STEPS {
+            for f in [0.5, -0.53] {
+                let cur = &pos;
+                next.par_iter_mut().enumerate().for_each(|(v, out)| {
+                    let r = &ring[off[v] as usize..off[v + 1] as usize];
+                    if r.is_empty() {
+                        *out = cur[v];
+                        return;
+                    }
+                    let c = r.iter().fold(nalgebra::Vector3::zeros(), |s, &u| {
+                        s + cur[u as usize].coords
+                    }) / r.len() as f64;
+                    *out = cur[v] + (c - cur[v].coords) * f;
+                });
+                std::mem::swap(&mut pos, &mut next);
+            }
+        }
+        Smoothed {
+            mesh,
+            off,
+            ring,
+            pos,
         }
     }
-    let mut d = umbrella_offsets(&pos, faces, (&off, &ring));
-    if d.is_empty() {
-        return 1.0;
+
+    /// [`crease_tails`].
+    fn tails(&self) -> f64 {
+        let normals = crate::mesh::vertex_normals_of(&self.pos, self.mesh.faces());
+        let mut d = umbrella_offsets(&self.pos, &normals, (&self.off, &self.ring));
+        if d.is_empty() {
+            return 1.0;
+        }
+        let mean = d.iter().sum::<f64>() / d.len() as f64;
+        let std = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / d.len() as f64).sqrt();
+        let rs = robust_sigma(&mut d);
+        if rs > 0.0 {
+            std / rs
+        } else if std > 0.0 {
+            f64::INFINITY
+        } else {
+            1.0
+        }
     }
-    let mean = d.iter().sum::<f64>() / d.len() as f64;
-    let std = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / d.len() as f64).sqrt();
-    let rs = robust_sigma(&mut d);
-    if rs > 0.0 {
-        std / rs
-    } else if std > 0.0 {
-        f64::INFINITY
-    } else {
-        1.0
+
+    /// The noise reading of [`estimate_noise`] with the normals of the smoothed surface: the
+    /// input's umbrella offsets along them, in mean edge lengths. Where the input's own normals
+    /// are themselves mostly noise (slivers: a capsule whose cylinder is cut into faces 30
+    /// times longer than wide reads 0.21 under noise of 0.35 edge lengths, 0.30 this way) it
+    /// reads the noise the plain estimate misses; on regular meshes the two agree to 0.01 at
+    /// noise 0.2.
+    fn noise(&self) -> f64 {
+        let l = crate::mesh::mean_edge_length(self.mesh);
+        let normals = crate::mesh::vertex_normals_of(&self.pos, self.mesh.faces());
+        let mut d: Vec<f64> =
+            umbrella_offsets(self.mesh.positions(), &normals, (&self.off, &self.ring))
+                .into_iter()
+                .map(|x| x / l)
+                .filter(|x| x.is_finite())
+                .collect();
+        if d.is_empty() || l.is_nan() || l <= 0.0 {
+            return 0.0;
+        }
+        robust_sigma(&mut d)
     }
 }
 
@@ -394,17 +450,21 @@ pub fn auto_params_and_pass(
 ) {
     let mut p = DenoiseParams::from_preset(Preset::Auto);
     let sigma = estimate_noise(mesh);
-    let strong = sigma >= STRONG_NOISE;
+    // Weak noise by the input's own normals: read it again along smoothed ones, which slivers
+    // cannot fool (module docs); the crease statistic comes from the same smoothed surface.
+    let smoothed = ((CREASE_NOISE_FLOOR..STRONG_NOISE).contains(&sigma) && mesh.n_faces() > 0)
+        .then(|| Smoothed::of(mesh));
+    let sigma_smoothed = smoothed.as_ref().map(Smoothed::noise);
+    let strong = sigma >= STRONG_NOISE || sigma_smoothed.is_some_and(|s| s >= STRONG_NOISE);
     if strong {
         p.prefilter.normal_iterations = 3;
         p.prefilter.vertex_iterations = 7;
     } else {
         p.vertex_update.tangential_iterations = 2;
     }
-    let tails = if !strong && sigma >= CREASE_NOISE_FLOOR {
-        crease_tails(mesh)
-    } else {
-        1.0
+    let tails = match &smoothed {
+        Some(sm) if !strong => sm.tails(),
+        _ => 1.0,
     };
     if tails >= CREASE_TAILS {
         p.bilateral.sigma_s = NARROW_SIGMA_S;
@@ -430,6 +490,7 @@ pub fn auto_params_and_pass(
     }
     let choice = AutoChoice {
         noise_sigma: sigma,
+        noise_sigma_smoothed_normals: sigma_smoothed,
         strong_noise: strong,
         prefilter_normal_iterations: p.prefilter.normal_iterations,
         prefilter_vertex_iterations: p.prefilter.vertex_iterations,
@@ -644,6 +705,41 @@ mod tests {
         noise.vertex_update.tangential_iterations = 2;
         assert_eq!(weak, noise);
         assert!(Preset::Noise.params_for(&clean).1.is_none());
+    }
+
+    /// Slivers (a torus cut 400 times around and 12 times across its tube: faces 12 times longer
+    /// than wide) under noise of 0.35 edge lengths: their own normals are mostly noise and the
+    /// plain estimate reads weak noise; along the smoothed surface's normals it reads strong
+    /// noise, and the prefilter runs. A regular torus at 0.2 reads the same both ways and keeps
+    /// the weak-noise choice.
+    #[test]
+    fn slivers_are_read_along_smoothed_normals() {
+        let slivers = with_noise(&shapes::torus(10.0, 3.0, 400, 12), 0.35, 3);
+        let (p, c) = auto_params(&slivers);
+        let smoothed = c.noise_sigma_smoothed_normals.unwrap();
+        assert!(c.noise_sigma < 0.25, "{c:?}");
+        assert!(smoothed > 0.28, "{c:?}");
+        assert!(c.strong_noise && c.crease_tails == 1.0, "{c:?}");
+        assert_eq!(
+            (p.prefilter.normal_iterations, p.prefilter.vertex_iterations),
+            (3, 7)
+        );
+        let regular = with_noise(&shapes::torus(10.0, 3.0, 96, 32), 0.2, 3);
+        let (p, c) = auto_params(&regular);
+        let smoothed = c.noise_sigma_smoothed_normals.unwrap();
+        assert!((smoothed - c.noise_sigma).abs() < 0.015, "{c:?}");
+        assert!(
+            !c.strong_noise && p.prefilter.normal_iterations == 0,
+            "{c:?}"
+        );
+        assert_eq!(c.crease_tails, crease_tails(&regular));
+        // Strong noise by the plain estimate needs no second reading.
+        let strong = with_noise(&shapes::torus(10.0, 3.0, 96, 32), 0.5, 3);
+        let (_, c) = auto_params(&strong);
+        assert!(
+            c.strong_noise && c.noise_sigma_smoothed_normals.is_none(),
+            "{c:?}"
+        );
     }
 
     #[test]
