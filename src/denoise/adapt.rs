@@ -224,13 +224,15 @@ pub fn crease_tails(mesh: &TriMesh) -> f64 {
     Smoothed::of(mesh).tails()
 }
 
-/// `mesh` after the [`TAUBIN_STEPS`] of [`crease_tails`], with its vertex rings: what the
-/// crease statistic and the noise reading along smoothed normals ([`Smoothed::noise`]) share.
+/// `mesh` after the [`TAUBIN_STEPS`] of [`crease_tails`], with its vertex rings and its
+/// area-weighted vertex normals: what the crease statistic and the noise reading along smoothed
+/// normals ([`Smoothed::noise`]) share.
 struct Smoothed<'a> {
     mesh: &'a TriMesh,
     off: Vec<u32>,
     ring: Vec<u32>,
     pos: Vec<nalgebra::Point3<f64>>,
+    normals: Vec<nalgebra::Vector3<f64>>,
 }
 
 impl<'a> Smoothed<'a> {
@@ -257,18 +259,19 @@ impl<'a> Smoothed<'a> {
                 std::mem::swap(&mut pos, &mut next);
             }
         }
+        let normals = crate::mesh::vertex_normals_of(&pos, faces);
         Smoothed {
             mesh,
             off,
             ring,
             pos,
+            normals,
         }
     }
 
     /// [`crease_tails`].
     fn tails(&self) -> f64 {
-        let normals = crate::mesh::vertex_normals_of(&self.pos, self.mesh.faces());
-        let mut d = umbrella_offsets(&self.pos, &normals, (&self.off, &self.ring));
+        let mut d = umbrella_offsets(&self.pos, &self.normals, (&self.off, &self.ring));
         if d.is_empty() {
             return 1.0;
         }
@@ -292,13 +295,15 @@ impl<'a> Smoothed<'a> {
     /// noise 0.2.
     fn noise(&self) -> f64 {
         let l = crate::mesh::mean_edge_length(self.mesh);
-        let normals = crate::mesh::vertex_normals_of(&self.pos, self.mesh.faces());
-        let mut d: Vec<f64> =
-            umbrella_offsets(self.mesh.positions(), &normals, (&self.off, &self.ring))
-                .into_iter()
-                .map(|x| x / l)
-                .filter(|x| x.is_finite())
-                .collect();
+        let mut d: Vec<f64> = umbrella_offsets(
+            self.mesh.positions(),
+            &self.normals,
+            (&self.off, &self.ring),
+        )
+        .into_iter()
+        .map(|x| x / l)
+        .filter(|x| x.is_finite())
+        .collect();
         if d.is_empty() || l.is_nan() || l <= 0.0 {
             return 0.0;
         }
