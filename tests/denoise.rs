@@ -560,7 +560,8 @@ fn sharpsphere_table_7_10() {
 /// Thesis Table 7.15 on the thesis' own noisy input (guided_denoising's `Fandisk0.3`, on which
 /// Sun's row is reproduced to three digits): the `bilateral-normal` and `guided` peers, run as
 /// the thesis' code runs them, land on the thesis' rows; our `thesis-fandisk` preset is pinned
-/// at its measured value (2.364; the thesis reads 2.352).
+/// at its measured value (2.364; the thesis reads 2.352), and with one extra start per QP at or
+/// below the thesis (2.350).
 #[test]
 fn fandisk_table_7_15_on_the_thesis_input() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/meshes");
@@ -610,6 +611,23 @@ fn fandisk_table_7_15_on_the_thesis_input() {
     // over the patches' neighbourhoods as well. 3 %.
     assert!(ours <= 2.3636 * 1.03, "adaptive MSAE {ours}");
     assert_eq!(report.qp.not_converged, 0);
+
+    // One extra seeded start per QP, the lower objective kept (a better local optimum of the
+    // same non-convex QPs): measured 2.3503, at or below the thesis' 2.35165. The `bench`
+    // method's `restarts` is the same setting.
+    let mut p = DenoiseParams::from_preset(Preset::ThesisFandisk);
+    p.patches.restarts = 1;
+    let mut m = noisy.clone();
+    denoise::denoise(&mut m, &p).unwrap();
+    let restarted = msae_nearest(&m);
+    let mut b = noisy.clone();
+    let o = [("preset".to_string(), 7.0), ("restarts".to_string(), 1.0)].into();
+    medsurf::compare::run("adaptive", &mut b, &o).unwrap();
+    assert_eq!(b.positions(), m.positions());
+    assert!(
+        restarted < ours && restarted <= 2.35165,
+        "with a restart: {restarted}"
+    );
 }
 
 /// Thesis Table 7.13 protocol on Block (needs /work/shared; run with `--ignored`).

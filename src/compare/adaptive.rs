@@ -6,8 +6,9 @@
 //! 2 thesis-sharpsphere, 3 thesis-sharpsphere-bilateral, 4 thesis-dragon, 5 thesis-block,
 //! 6 thesis-devil, 7 thesis-fandisk, 8 thesis-joint, 9 thesis-balljoint, 10 thesis-gargoyle,
 //! 11 thesis-building, 12 thesis-keyboard (thesis Table 7.9 rows), 13 auto. The numbers are
-//! fixed (parameter files use them), whatever the order of [`Preset::ALL`]. Finer control is in
-//! `medsurf denoise`.
+//! fixed (parameter files use them), whatever the order of [`Preset::ALL`]. `restarts`: extra
+//! seeded random starts per QP, the lowest objective kept (a better local optimum of the same
+//! QP; docs/results.md, "Fandisk"). Finer control is in `medsurf denoise`.
 //!
 //! References: J. Hurtado, "Mesh denoising using adaptive patches", 2018, chapters 4-5 and
 //! Table 7.9.
@@ -19,14 +20,22 @@ use crate::mesh::TriMesh;
 
 pub struct Adaptive;
 
-static PARAMS: &[ParamSpec] = &[ParamSpec::count(
-    "preset",
-    1,
-    13,
-    "preset index: 0 staircase, 1 noise, 2 thesis-sharpsphere, 3 thesis-sharpsphere-bilateral, \
-     4 thesis-dragon, 5 thesis-block, 6 thesis-devil, 7 thesis-fandisk, 8 thesis-joint, \
-     9 thesis-balljoint, 10 thesis-gargoyle, 11 thesis-building, 12 thesis-keyboard, 13 auto",
-)];
+static PARAMS: &[ParamSpec] = &[
+    ParamSpec::count(
+        "preset",
+        1,
+        13,
+        "preset index: 0 staircase, 1 noise, 2 thesis-sharpsphere, 3 thesis-sharpsphere-bilateral, \
+         4 thesis-dragon, 5 thesis-block, 6 thesis-devil, 7 thesis-fandisk, 8 thesis-joint, \
+         9 thesis-balljoint, 10 thesis-gargoyle, 11 thesis-building, 12 thesis-keyboard, 13 auto",
+    ),
+    ParamSpec::count(
+        "restarts",
+        0,
+        16,
+        "extra seeded random starts per QP, the lowest objective kept (the preset's, 0, by default)",
+    ),
+];
 
 /// The preset of each index of the `preset` parameter (see the module docs).
 pub(crate) const BY_INDEX: [Preset; 14] = [
@@ -59,7 +68,10 @@ impl Method for Adaptive {
     fn run(&self, mesh: &mut TriMesh, p: &Params) -> Result<(), CompareError> {
         check_mesh(mesh, self.name())?;
         let preset = BY_INDEX[p.count("preset").min(BY_INDEX.len() - 1)];
-        let (params, _) = preset.params_for(mesh);
+        let (mut params, _) = preset.params_for(mesh);
+        if p.count("restarts") > 0 {
+            params.patches.restarts = p.count("restarts");
+        }
         denoise(mesh, &params).map_err(|e| CompareError::Failed {
             method: self.name().into(),
             message: e.to_string(),
