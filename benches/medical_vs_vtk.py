@@ -97,6 +97,8 @@ MNI_THICK_VARIANTS = {
 ISO_SPACINGS = {"1x1x1": (1.0, 1.0, 1.0), "2x2x2": (2.0, 2.0, 2.0)}
 CLEAN_ISO_SHAPES = ["metaballs", "torusknot", "gyri", "mni_cortex", "fandisk"]
 CHECK_SHAPES = ["capsule", "helix", "ellipsoid"]
+# thin bone-like structures (case set `shells`): shells of 3 and 5 mm walls, a tilted 3 mm plate
+SHELL_SHAPES = ["shell3", "shell5", "plate3"]
 
 
 def volume_case_factories():
@@ -115,7 +117,7 @@ def volume_case_factories():
             f[f"mni_wm_iso@{b}{k}"] = lambda work, b=b, blk=blk, k=k, **sim: C.case_mni_wm_iso(
                 work, block=blk, k=k, name=f"mni_wm_iso_{b}{k}")
     # The check of 2026-12-24 (case set `check`): shapes not used for tuning, speckle draw 5.
-    for s in CHECK_SHAPES:
+    for s in CHECK_SHAPES + SHELL_SHAPES:
         for sp_name, sp in SPACINGS.items():
             f[f"{s}@{sp_name}@5"] = lambda work, s=s, sp=sp, **sim: C.case_from_mesh(work, s, spacing=sp, seed=5, **sim)
     for s in CLEAN_ISO_SHAPES:
@@ -133,6 +135,7 @@ VOLUME_SETS = {
     "clean-iso": [f"mni_wm_iso@{b}{k}" for b in MNI_BLOCKS for k in (2, 3)]
     + [f"{s}@{sp}@clean" for s in CLEAN_ISO_SHAPES for sp in ISO_SPACINGS],
     "check": [f"{s}@{sp}@5" for s in CHECK_SHAPES for sp in SPACINGS],
+    "shells": [f"{s}@{sp}@5" for s in SHELL_SHAPES for sp in SPACINGS],
 }
 
 NOISY_MESHES = {

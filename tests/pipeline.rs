@@ -1058,6 +1058,93 @@ stages:
     );
 }
 
+/// `fill_holes` on a closed shell (a hollow cube, as a skull or a cyst wall) fills its cavity:
+/// with a wall of 2 voxels the cavity (12^3) is 73 % of the wall, and the report, stderr and
+/// `medsurf extract` say so once, with what to do; a wall of 4 voxels (a cavity of 14 %) and
+/// a shell left unfilled give no warning.
+#[test]
+fn hole_filling_that_fills_a_shell_warns() {
+    let dir = Dir::new("pipe-shell");
+    let dims = [24, 24, 24];
+    for (wall, fill, warns) in [(2, true, true), (4, true, false), (2, false, false)] {
+        let yaml = format!(
+            "name: shell\ninput: vol.nii.gz\noutput: out.ply\nstages:\n  - load: {{}}\n  \
+             - threshold: {{ lower: 50, fill_holes: {fill} }}\n  - marching_cubes: {{ surface: mask }}\n  \
+             - write_ply: {{}}\n"
+        );
+        std::fs::write(dir.join("p.yaml"), yaml).unwrap();
+        let mut data = vec![0f32; dims[0] * dims[1] * dims[2]];
+        let inside = |x: usize, lo: usize, hi: usize| (lo..hi).contains(&x);
+        for k in 0..24 {
+            for j in 0..24 {
+                for i in 0..24 {
+                    let outer = [i, j, k].iter().all(|&x| inside(x, 4, 20));
+                    let cavity = [i, j, k].iter().all(|&x| inside(x, 4 + wall, 20 - wall));
+                    if outer && !cavity {
+                        data[i + 24 * (j + 24 * k)] = 100.0;
+                    }
+                }
+            }
+        }
+        let v = Volume::new(dims, data, Matrix4::identity()).unwrap();
+        write_nifti(&dir.join("vol.nii.gz"), &v, &WriteOptions::default()).unwrap();
+        let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap()]);
+        assert_exit(&out, 0);
+        let rep = report(&dir.join("out.report.json"));
+        let seg = &rep["stages"][1]["segmentation"];
+        let cavity = if fill { (16 - 2 * wall).pow(3) } else { 0 };
+        assert_eq!(seg["voxels_filled"], cavity);
+        assert_eq!(
+            seg["voxels"],
+            16usize.pow(3) - (16 - 2 * wall).pow(3) + cavity
+        );
+        let said = |text: &str| text.matches("may be a shell").count();
+        let w: Vec<&str> = rep["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| w.as_str().unwrap())
+            .collect();
+        assert_eq!(
+            w.iter().map(|w| said(w)).sum::<usize>(),
+            usize::from(warns),
+            "{w:?}"
+        );
+        assert_eq!(said(&stderr(&out)), usize::from(warns), "{}", stderr(&out));
+        if warns {
+            assert!(w[0].contains("added 1728 voxels in 1 enclosed"), "{}", w[0]);
+            assert!(
+                w[0].contains("73 %") && w[0].contains("`fill_holes: false`"),
+                "{}",
+                w[0]
+            );
+        }
+        let mut args = vec![
+            "extract".to_string(),
+            dir.join("vol.nii.gz").display().to_string(),
+            "-o".into(),
+            dir.join("e.ply").display().to_string(),
+            "--lower".into(),
+            "50".into(),
+            "--report".into(),
+            dir.join("e.json").display().to_string(),
+        ];
+        if fill {
+            args.push("--fill-holes".into());
+        }
+        let e = medsurf(&args);
+        assert_exit(&e, 0);
+        let er = report(&dir.join("e.json"));
+        assert_eq!(er["voxels_filled"], cavity);
+        let ew = er["warnings"].as_array().unwrap();
+        assert_eq!(ew.len(), usize::from(warns), "{ew:?}");
+        if warns {
+            let text = ew[0].as_str().unwrap();
+            assert!(text.contains("leaving out `--fill-holes`"), "{text}");
+        }
+    }
+}
+
 /// `largest_component` on a structure in pieces (four beads, as a thin vessel across thick
 /// slices breaks up at the threshold) keeps one of them: the report and stderr say so once,
 /// with what to do. One bead larger than the other three together gives no warning.

@@ -871,7 +871,35 @@ def mesh_library(size_mm=50.0) -> dict:
     lib["ellipsoid"] = lambda: normalize_mesh(ellipsoid_mesh(), size_mm)
     # a torus of slivers (the noisy case set `slivers`)
     lib["sliver_torus"] = lambda: normalize_mesh(sliver_torus(), size_mm)
+    # bone-like shells and a plate (the volume case set `shells`), in millimetres as they are
+    lib["shell3"] = lambda: shell_mesh(size_mm / 2, 3.0)
+    lib["shell5"] = lambda: shell_mesh(size_mm / 2, 5.0)
+    lib["plate3"] = lambda: tilted_plate(3.0)
     return lib
+
+
+def shell_mesh(radius: float, wall: float, level: int = 5) -> Mesh:
+    """A closed spherical shell: the outer sphere (outward) and the inner one (faces reversed, so
+    that the normals point into the cavity), icospheres of `level`, `wall` mm apart."""
+    import trimesh
+
+    o = trimesh.creation.icosphere(level)
+    V, F = np.asarray(o.vertices, dtype=np.float64), np.asarray(o.faces, dtype=np.int64)
+    return Mesh(np.concatenate([V * radius, V * (radius - wall)]), np.concatenate([F, F[:, ::-1] + len(V)]))
+
+
+def tilted_plate(thickness: float, side: float = 44.0, tilt_deg: float = 30.0) -> Mesh:
+    """A plate of side x side x thickness mm (a bone plate), edges rounded by Taubin smoothing of
+    its box subdivided to edges of 1 mm, tilted by tilt_deg about x (across the slices)."""
+    import trimesh
+
+    b = trimesh.creation.box(extents=[side, side, thickness])
+    v, f = trimesh.remesh.subdivide_to_size(b.vertices, b.faces, max_edge=1.0)
+    m = trimesh.Trimesh(v, f)
+    for _ in range(3):
+        trimesh.smoothing.filter_taubin(m, iterations=10)
+    m.apply_transform(trimesh.transformations.rotation_matrix(np.radians(tilt_deg), [1, 0, 0]))
+    return Mesh(np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64))
 
 
 def capsule_mesh() -> Mesh:

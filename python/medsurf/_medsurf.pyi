@@ -84,7 +84,9 @@ def extract(
     Returns ``(vertices (n, 3) float64 mm, faces (m, 3) int64)``, counter-clockwise seen from
     outside. Raises :class:`MedsurfError` for invalid thresholds or an empty segmentation,
     ``ValueError`` for arrays of the wrong shape. Warns (``UserWarning``) when
-    ``largest_component`` discards more voxels than it keeps: the structure may be in pieces.
+    ``largest_component`` discards more voxels than it keeps: the structure may be in pieces;
+    and when ``fill_holes`` adds more than half as many voxels as the threshold segmented: the
+    structure may be a shell (a skull, a cyst wall) whose cavity was filled.
     """
 
 def denoise(

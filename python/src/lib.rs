@@ -320,9 +320,9 @@ fn extract<'py>(
             medsurf::surface::extract(&volume, &tp, &mc)
         })
         .map_err(medsurf_err)?;
-    if let Some(w) = ex
+    for w in ex
         .segmentation
-        .fragmented_warning("`largest_component=False`")
+        .warnings("`largest_component=False`", "`fill_holes=False`")
     {
         let text = std::ffi::CString::new(w).expect("the warning has no NUL byte");
         PyErr::warn(py, &py.get_type::<PyUserWarning>(), &text, 1)?;

@@ -244,6 +244,23 @@ def test_extract_warns_when_the_largest_component_is_a_minority():
         medsurf.extract(data, np.eye(4), lower=50, largest_component=True)
 
 
+def test_extract_warns_when_hole_filling_fills_a_shell():
+    # A hollow cube with a wall of 2 voxels: its cavity (12^3) is 73 % of the wall.
+    data = np.zeros((24, 24, 24), np.float32)
+    data[4:20, 4:20, 4:20] = 100
+    data[6:18, 6:18, 6:18] = 0
+    with pytest.warns(UserWarning, match=r"added 1728 voxels.*may be a shell.*fill_holes=False"):
+        solid = medsurf.extract(data, np.eye(4), lower=50, fill_holes=True)
+    shell = medsurf.extract(data, np.eye(4), lower=50)
+    assert signed_volume(*solid) > signed_volume(*shell) + 1000
+    # A wall of 4 voxels (a cavity of 14 %): no warning.
+    data[6:18, 6:18, 6:18] = 100
+    data[8:16, 8:16, 8:16] = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        medsurf.extract(data, np.eye(4), lower=50, fill_holes=True)
+
+
 def test_bad_extract_input_raises():
     vol = medsurf.load_volume(SAMPLES / "us_phantom.nii.gz")
     data, affine = vol.data, vol.affine

@@ -77,7 +77,8 @@ pub struct Args {
     /// Keep only the largest 6-connected component.
     #[arg(long)]
     pub largest_component: bool,
-    /// Fill enclosed background cavities.
+    /// Fill enclosed background cavities (a closed shell's too, a skull's or a cyst wall's:
+    /// warns when the filling outweighs half the segmented voxels).
     #[arg(long)]
     pub fill_holes: bool,
     /// Mask (staircase) or scalar (sub-voxel, needs --lower or --otsu) surface.
@@ -141,6 +142,8 @@ struct Report {
     /// Foreground voxels in the components `--largest-component` discarded.
     voxels_removed: usize,
     holes_filled: usize,
+    /// Background voxels `--fill-holes` added.
+    voxels_filled: usize,
     mesh_volume_mm3: f64,
     mesh_area_mm2: f64,
     faces: usize,
@@ -224,9 +227,12 @@ pub fn run(args: Args) -> Result<()> {
 
     let m = vol.voxel_to_world();
     let affine = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
-    // `--largest-component` on a structure in pieces.
-    let fragmented = seg.fragmented_warning("leaving out `--largest-component`");
-    if let Some(w) = &fragmented {
+    // `--largest-component` on a structure in pieces, `--fill-holes` on a shell.
+    let seg_warnings = seg.warnings(
+        "leaving out `--largest-component`",
+        "leaving out `--fill-holes`",
+    );
+    for w in &seg_warnings {
         tracing::warn!("{w}");
     }
     let report = Report {
@@ -251,6 +257,7 @@ pub fn run(args: Args) -> Result<()> {
         components_removed: seg.components_removed,
         voxels_removed: seg.voxels_removed,
         holes_filled: seg.holes_filled,
+        voxels_filled: seg.voxels_filled,
         mesh_volume_mm3: mesh_volume,
         mesh_area_mm2: mesh_area,
         faces: mesh.n_faces(),
@@ -265,7 +272,7 @@ pub fn run(args: Args) -> Result<()> {
             .warnings
             .iter()
             .cloned()
-            .chain(fragmented.clone())
+            .chain(seg_warnings)
             .collect(),
         timings_ms: timings,
     };

@@ -36,6 +36,8 @@ pub struct SegmentationSummary {
     /// Foreground voxels in the components `largest_component` discarded.
     pub voxels_removed: usize,
     pub holes_filled: usize,
+    /// Background voxels `fill_holes` added.
+    pub voxels_filled: usize,
     /// The finite intensity range of the volume.
     pub intensity_range: Option<(f32, f32)>,
 }

@@ -550,9 +550,10 @@ impl Pipeline {
             components_removed: seg.components_removed,
             voxels_removed: seg.voxels_removed,
             holes_filled: seg.holes_filled,
+            voxels_filled: seg.voxels_filled,
             intensity_range: range,
         });
-        if let Some(w) = seg.fragmented_warning("`largest_component: false`") {
+        for w in seg.warnings("`largest_component: false`", "`fill_holes: false`") {
             let w = format!("stage `{name}`: {w}");
             tracing::warn!("{w}");
             report.warnings.push(w);

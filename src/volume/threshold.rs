@@ -48,7 +48,9 @@ pub struct ThresholdParams {
     pub otsu: bool,
     /// Keep only the largest 6-connected component.
     pub largest_component: bool,
-    /// Fill background regions not 6-connected to the border.
+    /// Fill background regions not 6-connected to the border (the cavity of a closed shell
+    /// too, a skull or a cyst wall: the run warns when the filling outweighs half the segmented
+    /// voxels).
     pub fill_holes: bool,
 }
 
@@ -360,6 +362,35 @@ impl Segmentation {
                 100.0 * removed as f64 / (kept + removed) as f64
             )
         })
+    }
+
+    /// A warning when `fill_holes` added more than half as many voxels as the threshold
+    /// segmented: the structure is likely a shell (a skull, the wall of a hollow organ or a
+    /// cyst) whose cavity was filled, and its surface then has no inner side (a closed shell
+    /// of thickness `t` and outer radius `R` has a cavity of more than half its own volume
+    /// when `t < 0.31 R`). Speckle holes and small enclosed spots fill a few percent.
+    /// `keep_cavity` says how the caller's user keeps the cavity.
+    pub fn cavity_warning(&self, keep_cavity: &str) -> Option<String> {
+        let filled = self.voxels_filled;
+        let segmented = self.voxels.saturating_sub(filled);
+        (filled > 0 && 2 * filled > segmented).then(|| {
+            format!(
+                "hole filling added {filled} voxels in {} enclosed background regions, {:.0} % of \
+                 the {segmented} voxels the threshold segmented: the structure may be a shell \
+                 (a skull, the wall of a hollow organ or a cyst) whose cavity was filled, and \
+                 the surface then has no inner side; {keep_cavity} keeps the cavity",
+                self.holes_filled,
+                100.0 * filled as f64 / segmented.max(1) as f64
+            )
+        })
+    }
+
+    /// [`Self::fragmented_warning`] and [`Self::cavity_warning`], in that order.
+    pub fn warnings(&self, keep_all: &str, keep_cavity: &str) -> Vec<String> {
+        self.fragmented_warning(keep_all)
+            .into_iter()
+            .chain(self.cavity_warning(keep_cavity))
+            .collect()
     }
 }
 
