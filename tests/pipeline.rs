@@ -1058,6 +1058,21 @@ stages:
     );
 }
 
+/// Writes `data` as `dir/vol.nii.gz` (identity affine), runs `dir/p.yaml` on it (exit 0
+/// expected), and returns the output and the report `dir/out.report.json`.
+fn run_on_volume(
+    dir: &Dir,
+    dims: [usize; 3],
+    data: Vec<f32>,
+) -> (std::process::Output, serde_json::Value) {
+    let v = Volume::new(dims, data, Matrix4::identity()).unwrap();
+    write_nifti(&dir.join("vol.nii.gz"), &v, &WriteOptions::default()).unwrap();
+    let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap()]);
+    assert_exit(&out, 0);
+    let rep = report(&dir.join("out.report.json"));
+    (out, rep)
+}
+
 /// `fill_holes` on a closed shell (a hollow cube, as a skull or a cyst wall) fills its cavity:
 /// with a wall of 2 voxels the cavity (12^3) is 73 % of the wall, and the report, stderr and
 /// `medsurf extract` say so once, with what to do; a wall of 4 voxels (a cavity of 14 %) and
@@ -1086,11 +1101,7 @@ fn hole_filling_that_fills_a_shell_warns() {
                 }
             }
         }
-        let v = Volume::new(dims, data, Matrix4::identity()).unwrap();
-        write_nifti(&dir.join("vol.nii.gz"), &v, &WriteOptions::default()).unwrap();
-        let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap()]);
-        assert_exit(&out, 0);
-        let rep = report(&dir.join("out.report.json"));
+        let (out, rep) = run_on_volume(&dir, dims, data);
         let seg = &rep["stages"][1]["segmentation"];
         let cavity = if fill { (16 - 2 * wall).pow(3) } else { 0 };
         assert_eq!(seg["voxels_filled"], cavity);
@@ -1176,11 +1187,7 @@ stages:
                 }
             }
         }
-        let v = Volume::new(dims, data, Matrix4::identity()).unwrap();
-        write_nifti(&dir.join("vol.nii.gz"), &v, &WriteOptions::default()).unwrap();
-        let out = medsurf(["run", dir.join("p.yaml").to_str().unwrap()]);
-        assert_exit(&out, 0);
-        let rep = report(&dir.join("out.report.json"));
+        let (out, rep) = run_on_volume(&dir, dims, data);
         let seg = &rep["stages"][1]["segmentation"];
         assert_eq!(seg["voxels"], first_side * first_side * first_side);
         assert_eq!(seg["voxels_removed"], 3 * 64);
