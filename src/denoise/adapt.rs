@@ -168,7 +168,21 @@ pub fn estimate_noise(mesh: &TriMesh) -> f64 {
     let topo = Topology::build(mesh);
     let (off, ring) = super::vertex_update::vertex_rings(mesh.faces(), &topo, mesh.n_vertices());
     let normals = crate::mesh::vertex_normals_of(mesh.positions(), mesh.faces());
-    let mut d: Vec<f64> = umbrella_offsets(mesh.positions(), &normals, (&off, &ring))
+    offsets_sigma(mesh.positions(), &normals, (&off, &ring), l)
+}
+
+/// The robust spread ([`robust_sigma`]) of the [`umbrella_offsets`] of `pos` along `normals`,
+/// in units of `l`; 0 when `l` is not a positive length or no offset is finite.
+fn offsets_sigma(
+    pos: &[nalgebra::Point3<f64>],
+    normals: &[nalgebra::Vector3<f64>],
+    rings: (&[u32], &[u32]),
+    l: f64,
+) -> f64 {
+    if !(l.is_finite() && l > 0.0) {
+        return 0.0;
+    }
+    let mut d: Vec<f64> = umbrella_offsets(pos, normals, rings)
         .into_iter()
         .map(|x| x / l)
         .filter(|x| x.is_finite())
@@ -295,19 +309,12 @@ impl<'a> Smoothed<'a> {
     /// noise 0.2.
     fn noise(&self) -> f64 {
         let l = crate::mesh::mean_edge_length(self.mesh);
-        let mut d: Vec<f64> = umbrella_offsets(
+        offsets_sigma(
             self.mesh.positions(),
             &self.normals,
             (&self.off, &self.ring),
+            l,
         )
-        .into_iter()
-        .map(|x| x / l)
-        .filter(|x| x.is_finite())
-        .collect();
-        if d.is_empty() || l.is_nan() || l <= 0.0 {
-            return 0.0;
-        }
-        robust_sigma(&mut d)
     }
 }
 
