@@ -197,6 +197,10 @@ class Medsurf:
         p = sh(self._cmd("compare", result, reference, "--json"))
         return json.loads(p.stdout)
 
+    def decimate(self, inp, output, ratio):
+        sh(self._cmd("decimate", inp, "-o", output, "--ratio", ratio))
+        return Path(output)
+
 
 # --------------------------------------------------------------------------------------------
 # meshes
@@ -849,6 +853,33 @@ def mni_cortex(size_mm=70.0) -> Mesh:
     nib.save(nib.Nifti1Image(a.astype(np.float32), img.affine), str(vol))
     out = Medsurf(CASE_MEDSURF).extract(vol, DEFAULT_SCRATCH / "mni_wm_ball_mc.ply", 0.5, surface="scalar")
     return normalize_mesh(load_mesh(out), size_mm)
+
+def decimated(mesh: Mesh, ratio: float, name: str) -> Mesh:
+    """`mesh` decimated to `ratio` of its faces by `medsurf decimate` (quadric edge collapse:
+    small faces where the surface folds, large ones where it is flat), cached by name in the
+    scratch directory."""
+    DEFAULT_SCRATCH.mkdir(parents=True, exist_ok=True)
+    src = save_mesh(DEFAULT_SCRATCH / f"{name}_full.ply", mesh)
+    out = DEFAULT_SCRATCH / f"{name}_dec{ratio:g}.ply"
+    Medsurf(CASE_MEDSURF).decimate(src, out, ratio)
+    return load_mesh(out)
+
+
+def coarse_mesh_library(size_mm=50.0) -> dict:
+    """Organic meshes whose detail spans only a few edge lengths (the noisy case set `coarse`):
+    gyri marching-cubed on grids of 1 and 1.4 mm (instead of 0.5), and gyri, the MNI cortex,
+    metaballs and the torus knot decimated to 10-50 % of their faces."""
+    lib = mesh_library(size_mm)
+    return {
+        "gyri_c1": lambda: normalize_mesh(gyri(seed=8, step=1.0), size_mm),
+        "gyri_c14": lambda: normalize_mesh(gyri(step=1.4), size_mm),
+        "gyri_dec0.1": lambda: decimated(lib["gyri"](), 0.1, "gyri"),
+        "cortex_dec0.25": lambda: decimated(lib["mni_cortex"](), 0.25, "mni_cortex"),
+        "cortex_dec0.5": lambda: decimated(lib["mni_cortex"](), 0.5, "mni_cortex"),
+        "metaballs_dec0.1": lambda: decimated(lib["metaballs"](), 0.1, "metaballs"),
+        "torusknot_dec0.25": lambda: decimated(lib["torusknot"](), 0.25, "torusknot"),
+    }
+
 
 def mesh_library(size_mm=50.0) -> dict:
     """name -> callable returning a closed, outward truth mesh scaled to ~size_mm."""

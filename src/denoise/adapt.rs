@@ -70,6 +70,21 @@
 //! writes when no override changes it (a pipeline's pass has a reference surface and runs its
 //! own).
 //!
+//! # Where it smooths less
+//! The same statistic, read on the pass kept (the longer, the preset's or, on creases under weak
+//! noise, the narrow-kernel pass, all run on copies of the input from [`CREASE_NOISE_FLOOR`]
+//! on), says when even that pass removed shape: its residual correlates with its neighbours
+//! (above [`SHAPE_RESIDUAL`], 0). `auto` then steps down the [`LIGHTER_PASSES`], 2 bilateral
+//! normal iterations with 2 patch filtering iterations, then with 1 (the preset's are 5 and 3),
+//! while the residual still reads above 0. Filtering face normals over neighbourhoods of two
+//! mean edge lengths flattens detail that a mesh barely resolves (folds a few edge lengths
+//! wide: a decimated or coarse cortex), and rounds creases under moderate noise. On the 33
+//! cases of noise draw 7 the kept pass read -0.07 to -0.045 on every smooth organic mesh (left
+//! as it was, output byte-identical) and above 0 on 11 cases, the coarse nut at 0.2 among them
+//! (1.15 -> 0.77 x the best peer); on coarse and decimated organic meshes it takes the cortex
+//! decimated to a quarter from 1.51 to 1.18 x at 0.2 (docs/results.md, "Detail a mesh barely
+//! resolves"). Each step costs one pass on a copy.
+//!
 //! Parameters the user sets explicitly are applied after this choice and win (the trial passes
 //! use the choice before them).
 
@@ -148,6 +163,15 @@ pub struct AutoChoice {
     pub residual_rise: f64,
     /// The bilateral normal iterations chosen.
     pub bilateral_iterations: usize,
+    /// The [`residual_autocorrelation`] of the pass kept (measured from [`CREASE_NOISE_FLOOR`]
+    /// on, where `auto` runs its passes on copies of the input).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub residual_autocorrelation: Option<f64>,
+    /// How many of the [`LIGHTER_PASSES`] `auto` stepped down to because the pass before
+    /// removed shape (its residual autocorrelation above [`SHAPE_RESIDUAL`]).
+    pub lighter_steps: usize,
+    /// The patch filtering iterations chosen.
+    pub patch_iterations: usize,
     /// The noise estimate of the surface the pipeline extracted (its marching-cubes surface),
     /// when the pass has one ([`CLEAN_SOURCE_NOISE`]; a pipeline hands it over for the light
     /// pass only when the image itself does not read noisy, and records it either way).
@@ -386,21 +410,89 @@ pub struct TrialPasses {
 
 /// Runs the two passes of [`smoothing_rise`] and keeps their outputs (None when one fails).
 pub fn trial_passes(mesh: &TriMesh, p: &DenoiseParams) -> Option<TrialPasses> {
-    let run = |iterations: usize| -> Option<(DenoiseParams, TriMesh, super::DenoiseReport)> {
+    trial_passes_over(mesh, p, &Rings::of(mesh))
+}
+
+/// [`trial_passes`] with the input's vertex rings.
+fn trial_passes_over(mesh: &TriMesh, p: &DenoiseParams, rings: &Rings) -> Option<TrialPasses> {
+    let run = |iterations: usize| {
         let mut q = *p;
         q.bilateral.iterations = iterations;
-        let mut out = mesh.clone();
-        let report = super::denoise(&mut out, &q).ok()?;
-        Some((q, out, report))
+        run_pass(mesh, &q)
     };
     let short = run(p.bilateral.iterations)?;
     let long = run(MORE_BILATERAL_ITERATIONS)?;
-    // Both outputs have the input's faces: one set of vertex rings serves both.
-    let topo = Topology::build(mesh);
-    let (off, ring) = super::vertex_update::vertex_rings(mesh.faces(), &topo, mesh.n_vertices());
-    let ac = |out: &TriMesh| autocorrelation_over(mesh, out, (&off, &ring));
-    let rise = ac(&long.1) - ac(&short.1);
+    let rise = rings.autocorrelation(mesh, &long.1) - rings.autocorrelation(mesh, &short.1);
     Some(TrialPasses { rise, short, long })
+}
+
+/// One pass `p` on a copy of `mesh`: (parameters, output, report), None when it fails.
+fn run_pass(
+    mesh: &TriMesh,
+    p: &DenoiseParams,
+) -> Option<(DenoiseParams, TriMesh, super::DenoiseReport)> {
+    let mut out = mesh.clone();
+    let report = super::denoise(&mut out, p).ok()?;
+    Some((*p, out, report))
+}
+
+/// The vertex rings of a mesh, for the [`residual_autocorrelation`] of passes on it (every
+/// pass output has the input's faces, so one set serves them all).
+struct Rings {
+    off: Vec<u32>,
+    ring: Vec<u32>,
+}
+
+impl Rings {
+    fn of(mesh: &TriMesh) -> Rings {
+        let topo = Topology::build(mesh);
+        let (off, ring) =
+            super::vertex_update::vertex_rings(mesh.faces(), &topo, mesh.n_vertices());
+        Rings { off, ring }
+    }
+
+    fn autocorrelation(&self, input: &TriMesh, output: &TriMesh) -> f64 {
+        autocorrelation_over(input, output, (&self.off, &self.ring))
+    }
+}
+
+/// The lighter passes `auto` steps down to, in turn, while the pass it has removed shape
+/// (its residual's [`residual_autocorrelation`] above [`SHAPE_RESIDUAL`]): (bilateral normal
+/// iterations, patch filtering iterations), against the preset's 5 and 3.
+pub const LIGHTER_PASSES: [(usize, usize); 2] = [(2, 2), (2, 1)];
+
+/// The [`residual_autocorrelation`] above which a pass removed shape as well as noise (about 0
+/// for a white residual, below 0 when the pass left some of the noise's low frequencies): the
+/// residual then holds smooth parts of the surface (module docs, "Where it smooths less").
+pub const SHAPE_RESIDUAL: f64 = 0.0;
+
+/// A pass chosen on a copy of the input, with its residual autocorrelation.
+type Tried = (DenoiseParams, TriMesh, super::DenoiseReport, f64);
+
+/// Steps `tried` down the [`LIGHTER_PASSES`] while its residual autocorrelation is above
+/// [`SHAPE_RESIDUAL`]; returns the pass kept and how many steps were taken (a lighter pass that
+/// fails ends the descent at the pass before it).
+fn lighten(mesh: &TriMesh, rings: &Rings, tried: Tried) -> (Tried, usize) {
+    let mut cur = tried;
+    let mut steps = 0;
+    for (bilateral, patch) in LIGHTER_PASSES {
+        if cur.3 <= SHAPE_RESIDUAL || cur.3.is_nan() {
+            break;
+        }
+        let mut q = cur.0;
+        q.bilateral.iterations = bilateral.min(q.bilateral.iterations);
+        q.patches.iterations = patch.min(q.patches.iterations);
+        if q == cur.0 {
+            break;
+        }
+        let Some((q, out, report)) = run_pass(mesh, &q) else {
+            break;
+        };
+        let ac = rings.autocorrelation(mesh, &out);
+        cur = (q, out, report, ac);
+        steps += 1;
+    }
+    (cur, steps)
 }
 
 /// The `auto` preset's parameters for `mesh` and what was measured (module docs).
@@ -481,24 +573,38 @@ pub fn auto_params_and_pass(
     if tails >= CREASE_TAILS {
         p.bilateral.sigma_s = NARROW_SIGMA_S;
     }
-    // Smooth (wide kernel) and noisy: try the longer pass (module docs, "How long it smooths").
-    let trial = (sigma >= CREASE_NOISE_FLOOR && tails < CREASE_TAILS)
-        .then(|| trial_passes(mesh, &p))
-        .map(|t| t.ok_or(()));
-    let rise = match &trial {
-        Some(Ok(t)) => t.rise,
-        Some(Err(())) => f64::INFINITY,
-        None => 0.0,
-    };
+    // Noisy: with the wide kernel try the longer pass too (module docs, "How long it smooths"),
+    // with the narrow one run the pass; then step down while it removed shape ("Where it
+    // smooths less").
+    let (mut rise, mut autocorrelation, mut lighter) = (0.0, None, 0);
     let mut kept = None;
-    if let Some(Ok(t)) = trial {
-        let (q, out, report) = if rise < WHITE_RESIDUAL_RISE {
-            t.long
+    if sigma >= CREASE_NOISE_FLOOR {
+        let rings = Rings::of(mesh);
+        let tried = if tails < CREASE_TAILS {
+            match trial_passes_over(mesh, &p, &rings) {
+                Some(t) => {
+                    rise = t.rise;
+                    Some(if rise < WHITE_RESIDUAL_RISE {
+                        t.long
+                    } else {
+                        t.short
+                    })
+                }
+                None => {
+                    rise = f64::INFINITY;
+                    None
+                }
+            }
         } else {
-            t.short
+            run_pass(mesh, &p)
         };
-        p = q;
-        kept = Some((out, report));
+        if let Some((q, out, report)) = tried {
+            let ac = rings.autocorrelation(mesh, &out);
+            let ((q, out, report, ac), steps) = lighten(mesh, &rings, (q, out, report, ac));
+            p = q;
+            (autocorrelation, lighter) = (Some(ac), steps);
+            kept = Some((out, report));
+        }
     }
     let choice = AutoChoice {
         noise_sigma: sigma,
@@ -511,6 +617,9 @@ pub fn auto_params_and_pass(
         sigma_s: p.bilateral.sigma_s,
         residual_rise: rise,
         bilateral_iterations: p.bilateral.iterations,
+        residual_autocorrelation: autocorrelation,
+        lighter_steps: lighter,
+        patch_iterations: p.patches.iterations,
         source_noise_sigma: None,
         external_iterations: p.external_iterations,
         vertex_iterations: p.vertex_update.iterations,
@@ -684,6 +793,12 @@ mod tests {
         let c = c.unwrap();
         assert!(c.residual_rise < WHITE_RESIDUAL_RISE, "{c:?}");
         assert_eq!((p.bilateral.iterations, c.bilateral_iterations), (10, 10));
+        // Its residual is noise: no lighter pass.
+        assert!(
+            c.residual_autocorrelation.unwrap() < SHAPE_RESIDUAL,
+            "{c:?}"
+        );
+        assert_eq!((c.lighter_steps, p.patches.iterations), (0, 3));
         let cube = shapes::cube_grid(30, 10.0);
         let (p, c) = Preset::Auto.params_for(&with_noise(&cube, 0.35, 4));
         let c = c.unwrap();
@@ -696,6 +811,57 @@ mod tests {
             let (p, c) = Preset::Auto.params_for(&with_noise(&m, s, 4));
             assert_eq!((p.bilateral.iterations, c.unwrap().residual_rise), (5, 0.0));
         }
+    }
+
+    /// An icosphere of radius 10 with folds of 2 mm amplitude and about 7 mm wavelength: detail
+    /// a coarse mesh barely resolves, as on a decimated cortex.
+    fn folded(level: u32) -> TriMesh {
+        let s = shapes::icosphere(level, 10.0);
+        let pos = s
+            .positions()
+            .iter()
+            .map(|p| {
+                let w = (0.9 * p.x).sin() * (0.9 * p.y).sin() + (0.9 * p.z).cos();
+                nalgebra::Point3::from(p.coords * (1.0 + 0.1 * w))
+            })
+            .collect();
+        TriMesh::new(pos, s.faces().to_vec()).unwrap()
+    }
+
+    #[test]
+    fn auto_smooths_less_where_the_pass_removed_shape() {
+        // Folds of about 9 edge lengths under noise of 0.2: the preset's pass flattens them (its
+        // residual autocorrelation reads 0.57, MSAE 13.2 degrees); both lighter passes are
+        // taken (0.25 after the last one, 7.3 degrees).
+        let clean = folded(4);
+        let noisy = with_noise(&clean, 0.2, 6);
+        let (p, c, kept) = auto_params_and_pass(&noisy);
+        let mut standard = DenoiseParams::from_preset(Preset::Auto);
+        standard.vertex_update.tangential_iterations = 2;
+        let mut out = noisy.clone();
+        super::super::denoise(&mut out, &standard).unwrap();
+        assert!(residual_autocorrelation(&noisy, &out) > 0.3);
+        assert!(!c.strong_noise && c.sigma_s == 0.7, "{c:?}");
+        assert_eq!(c.lighter_steps, 2, "{c:?}");
+        assert_eq!(
+            (p.bilateral.iterations, p.patches.iterations),
+            LIGHTER_PASSES[1]
+        );
+        assert_eq!(
+            (c.bilateral_iterations, c.patch_iterations),
+            LIGHTER_PASSES[1]
+        );
+        let (kept, report) = kept.unwrap();
+        assert_eq!(report.params, p);
+        let ac = residual_autocorrelation(&noisy, &kept);
+        assert_eq!(c.residual_autocorrelation, Some(ac));
+        let msae = |m: &TriMesh| crate::metrics::compare(m, &clean).unwrap().msae_deg;
+        let (light, full) = (msae(&kept), msae(&out));
+        assert!(light < 0.65 * full, "{light} against {full}");
+        // The kept pass is the chosen one.
+        let mut again = noisy.clone();
+        super::super::denoise(&mut again, &p).unwrap();
+        assert_eq!(kept.positions(), again.positions());
     }
 
     #[test]
