@@ -74,7 +74,11 @@
 //! The same statistic, read on the pass kept (the longer, the preset's or, on creases under weak
 //! noise, the narrow-kernel pass, all run on copies of the input from [`CREASE_NOISE_FLOOR`]
 //! on), says when even that pass removed shape: its residual correlates with its neighbours
-//! (above [`SHAPE_RESIDUAL`], 0). `auto` then steps down the [`LIGHTER_PASSES`], 2 bilateral
+//! (above [`SHAPE_RESIDUAL`], 0), provided the input's own roughness is white: the residual of
+//! the 20 Taubin steps of [`crease_tails`] on the input reads at most 0 too (the benchmark's
+//! noisy meshes -0.13 to -0.03; the terraces and speckle blobs of a raw marching-cubes surface,
+//! which the full pass must remove, read 0.04-0.25). `auto` then steps down the
+//! [`LIGHTER_PASSES`], 2 bilateral
 //! normal iterations with 2 patch filtering iterations, then with 1 (the preset's are 5 and 3),
 //! while the residual still reads above 0. Filtering face normals over neighbourhoods of two
 //! mean edge lengths flattens detail that a mesh barely resolves (folds a few edge lengths
@@ -167,8 +171,15 @@ pub struct AutoChoice {
     /// on, where `auto` runs its passes on copies of the input).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub residual_autocorrelation: Option<f64>,
+    /// The residual autocorrelation of the 20 Taubin steps of [`crease_tails`] on the input,
+    /// measured when the pass kept reads above [`SHAPE_RESIDUAL`]: above it too, the input's
+    /// roughness is structured (a marching-cubes surface's terraces), its removal reads positive
+    /// whatever the pass, and no lighter pass is tried.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub input_residual_autocorrelation: Option<f64>,
     /// How many of the [`LIGHTER_PASSES`] `auto` stepped down to because the pass before
-    /// removed shape (its residual autocorrelation above [`SHAPE_RESIDUAL`]).
+    /// removed shape (its residual autocorrelation above [`SHAPE_RESIDUAL`], on an input whose
+    /// roughness is white).
     pub lighter_steps: usize,
     /// The patch filtering iterations chosen.
     pub patch_iterations: usize,
@@ -307,6 +318,19 @@ impl<'a> Smoothed<'a> {
         }
     }
 
+    /// The [`residual_autocorrelation`] of the Taubin steps: below 0 when what they removed is
+    /// white noise, above 0 when the input's roughness is itself structured (the terraces and
+    /// speckle blobs of a marching-cubes surface: 0.04-0.26 on the benchmark's, against -0.11 to
+    /// -0.03 on its noisy meshes).
+    fn residual_autocorrelation(&self) -> f64 {
+        autocorrelation_of(
+            self.mesh.positions(),
+            &self.pos,
+            self.mesh.faces(),
+            (&self.off, &self.ring),
+        )
+    }
+
     /// [`crease_tails`].
     fn tails(&self) -> f64 {
         let mut d = umbrella_offsets(&self.pos, &self.normals, (&self.off, &self.ring));
@@ -371,11 +395,22 @@ pub fn residual_autocorrelation(input: &TriMesh, output: &TriMesh) -> f64 {
 /// [`residual_autocorrelation`] over the vertex rings of the (common) faces; the vertex counts
 /// and faces are the caller's to check.
 fn autocorrelation_over(input: &TriMesh, output: &TriMesh, rings: (&[u32], &[u32])) -> f64 {
+    autocorrelation_of(input.positions(), output.positions(), output.faces(), rings)
+}
+
+/// [`autocorrelation_over`] of positions `output` against `input` (the same vertices; `faces`
+/// give the output's normals).
+fn autocorrelation_of(
+    input: &[nalgebra::Point3<f64>],
+    output: &[nalgebra::Point3<f64>],
+    faces: &[[u32; 3]],
+    rings: (&[u32], &[u32]),
+) -> f64 {
     let (off, ring) = rings;
-    let n = input.n_vertices();
-    let normals = crate::mesh::vertex_normals_of(output.positions(), output.faces());
+    let n = input.len();
+    let normals = crate::mesh::vertex_normals_of(output, faces);
     let mut r: Vec<f64> = (0..n)
-        .map(|v| normals[v].dot(&(input.positions()[v] - output.positions()[v])))
+        .map(|v| normals[v].dot(&(input[v] - output[v])))
         .map(|x| if x.is_finite() { x } else { 0.0 })
         .collect();
     let mean = r.iter().sum::<f64>() / n as f64;
@@ -556,7 +591,7 @@ pub fn auto_params_and_pass(
     let sigma = estimate_noise(mesh);
     // Weak noise by the input's own normals: read it again along smoothed ones, which slivers
     // cannot fool (module docs); the crease statistic comes from the same smoothed surface.
-    let smoothed = ((CREASE_NOISE_FLOOR..STRONG_NOISE).contains(&sigma) && mesh.n_faces() > 0)
+    let mut smoothed = ((CREASE_NOISE_FLOOR..STRONG_NOISE).contains(&sigma) && mesh.n_faces() > 0)
         .then(|| Smoothed::of(mesh));
     let sigma_smoothed = smoothed.as_ref().map(Smoothed::noise);
     let strong = sigma >= STRONG_NOISE || sigma_smoothed.is_some_and(|s| s >= STRONG_NOISE);
@@ -577,6 +612,7 @@ pub fn auto_params_and_pass(
     // with the narrow one run the pass; then step down while it removed shape ("Where it
     // smooths less").
     let (mut rise, mut autocorrelation, mut lighter) = (0.0, None, 0);
+    let mut input_autocorrelation = None;
     let mut kept = None;
     if sigma >= CREASE_NOISE_FLOOR {
         let rings = Rings::of(mesh);
@@ -600,7 +636,16 @@ pub fn auto_params_and_pass(
         };
         if let Some((q, out, report)) = tried {
             let ac = rings.autocorrelation(mesh, &out);
-            let ((q, out, report, ac), steps) = lighten(mesh, &rings, (q, out, report, ac));
+            // A positive reading means shape only where the input's own roughness is white.
+            if ac > SHAPE_RESIDUAL {
+                let sm = smoothed.get_or_insert_with(|| Smoothed::of(mesh));
+                input_autocorrelation = Some(sm.residual_autocorrelation());
+            }
+            let tried = (q, out, report, ac);
+            let ((q, out, report, ac), steps) = match input_autocorrelation {
+                Some(x) if x > SHAPE_RESIDUAL => (tried, 0),
+                _ => lighten(mesh, &rings, tried),
+            };
             p = q;
             (autocorrelation, lighter) = (Some(ac), steps);
             kept = Some((out, report));
@@ -618,6 +663,7 @@ pub fn auto_params_and_pass(
         residual_rise: rise,
         bilateral_iterations: p.bilateral.iterations,
         residual_autocorrelation: autocorrelation,
+        input_residual_autocorrelation: input_autocorrelation,
         lighter_steps: lighter,
         patch_iterations: p.patches.iterations,
         source_noise_sigma: None,
@@ -841,6 +887,11 @@ mod tests {
         let mut out = noisy.clone();
         super::super::denoise(&mut out, &standard).unwrap();
         assert!(residual_autocorrelation(&noisy, &out) > 0.3);
+        // The input's own roughness is white noise.
+        assert!(
+            c.input_residual_autocorrelation.unwrap() < SHAPE_RESIDUAL,
+            "{c:?}"
+        );
         assert!(!c.strong_noise && c.sigma_s == 0.7, "{c:?}");
         assert_eq!(c.lighter_steps, 2, "{c:?}");
         assert_eq!(
@@ -862,6 +913,33 @@ mod tests {
         let mut again = noisy.clone();
         super::super::denoise(&mut again, &p).unwrap();
         assert_eq!(kept.positions(), again.positions());
+    }
+
+    #[test]
+    fn structured_roughness_is_smoothed_fully() {
+        // Bands of alternating radius 2-3 edges wide, as a marching-cubes surface's terraces:
+        // the input's roughness is itself correlated (its Taubin residual reads 0.15 and 0.12),
+        // the pass's residual reads positive for removing it (0.41, 0.22), and no lighter pass
+        // is taken.
+        for (amp, freq) in [(0.04, 2.0), (0.03, 3.0)] {
+            let s = shapes::icosphere(4, 10.0);
+            let band = |p: &nalgebra::Point3<f64>| 1.0 + amp * (freq * p.z).sin().signum();
+            let pos = s
+                .positions()
+                .iter()
+                .map(|p| nalgebra::Point3::from(p.coords * band(p)))
+                .collect();
+            let banded = TriMesh::new(pos, s.faces().to_vec()).unwrap();
+            let (p, c, kept) = auto_params_and_pass(&banded);
+            assert!(c.residual_autocorrelation.unwrap() > 0.1, "{c:?}");
+            assert!(c.input_residual_autocorrelation.unwrap() > 0.05, "{c:?}");
+            assert_eq!(c.lighter_steps, 0, "{c:?}");
+            assert!(
+                p.bilateral.iterations >= 5 && p.patches.iterations == 3,
+                "{c:?}"
+            );
+            assert_eq!(kept.unwrap().1.params, p);
+        }
     }
 
     #[test]
