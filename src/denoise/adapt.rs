@@ -909,6 +909,8 @@ mod tests {
         let msae = |m: &TriMesh| crate::metrics::compare(m, &clean).unwrap().msae_deg;
         let (light, full) = (msae(&kept), msae(&out));
         assert!(light < 0.65 * full, "{light} against {full}");
+        // Pinned about 5 % above the value measured on 2026-12-25 (7.309 degrees).
+        assert!(light <= 1.05 * 7.309, "{light}");
         // The kept pass is the chosen one.
         let mut again = noisy.clone();
         super::super::denoise(&mut again, &p).unwrap();
