@@ -278,17 +278,20 @@ pub fn crease_tails(mesh: &TriMesh) -> f64 {
 /// normals ([`Smoothed::noise`]) share.
 struct Smoothed<'a> {
     mesh: &'a TriMesh,
-    off: Vec<u32>,
-    ring: Vec<u32>,
+    rings: Rings,
     pos: Vec<nalgebra::Point3<f64>>,
     normals: Vec<nalgebra::Vector3<f64>>,
 }
 
 impl<'a> Smoothed<'a> {
     fn of(mesh: &'a TriMesh) -> Smoothed<'a> {
+        Smoothed::with_rings(mesh, Rings::of(mesh))
+    }
+
+    /// [`Smoothed::of`] with the vertex rings of `mesh` already built.
+    fn with_rings(mesh: &'a TriMesh, rings: Rings) -> Smoothed<'a> {
         let faces = mesh.faces();
-        let topo = Topology::build(mesh);
-        let (off, ring) = super::vertex_update::vertex_rings(faces, &topo, mesh.n_vertices());
+        let (off, ring) = (&rings.off, &rings.ring);
         let mut pos = mesh.positions().to_vec();
         let mut next = pos.clone();
         for _ in 0..TAUBIN_STEPS {
@@ -311,8 +314,7 @@ impl<'a> Smoothed<'a> {
         let normals = crate::mesh::vertex_normals_of(&pos, faces);
         Smoothed {
             mesh,
-            off,
-            ring,
+            rings,
             pos,
             normals,
         }
@@ -327,13 +329,17 @@ impl<'a> Smoothed<'a> {
             self.mesh.positions(),
             &self.pos,
             self.mesh.faces(),
-            (&self.off, &self.ring),
+            (&self.rings.off, &self.rings.ring),
         )
     }
 
     /// [`crease_tails`].
     fn tails(&self) -> f64 {
-        let mut d = umbrella_offsets(&self.pos, &self.normals, (&self.off, &self.ring));
+        let mut d = umbrella_offsets(
+            &self.pos,
+            &self.normals,
+            (&self.rings.off, &self.rings.ring),
+        );
         if d.is_empty() {
             return 1.0;
         }
@@ -360,7 +366,7 @@ impl<'a> Smoothed<'a> {
         offsets_sigma(
             self.mesh.positions(),
             &self.normals,
-            (&self.off, &self.ring),
+            (&self.rings.off, &self.rings.ring),
             l,
         )
     }
@@ -387,9 +393,7 @@ pub fn residual_autocorrelation(input: &TriMesh, output: &TriMesh) -> f64 {
     if output.n_vertices() != n || output.faces() != input.faces() || n == 0 {
         return 0.0;
     }
-    let topo = Topology::build(output);
-    let rings = super::vertex_update::vertex_rings(output.faces(), &topo, n);
-    autocorrelation_over(input, output, (&rings.0, &rings.1))
+    Rings::of(output).autocorrelation(input, output)
 }
 
 /// [`residual_autocorrelation`] over the vertex rings of the (common) faces; the vertex counts
@@ -473,6 +477,7 @@ fn run_pass(
 
 /// The vertex rings of a mesh, for the [`residual_autocorrelation`] of passes on it (every
 /// pass output has the input's faces, so one set serves them all).
+#[derive(Clone)]
 struct Rings {
     off: Vec<u32>,
     ring: Vec<u32>,
@@ -615,7 +620,9 @@ pub fn auto_params_and_pass(
     let mut input_autocorrelation = None;
     let mut kept = None;
     if sigma >= CREASE_NOISE_FLOOR {
-        let rings = Rings::of(mesh);
+        let rings = smoothed
+            .as_ref()
+            .map_or_else(|| Rings::of(mesh), |sm| sm.rings.clone());
         let tried = if tails < CREASE_TAILS {
             match trial_passes_over(mesh, &p, &rings) {
                 Some(t) => {
@@ -638,7 +645,7 @@ pub fn auto_params_and_pass(
             let ac = rings.autocorrelation(mesh, &out);
             // A positive reading means shape only where the input's own roughness is white.
             if ac > SHAPE_RESIDUAL {
-                let sm = smoothed.get_or_insert_with(|| Smoothed::of(mesh));
+                let sm = smoothed.get_or_insert_with(|| Smoothed::with_rings(mesh, rings.clone()));
                 input_autocorrelation = Some(sm.residual_autocorrelation());
             }
             let tried = (q, out, report, ac);
