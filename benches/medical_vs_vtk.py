@@ -68,6 +68,7 @@ from eval.common import (  # noqa: E402
     markdown_table,
     mesh_library,
     coarse_mesh_library,
+    scanned_mesh_library,
     open_mesh_library,
     msae_same_connectivity_deg,
     msae_to_truth_deg,
@@ -145,30 +146,35 @@ NOISY_MESHES = {
     "sphere": lambda: normalize_mesh(load_mesh("/work/shared/data/meshes/pyvista/sphere.ply"), 50.0),
     **{s: (lambda s=s: mesh_library()[s]()) for s in ("capsule", "sliver_torus")},
     **{s: (lambda s=s: coarse_mesh_library()[s]()) for s in coarse_mesh_library()},
+    **{s: (lambda s=s: scanned_mesh_library()[s]()) for s in scanned_mesh_library()},
 }
 COARSE_MESHES = tuple(coarse_mesh_library())
+SCANNED_MESHES = tuple(scanned_mesh_library())
 NOISY_SIGMAS = (0.2, 0.5)
 NOISY_DEFAULT = [f"{m}@{s:g}" for m in ["metaballs", "torusknot", "sharpsphere", "fandisk", "sphere"] for s in NOISY_SIGMAS]
 SLIVER_MESHES = ("capsule", "sliver_torus")
-NOISY_CASES = [f"{m}@{s:g}" for m in NOISY_MESHES if m not in OPEN_SHAPES + list(SLIVER_MESHES) + list(COARSE_MESHES)
-               for s in NOISY_SIGMAS]
+NOT_IN_SETS_AB = OPEN_SHAPES + list(SLIVER_MESHES) + list(COARSE_MESHES) + list(SCANNED_MESHES)
+NOISY_CASES = [f"{m}@{s:g}" for m in NOISY_MESHES if m not in NOT_IN_SETS_AB for s in NOISY_SIGMAS]
 # the case sets of docs/results.md: set A = every mesh at 0.2 and 0.5 with seed 1 (22 cases), set B =
 # every mesh at 0.2, 0.35 and 0.5 with seeds 2 and 3 (66 cases, other draws and a level between)
 NOISY_SETS = {
     "set-a": NOISY_CASES,
     "set-b": [f"{m}@{s}@{seed}" for seed in (2, 3) for m in NOISY_MESHES
-              if m not in OPEN_SHAPES + list(SLIVER_MESHES) + list(COARSE_MESHES) for s in ("0.2", "0.35", "0.5")],
+              if m not in NOT_IN_SETS_AB for s in ("0.2", "0.35", "0.5")],
     # meshes of long thin faces, whose own normals noise tips over: the capsule (its cylinder's
     # faces 30 times longer than wide), a torus of slivers and the airplane's coarse CAD parts
     "slivers": [f"{m}@{s}@5" for m in ("capsule", "sliver_torus", "airplane") for s in ("0.2", "0.35", "0.5")],
     "open": [f"{m}@{s}@{seed}" for seed in (5, 6) for m in OPEN_SHAPES for s in ("0.2", "0.35", "0.5")],
     # organic detail a mesh barely resolves: coarse and decimated meshes (docs/results.md)
     "coarse": [f"{m}@{s}@8" for m in COARSE_MESHES for s in ("0.2", "0.35", "0.5")],
+    # real organic meshes made by others (PyMeshLab's sample meshes), never used for tuning
+    "scanned": [f"{m}@{s}@{seed}" for seed in (9, 10) for m in SCANNED_MESHES for s in ("0.2", "0.35", "0.5")],
 }
 
 # the two classes of docs/results.md's summaries of the noisy cases
 ORGANIC_MESHES = ("metaballs", "metaballs2", "gyri", "mni_cortex", "sphere", "torusknot",
-                  "hemisphere", "gyri_cut", "metaballs_cut", "terrain", "tube_open", *COARSE_MESHES)
+                  "hemisphere", "gyri_cut", "metaballs_cut", "terrain", "tube_open", *COARSE_MESHES,
+                  *SCANNED_MESHES)
 PEERS_VOLUME = ("windowed sinc (Slicer)", "taubin")
 PEERS_NOISY = ("taubin", "windowed sinc pb 0.01", "windowed sinc pb 0.1")
 

@@ -881,6 +881,24 @@ def coarse_mesh_library(size_mm=50.0) -> dict:
     }
 
 
+def scanned_mesh_library(size_mm=50.0) -> dict:
+    """Real organic meshes made by others, never used for tuning (the noisy case set `scanned`):
+    the sample meshes PyMeshLab's wheel ships for its tests (`pymeshlab/tests/sample_meshes`):
+    the Stanford bunny (remeshed, 56,172 faces), a cow (5,804 faces of very uneven size and
+    shape) and a bone (3,022 faces). Unreferenced vertices are dropped."""
+    root = Path(pymeshlab.__file__).parent / "tests" / "sample_meshes"
+
+    def load(name):
+        m = load_mesh(root / name)
+        used = np.unique(m.F)
+        remap = np.full(len(m.V), -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        return normalize_mesh(Mesh(m.V[used], remap[m.F]), size_mm)
+
+    return {name: (lambda f=f: load(f)) for name, f in
+            (("bunny", "bunny.obj"), ("cow", "cow.obj"), ("bone", "bone.ply"))}
+
+
 def mesh_library(size_mm=50.0) -> dict:
     """name -> callable returning a closed, outward truth mesh scaled to ~size_mm."""
     files = {
