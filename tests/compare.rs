@@ -78,7 +78,7 @@ fn every_method_reduces_normal_error_of_noisy_cube() {
 }
 
 #[test]
-fn taubin_keeps_sphere_volume_within_one_percent() {
+fn taubin_and_windowed_sinc_keep_sphere_volume_within_one_percent() {
     let clean = shapes::icosphere(4, 1.0);
     let input = noisy(&clean, 0.1, 11);
     let v0 = signed_volume(&clean);
@@ -86,6 +86,13 @@ fn taubin_keeps_sphere_volume_within_one_percent() {
     run("taubin", &mut t, &[]);
     let rel = ((signed_volume(&t) - v0) / v0).abs();
     assert!(rel < 0.01, "taubin volume change {rel}");
+    // The windowed sinc filter does not shrink either, at either pass band.
+    for pb in [0.1, 0.01] {
+        let mut w = input.clone();
+        run("windowed-sinc", &mut w, &[("passband", pb)]);
+        let rel = ((signed_volume(&w) - v0) / v0).abs();
+        assert!(rel < 0.01, "windowed sinc {pb} volume change {rel}");
+    }
     // Plain Laplacian with the same number of steps shrinks it far more: the test can fail.
     let mut l = input.clone();
     run("laplacian", &mut l, &[("iterations", 20.0)]);
@@ -161,7 +168,7 @@ fn open_meshes_run_and_laplacians_keep_the_boundary() {
                 .all(|p| p.coords.iter().all(|x| x.is_finite())),
             "{m}"
         );
-        if matches!(m, "laplacian" | "taubin" | "hc-laplacian") {
+        if matches!(m, "laplacian" | "taubin" | "windowed-sinc" | "hc-laplacian") {
             let topo = medsurf::Topology::build(&input);
             let b = topo.boundary_vertices(input.n_vertices());
             for (v, &isb) in b.iter().enumerate() {

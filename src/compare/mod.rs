@@ -33,6 +33,7 @@ pub mod l0;
 pub mod laplacian;
 pub mod sun;
 pub mod taubin;
+pub mod windowed_sinc;
 
 use crate::mesh::TriMesh;
 use std::collections::BTreeMap;
@@ -170,6 +171,7 @@ pub trait Method: Send + Sync {
 static METHODS: &[&dyn Method] = &[
     &laplacian::Laplacian,
     &taubin::Taubin,
+    &windowed_sinc::WindowedSinc,
     &hc_laplacian::HcLaplacian,
     &fleishman::Fleishman,
     &jones::Jones,

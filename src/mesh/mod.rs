@@ -12,6 +12,7 @@ pub mod intersect;
 pub mod io;
 pub mod noise;
 pub mod shapes;
+pub mod smooth;
 pub mod topology;
 
 pub use geometry::*;
