@@ -462,6 +462,40 @@ fn presets_and_overrides() {
     let e = denoise::denoise(&mut cube, &bad).unwrap_err();
     assert!(e.to_string().contains("max_distance"), "{e}");
     assert_eq!(cube, before);
+    // A low-pass pass: its parameters are checked, and it keeps the volume (the pass's
+    // correction) while moving the vertices.
+    let mut lp = DenoiseParams::from_preset(Preset::Auto);
+    lp.low_pass = Some(denoise::LowPassParams {
+        passband: 2.5,
+        iterations: 20,
+    });
+    assert!(
+        lp.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("low_pass.passband")
+    );
+    lp.low_pass = Some(denoise::LowPassParams {
+        passband: 0.01,
+        iterations: 0,
+    });
+    assert!(
+        lp.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("low_pass.iterations")
+    );
+    lp.low_pass = Some(denoise::LowPassParams {
+        passband: 0.01,
+        iterations: 20,
+    });
+    let clean = mesh::shapes::torus(10.0, 3.0, 48, 16);
+    let mut m = add_noise(&clean, 0.3, 4);
+    let v0 = mesh::signed_volume(&m);
+    let r = denoise::denoise(&mut m, &lp).unwrap();
+    assert!(r.iterations.is_empty() && r.qp.count == 0 && r.low_pass_seconds > 0.0);
+    assert!(((mesh::signed_volume(&m) - v0) / v0).abs() < 1e-4);
+    assert!(msae(&m, &clean) < 0.5 * msae(&add_noise(&clean, 0.3, 4), &clean));
 }
 
 /// The thesis presets' prefilter is the author's global smoothing (rounds of one bilateral

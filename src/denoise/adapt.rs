@@ -89,6 +89,31 @@
 //! decimated to a quarter from 1.51 to 1.18 x at 0.2 (docs/results.md, "Detail a mesh barely
 //! resolves"). Each step costs one pass on a copy.
 //!
+//! # Which filter
+//! Normal filtering over two mean edge lengths, then fitting the vertices to the normals, is not
+//! always the best smoother: on meshes whose faces are large or uneven for their shape (a
+//! low-poly bone, a decimated cortex, a cow of very uneven faces) a low-pass filter of the
+//! vertices is closer to the surface. So from [`CREASE_NOISE_FLOOR`] on `auto` weighs the
+//! adaptive pass it kept against the windowed sinc filters of [`LOW_PASS_BANDS`] (order
+//! [`LOW_PASS_ITERATIONS`]; [`crate::mesh::smooth`]), each run as a pass
+//! ([`super::DenoiseParams::low_pass`]: its fold guard and volume correction, no tangential
+//! steps), by Stein's unbiased estimate of the squared error along the normals
+//! ([`pass_risk`]), which needs no clean surface: the residual, the noise estimate and one more
+//! run of each pass on the input moved by a small random step along the normals give it. A
+//! filter is kept where its risk is lower than the adaptive pass's by more than
+//! [`RISK_MARGIN`] (the estimate's own scatter), the lowest such one. Only closed surfaces are
+//! weighed: on an open one the adaptive pass denoises the border, which the filters hold, and
+//! the smoothed normals near a border are not the noise's direction; there the estimate picked
+//! a filter on 3 of the benchmark's 36 open cases and all three lost (the airplane at 0.2 went
+//! from 0.83 to 1.17 x the best peer). A pipeline's pass is not weighed either
+//! ([`Source::from_image`]): a surface from an image has the image's structured roughness, not
+//! white noise. Nor is a mesh of fewer than [`MIN_WEIGHED_VERTICES`] vertices, where the
+//! estimate from one probe scatters more than the margins between the passes. On the benchmark's smooth shapes and creased meshes the adaptive
+//! pass wins by far (set A: every case), so their outputs are unchanged; on the real meshes of
+//! the `scanned` set and the coarse meshes the filters win where they are better
+//! (docs/results.md, "Real meshes made by others"). The weighing costs one more adaptive pass
+//! and four low-pass passes, on copies.
+//!
 //! Parameters the user sets explicitly are applied after this choice and win (the trial passes
 //! use the choice before them).
 
@@ -191,6 +216,13 @@ pub struct AutoChoice {
     pub external_iterations: usize,
     /// The vertex steps per external iteration chosen.
     pub vertex_iterations: usize,
+    /// Stein's unbiased risk estimates ([`pass_risk`]) of the adaptive pass kept and of the
+    /// [`LOW_PASS_BANDS`] filters, in that order, in units of the noise variance per vertex
+    /// (measured on closed surfaces outside pipelines, from [`CREASE_NOISE_FLOOR`] on; module
+    /// docs, "Which filter").
+    pub risks: Option<[f64; 1 + LOW_PASS_BANDS.len()]>,
+    /// The pass band of the low-pass filter chosen instead of the adaptive pass, if one was.
+    pub low_pass_band: Option<f64>,
 }
 
 /// The robust noise level of `mesh` along its normals, in mean edge lengths (module docs);
@@ -494,6 +526,11 @@ impl Rings {
     fn autocorrelation(&self, input: &TriMesh, output: &TriMesh) -> f64 {
         autocorrelation_over(input, output, (&self.off, &self.ring))
     }
+
+    #[cfg(test)]
+    fn into_parts(self) -> (Vec<u32>, Vec<u32>) {
+        (self.off, self.ring)
+    }
 }
 
 /// The lighter passes `auto` steps down to, in turn, while the pass it has removed shape
@@ -535,6 +572,136 @@ fn lighten(mesh: &TriMesh, rings: &Rings, tried: Tried) -> (Tried, usize) {
     (cur, steps)
 }
 
+/// The windowed sinc pass bands (order [`LOW_PASS_ITERATIONS`]) that `auto` weighs against its
+/// adaptive pass by their risk estimates (module docs, "Which filter"): 3D Slicer's default
+/// smoothing (0.01) and VTK's default (0.1, about Taubin's filter).
+pub const LOW_PASS_BANDS: [f64; 2] = [0.01, 0.1];
+
+/// The order of the [`LOW_PASS_BANDS`] filters (VTK's and 3D Slicer's default).
+pub const LOW_PASS_ITERATIONS: usize = 20;
+
+/// The step of the risk estimate's finite difference, in noise standard deviations.
+const RISK_STEP: f64 = 0.05;
+
+/// How much lower a low-pass filter's [`pass_risk`] must be than the adaptive pass's for `auto`
+/// to take it: the scatter of the estimate from one probe (on a noisy icosphere, the estimate
+/// minus the true error reads -0.01 to +0.05 for the filters; `tests` below). Below it the two
+/// are a tie, and the adaptive pass, which keeps creases, is kept.
+pub const RISK_MARGIN: f64 = 0.03;
+
+/// The fewest vertices a mesh must have for `auto` to weigh the filters: the estimate from one
+/// probe scatters as `1 / sqrt(N)` (±0.03 at 2,562 vertices), so on a mesh of a few hundred
+/// vertices its scatter is larger than the margins between the passes. On the benchmark's
+/// 422-vertex UV sphere and 523-vertex nut the estimate picked a filter on 4 of 18 cases and all
+/// four lost (the sphere at 0.5, draw 2: 0.68 -> 1.03 x the best peer).
+pub const MIN_WEIGHED_VERTICES: usize = 1000;
+
+/// The input moved along `normals` by `step` times a random sign per vertex (a fixed seed, so
+/// the same for every run and thread count), and those signs. The signs must be independent of
+/// the vertex order: a structured sequence (a multiplicative hash of the index) correlates with
+/// the neighbours of a mesh written in order and biases the divergence.
+fn probe(mesh: &TriMesh, normals: &[nalgebra::Vector3<f64>], step: f64) -> (TriMesh, Vec<f64>) {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x005E_ED0F_5CE5);
+    let signs: Vec<f64> = (0..mesh.n_vertices())
+        .map(|_| if rng.random::<bool>() { 1.0 } else { -1.0 })
+        .collect();
+    let pos = mesh
+        .positions()
+        .iter()
+        .zip(normals)
+        .zip(&signs)
+        .map(|((p, n), &b)| p + n * (step * b))
+        .collect();
+    let moved = TriMesh::new(pos, mesh.faces().to_vec()).unwrap_or_else(|_| mesh.clone());
+    (moved, signs)
+}
+
+/// Stein's unbiased risk estimate of a pass's squared error along `normals`, per vertex and in
+/// units of the noise variance `s^2` (Stein 1981; the Monte-Carlo divergence of Ramani, Blu &
+/// Unser 2008): `(|r|^2 - N s^2 + 2 s^2 div) / (N s^2)` for the residual `r_v = n_v · (q_v - p_v)`
+/// of the output `q` against the input `p`, and `div = sum_v b_v n_v · (q'_v - q_v) / step` from
+/// the output `q'` of the same pass on the input moved by `step b_v` along `n_v` (random signs).
+/// For white noise of standard deviation `s` along the normals its expectation is the mean
+/// squared distance from the output to the clean surface along them, whatever the pass; it
+/// needs no clean surface.
+pub fn pass_risk(
+    input: &TriMesh,
+    normals: &[nalgebra::Vector3<f64>],
+    s: f64,
+    (out, probed): (&TriMesh, &TriMesh),
+    (signs, step): (&[f64], f64),
+) -> f64 {
+    let n = input.n_vertices();
+    if n == 0 || s.is_nan() || s <= 0.0 || out.n_vertices() != n || probed.n_vertices() != n {
+        return f64::NAN;
+    }
+    let (p, q, qp) = (input.positions(), out.positions(), probed.positions());
+    let (mut rr, mut div) = (0.0, 0.0);
+    for v in 0..n {
+        let r = normals[v].dot(&(q[v] - p[v]));
+        rr += r * r;
+        div += signs[v] * normals[v].dot(&(qp[v] - q[v])) / step;
+    }
+    let nf = n as f64;
+    (rr - nf * s * s + 2.0 * s * s * div) / (nf * s * s)
+}
+
+/// The pass `auto` keeps among its adaptive pass `kept` (parameters `p`) and the
+/// [`LOW_PASS_BANDS`] filters: the lowest [`pass_risk`], with noise `sigma` mean edge lengths
+/// along `normals`, a filter only when it is lower than the adaptive pass's by more than
+/// [`RISK_MARGIN`]. Returns the parameters, the output and report, the risks (adaptive first)
+/// and the pass band chosen, if a filter was.
+fn least_risk(
+    mesh: &TriMesh,
+    normals: &[nalgebra::Vector3<f64>],
+    sigma: f64,
+    (p, kept): (DenoiseParams, (TriMesh, super::DenoiseReport)),
+) -> (
+    DenoiseParams,
+    (TriMesh, super::DenoiseReport),
+    [f64; 1 + LOW_PASS_BANDS.len()],
+    Option<f64>,
+) {
+    let s = sigma * crate::mesh::mean_edge_length(mesh);
+    let step = RISK_STEP * s;
+    let (probed, signs) = probe(mesh, normals, step);
+    let risk_of = |q: &DenoiseParams, out: &TriMesh| -> Option<f64> {
+        let (_, out_probed, _) = run_pass(&probed, q)?;
+        Some(pass_risk(
+            mesh,
+            normals,
+            s,
+            (out, &out_probed),
+            (&signs, step),
+        ))
+    };
+    let mut risks = [f64::NAN; 1 + LOW_PASS_BANDS.len()];
+    let Some(r0) = risk_of(&p, &kept.0) else {
+        return (p, kept, risks, None);
+    };
+    risks[0] = r0;
+    let mut best = (r0, p, kept, None);
+    for (i, band) in LOW_PASS_BANDS.into_iter().enumerate() {
+        let mut q = p;
+        q.low_pass = Some(super::LowPassParams {
+            passband: band,
+            iterations: LOW_PASS_ITERATIONS,
+        });
+        // The filter's uniform weights already even out the vertices along the surface.
+        q.vertex_update.tangential_iterations = 0;
+        let Some((q, out, report)) = run_pass(mesh, &q) else {
+            continue;
+        };
+        let r = risk_of(&q, &out).unwrap_or(f64::NAN);
+        risks[i + 1] = r;
+        if r < best.0 && r < r0 - RISK_MARGIN {
+            best = (r, q, (out, report), Some(band));
+        }
+    }
+    (best.1, best.2, risks, best.3)
+}
+
 /// The `auto` preset's parameters for `mesh` and what was measured (module docs).
 pub fn auto_params(mesh: &TriMesh) -> (DenoiseParams, AutoChoice) {
     let (p, c, _) = auto_params_and_pass(mesh);
@@ -550,14 +717,20 @@ pub struct Source {
     /// Whether its image reads clean ([`crate::volume::ImageNoise::is_clean`]); `None`: not
     /// read (a mask surface, or no interior to read).
     pub image_clean: Option<bool>,
+    /// The pass input was extracted from an image (a pipeline's pass): its roughness is the
+    /// image's (partial-volume terraces, speckle blobs), not white noise along the normals, so
+    /// the risk estimate that weighs the low-pass filters does not hold, and they are not
+    /// weighed (module docs, "Which filter").
+    pub from_image: bool,
 }
 
 impl Source {
-    /// A source known only by its surface's noise estimate.
+    /// A surface extracted from an image, known only by its noise estimate.
     pub fn surface(noise: f64) -> Source {
         Source {
             surface_noise: Some(noise),
             image_clean: None,
+            from_image: true,
         }
     }
 }
@@ -569,7 +742,7 @@ impl Source {
 /// that reads noisy (a large smooth shape under speckle) gets the full pass (docs/results.md,
 /// "Speckled images that read smooth"). The surface estimate is recorded either way.
 pub fn auto_params_from(mesh: &TriMesh, source: Source) -> (DenoiseParams, AutoChoice) {
-    let (mut p, mut c) = auto_params(mesh);
+    let (mut p, mut c, _) = choose(mesh, !source.from_image);
     c.source_noise_sigma = source.surface_noise;
     let clean_source = source.surface_noise.is_some_and(|s| s < CLEAN_SOURCE_NOISE)
         && source.image_clean != Some(false);
@@ -587,6 +760,18 @@ pub fn auto_params_from(mesh: &TriMesh, source: Source) -> (DenoiseParams, AutoC
 /// (the pass is deterministic, so the result is the same).
 pub fn auto_params_and_pass(
     mesh: &TriMesh,
+) -> (
+    DenoiseParams,
+    AutoChoice,
+    Option<(TriMesh, super::DenoiseReport)>,
+) {
+    choose(mesh, true)
+}
+
+/// [`auto_params_and_pass`], weighing the low-pass filters only when `weigh_filters`.
+fn choose(
+    mesh: &TriMesh,
+    weigh_filters: bool,
 ) -> (
     DenoiseParams,
     AutoChoice,
@@ -618,6 +803,7 @@ pub fn auto_params_and_pass(
     // smooths less").
     let (mut rise, mut autocorrelation, mut lighter) = (0.0, None, 0);
     let mut input_autocorrelation = None;
+    let (mut risks, mut low_pass_band) = (None, None);
     let mut kept = None;
     if sigma >= CREASE_NOISE_FLOOR {
         let rings = smoothed
@@ -653,9 +839,23 @@ pub fn auto_params_and_pass(
                 Some(x) if x > SHAPE_RESIDUAL => (tried, 0),
                 _ => lighten(mesh, &rings, tried),
             };
-            p = q;
             (autocorrelation, lighter) = (Some(ac), steps);
-            kept = Some((out, report));
+            // Closed surfaces only: on an open one the adaptive pass moves the border, which the
+            // filters hold, and the smoothed normals near the border (pulled inwards by the
+            // Taubin steps) are not the noise's direction (module docs, "Which filter").
+            if weigh_filters
+                && report.free_boundary_vertices == 0
+                && mesh.n_vertices() >= MIN_WEIGHED_VERTICES
+            {
+                let sm = smoothed.get_or_insert_with(|| Smoothed::with_rings(mesh, rings.clone()));
+                let noise = sigma_smoothed.map_or(sigma, |x| x.max(sigma));
+                let (q, pass, r, band) = least_risk(mesh, &sm.normals, noise, (q, (out, report)));
+                (p, risks, low_pass_band) = (q, Some(r), band);
+                kept = Some(pass);
+            } else {
+                p = q;
+                kept = Some((out, report));
+            }
         }
     }
     let choice = AutoChoice {
@@ -676,6 +876,8 @@ pub fn auto_params_and_pass(
         source_noise_sigma: None,
         external_iterations: p.external_iterations,
         vertex_iterations: p.vertex_update.iterations,
+        risks,
+        low_pass_band,
     };
     (p, choice, kept)
 }
@@ -911,13 +1113,23 @@ mod tests {
         );
         let (kept, report) = kept.unwrap();
         assert_eq!(report.params, p);
-        let ac = residual_autocorrelation(&noisy, &kept);
+        // The lighter adaptive pass (weighed against the low-pass filters afterwards).
+        let mut adaptive = p;
+        adaptive.low_pass = None;
+        adaptive.vertex_update.tangential_iterations = 2; // the filter's pass has none
+        let mut lighter = noisy.clone();
+        super::super::denoise(&mut lighter, &adaptive).unwrap();
+        let ac = residual_autocorrelation(&noisy, &lighter);
         assert_eq!(c.residual_autocorrelation, Some(ac));
         let msae = |m: &TriMesh| crate::metrics::compare(m, &clean).unwrap().msae_deg;
-        let (light, full) = (msae(&kept), msae(&out));
+        let (light, full) = (msae(&lighter), msae(&out));
         assert!(light < 0.65 * full, "{light} against {full}");
         // Pinned about 5 % above the value measured on 2026-12-25 (7.309 degrees).
         assert!(light <= 1.05 * 7.309, "{light}");
+        // Weighed by their risk estimates, the low-pass filter of VTK's default pass band beats
+        // even the lighter pass here (measured 4.090 degrees on 2026-12-25).
+        assert_eq!(c.low_pass_band, Some(LOW_PASS_BANDS[1]), "{c:?}");
+        assert!(msae(&kept) <= 1.05 * 4.090, "{}", msae(&kept));
         // The kept pass is the chosen one.
         let mut again = noisy.clone();
         super::super::denoise(&mut again, &p).unwrap();
@@ -978,6 +1190,107 @@ mod tests {
     /// noise, and the prefilter runs. A regular torus at 0.2 reads the same both ways and keeps
     /// the weak-noise choice.
     #[test]
+    fn the_risk_estimate_follows_the_error_of_a_filter() {
+        // White noise along the normals of an icosphere, removed by the two low-pass filters
+        // `auto` weighs: the estimate (which sees only the noisy input, the output and one
+        // probed output) agrees with the true mean squared error along the normals.
+        let clean = shapes::icosphere(4, 10.0);
+        let normals = crate::mesh::vertex_normals(&clean);
+        let l = crate::mesh::mean_edge_length(&clean);
+        for (sigma, seed) in [(0.2, 3), (0.5, 4), (0.2, 5), (0.5, 8)] {
+            let noisy = with_noise(&clean, sigma, seed);
+            let s = sigma * l;
+            let step = RISK_STEP * s;
+            let (probed, signs) = probe(&noisy, &normals, step);
+            for band in LOW_PASS_BANDS {
+                let (off, ring) = Rings::of(&noisy).into_parts();
+                let filter = |m: &TriMesh| {
+                    let mut pos = m.positions().to_vec();
+                    let held = vec![false; pos.len()];
+                    crate::mesh::smooth::windowed_sinc(
+                        &mut pos,
+                        (&off, &ring),
+                        &held,
+                        LOW_PASS_ITERATIONS,
+                        band,
+                    );
+                    TriMesh::new(pos, m.faces().to_vec()).unwrap()
+                };
+                let (out, out_probed) = (filter(&noisy), filter(&probed));
+                let risk = pass_risk(&noisy, &normals, s, (&out, &out_probed), (&signs, step));
+                let truth = out
+                    .positions()
+                    .iter()
+                    .zip(clean.positions())
+                    .zip(&normals)
+                    .map(|((q, c), n)| n.dot(&(q - c)).powi(2))
+                    .sum::<f64>()
+                    / (clean.n_vertices() as f64 * s * s);
+                // One probe: its off-diagonal terms scatter the estimate by a few hundredths
+                // (measured -0.01 to +0.05 here); a missing or doubled divergence term would be
+                // off by 0.1-0.4.
+                assert!(
+                    (risk - truth).abs() < 0.07,
+                    "noise {sigma}, band {band}: risk {risk}, truth {truth}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn auto_takes_the_filter_of_least_risk() {
+        // A torus coarse around its tube (2,400 faces, 10 around the tube: 36 degrees between
+        // neighbouring faces there)
+        // under noise of 0.3 edge lengths: a low-pass filter of the vertices is closer to it
+        // than normal filtering over two edge lengths, and the risk estimate says so. A noisy
+        // cube keeps the adaptive pass, which keeps its creases.
+        let msae = |m: &TriMesh, c: &TriMesh| crate::metrics::compare(m, c).unwrap().msae_deg;
+        for (clean, low) in [
+            (shapes::torus(10.0, 3.0, 120, 10), true),
+            (shapes::cube_grid(20, 10.0), false),
+        ] {
+            let noisy = with_noise(&clean, 0.3, 8);
+            let (p, c, kept) = auto_params_and_pass(&noisy);
+            let risks = c.risks.unwrap();
+            assert_eq!(c.low_pass_band.is_some(), low, "{c:?}");
+            // A pipeline's pass (a surface from an image, whose roughness is not white noise)
+            // does not weigh the filters.
+            let (q, from_image) = Preset::Auto.params_from(&noisy, Source::surface(0.3));
+            let from_image = from_image.unwrap();
+            assert!(
+                from_image.risks.is_none() && q.low_pass.is_none(),
+                "{from_image:?}"
+            );
+            assert_eq!(p.low_pass.map(|l| l.passband), c.low_pass_band);
+            let least = risks.iter().copied().fold(f64::INFINITY, f64::min);
+            match c.low_pass_band {
+                None => assert!(risks[0] <= least + RISK_MARGIN, "{risks:?}"),
+                Some(b) => {
+                    let r = risks[1 + LOW_PASS_BANDS.iter().position(|&x| x == b).unwrap()];
+                    assert!(r == least && r < risks[0] - RISK_MARGIN, "{risks:?}");
+                }
+            }
+            // The kept pass is the chosen one, and the others would have been further off.
+            let (kept, _) = kept.unwrap();
+            let mut again = noisy.clone();
+            super::super::denoise(&mut again, &p).unwrap();
+            assert_eq!(kept.positions(), again.positions());
+            let mut other = p;
+            other.low_pass = if low {
+                None
+            } else {
+                Some(super::super::LowPassParams {
+                    passband: LOW_PASS_BANDS[0],
+                    iterations: LOW_PASS_ITERATIONS,
+                })
+            };
+            let mut alt = noisy.clone();
+            super::super::denoise(&mut alt, &other).unwrap();
+            assert!(msae(&kept, &clean) < msae(&alt, &clean), "{low}");
+        }
+    }
+
+    #[test]
     fn slivers_are_read_along_smoothed_normals() {
         let slivers = with_noise(&shapes::torus(10.0, 3.0, 400, 12), 0.35, 3);
         let (p, c) = auto_params(&slivers);
@@ -1021,6 +1334,7 @@ mod tests {
             let from = Source {
                 surface_noise: source,
                 image_clean: None,
+                from_image: true,
             };
             let (p, c) = Preset::Auto.params_from(&weak, from);
             let c = c.unwrap();
@@ -1051,6 +1365,7 @@ mod tests {
             let from = Source {
                 surface_noise: Some(0.07),
                 image_clean,
+                from_image: true,
             };
             let (p, c) = Preset::Auto.params_from(&weak, from);
             assert_eq!(p.external_iterations, expected, "{image_clean:?}");

@@ -233,25 +233,8 @@ pub fn denoise_with(
         anchored: &anchored,
         params,
     };
-    report.prefilter_seconds = pass.prefilter(&mut pos, fold_guard.as_mut());
-    // After the prefilter, whose rounds resolve part of a noisy input's tangle (on the thesis'
-    // Fandisk 2.395 -> 2.364 degrees against untangling first).
-    if let Some(g) = fold_guard.as_mut() {
-        g.untangle(&mut pos, &anchored);
-    }
     let mut all_stats = QpTally::default();
-    let mut previous: Option<patches::Neighborhoods> = None;
-    for it in 0..params.external_iterations {
-        let ir = pass.external_iteration(
-            it,
-            &mut pos,
-            fold_guard.as_mut(),
-            &mut previous,
-            &mut all_stats,
-        )?;
-        report.iterations.push(ir);
-    }
-    release_free_heap();
+    pass.steps(&mut pos, fold_guard.as_mut(), &mut report, &mut all_stats)?;
     let t_finish = Instant::now();
     pass.finish(
         &input_pos,
@@ -444,6 +427,51 @@ impl Pass<'_> {
         self.params.bilateral.sigma_c.unwrap_or_else(|| {
             scale * bilateral::mean_adjacent_centroid_distance(centroids, &self.topo.face_neighbors)
         })
+    }
+
+    /// The pass's smoothing before its end ([`Pass::finish`]): the low-pass filter of
+    /// `params.low_pass`, or the prefilter and the external iterations of the adaptive patches.
+    fn steps(
+        &self,
+        pos: &mut Vec<Point3<f64>>,
+        mut fold_guard: Option<&mut guard::FoldGuard>,
+        report: &mut DenoiseReport,
+        all_stats: &mut QpTally,
+    ) -> Result<(), DenoiseError> {
+        let params = self.params;
+        if let Some(lp) = params.low_pass {
+            // The end of the pass (guard, volume) follows as for the adaptive steps.
+            let t = Instant::now();
+            let (off, ring) = vertex_update::vertex_rings(self.faces, self.topo, pos.len());
+            crate::mesh::smooth::windowed_sinc(
+                pos,
+                (&off, &ring),
+                self.anchored,
+                lp.iterations,
+                lp.passband,
+            );
+            report.low_pass_seconds = t.elapsed().as_secs_f64();
+            return Ok(());
+        }
+        report.prefilter_seconds = self.prefilter(pos, fold_guard.as_deref_mut());
+        // After the prefilter, whose rounds resolve part of a noisy input's tangle (on the
+        // thesis' Fandisk 2.395 -> 2.364 degrees against untangling first).
+        if let Some(g) = fold_guard.as_deref_mut() {
+            g.untangle(pos, self.anchored);
+        }
+        let mut previous: Option<patches::Neighborhoods> = None;
+        for it in 0..params.external_iterations {
+            let ir = self.external_iteration(
+                it,
+                pos,
+                fold_guard.as_deref_mut(),
+                &mut previous,
+                all_stats,
+            )?;
+            report.iterations.push(ir);
+        }
+        release_free_heap();
+        Ok(())
     }
 
     /// The prefilter for strong noise (section 5.6): `rounds` times, bilateral normal filtering

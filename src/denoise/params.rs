@@ -243,6 +243,21 @@ pub struct DenoiseParams {
     pub volume: volume::VolumeParams,
     /// Test every QP for convexity on its constraint plane (for the report; O(n^3) per face).
     pub report_convexity: bool,
+    /// A low-pass filter run instead of the prefilter and the external iterations (the rest of
+    /// the pass, its fold guard and volume correction, as for the adaptive steps). Off in every
+    /// preset; `auto` sets it where its risk estimate says the filter is closer to the surface
+    /// than the adaptive pass ([`super::adapt`], "Which filter").
+    pub low_pass: Option<LowPassParams>,
+}
+
+/// The windowed sinc low-pass filter of a pass ([`crate::mesh::smooth::windowed_sinc`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LowPassParams {
+    /// Pass-band frequency of the uniform Laplacian, in (0, 2); smaller smooths more.
+    pub passband: f64,
+    /// Order of the Chebyshev polynomial (one umbrella product each).
+    pub iterations: usize,
 }
 
 impl Default for DenoiseParams {
@@ -426,6 +441,7 @@ impl DenoiseParams {
             },
             // An O(n^3) statistic per QP (about 5 % of a pass): on request only.
             report_convexity: false,
+            low_pass: None,
         }
     }
 
@@ -506,6 +522,18 @@ impl DenoiseParams {
         }
         if s.max_iterations == 0 {
             return Err(bad("solver.max_iterations", 0, "must be at least 1"));
+        }
+        if let Some(lp) = self.low_pass {
+            if !(lp.passband > 0.0 && lp.passband < 2.0) {
+                return Err(bad("low_pass.passband", lp.passband, "must be in (0, 2)"));
+            }
+            if !(1..=10_000).contains(&lp.iterations) {
+                return Err(bad(
+                    "low_pass.iterations",
+                    lp.iterations,
+                    "must be 1 to 10000",
+                ));
+            }
         }
         Ok(())
     }

@@ -156,6 +156,9 @@ pub struct DenoiseReport {
     /// The input's mean edge length (the normalisation scale).
     pub mean_edge_length: f64,
     pub prefilter_seconds: f64,
+    /// Time of the low-pass filter that replaced the adaptive steps
+    /// ([`super::DenoiseParams::low_pass`]; 0 when there was none).
+    pub low_pass_seconds: f64,
     pub iterations: Vec<IterationReport>,
     /// QP statistics over all external iterations.
     pub qp: QpStats,
@@ -196,6 +199,7 @@ impl DenoiseReport {
             n_faces: mesh.n_faces(),
             mean_edge_length: mel,
             prefilter_seconds: 0.0,
+            low_pass_seconds: 0.0,
             iterations: Vec::new(),
             qp: QpStats::default(),
             guard: None,

@@ -713,6 +713,7 @@ impl Pipeline {
         let source = denoise::adapt::Source {
             surface_noise: st.mc_noise,
             image_clean: st.image_clean,
+            from_image: true,
         };
         let (params, auto): (DenoiseParams, _) = s.params.resolve_for(m, source);
         let v_in = mesh::signed_volume(m);
@@ -1003,6 +1004,7 @@ fn denoise_summary(rep: &denoise::DenoiseReport) -> DenoiseSummary {
         qp: serde_json::to_value(&rep.qp).unwrap_or_default(),
         seconds: serde_json::json!({
             "prefilter": rep.prefilter_seconds,
+            "low_pass": rep.low_pass_seconds,
             "iterations": rep.iterations.iter().map(|i| serde_json::json!({
                 "geometry": i.geometry_seconds,
                 "neighborhoods": i.neighborhood_seconds,
@@ -1185,9 +1187,13 @@ impl Pipeline {
     ) -> Result<(), RunError> {
         let ls = st.labels.as_mut().expect("label mode");
         let surfaces = ls.surfaces.as_mut().expect("checked order");
-        let (params, auto) = s
-            .params
-            .resolve_for(&surfaces.complex().0, Default::default());
+        let (params, auto) = s.params.resolve_for(
+            &surfaces.complex().0,
+            crate::denoise::adapt::Source {
+                from_image: true,
+                ..Default::default()
+            },
+        );
         // The fold guard's reference is the marching surface, as in `extract --labels --smooth`.
         let mut r =
             crate::denoise::joint::denoise_labels(surfaces, &params, Some(&ls.mc_positions))
