@@ -149,7 +149,8 @@ def test_denoise_defaults_to_auto_as_the_cli(cli, tmp_path):
 
     denoised, rep = medsurf.denoise(vertices, faces, external_iterations=1)
     np.testing.assert_array_equal(denoised, read_ply(out)[0])
-    assert rep["auto"] == expected["auto"]
+    # (fixed-size arrays of the report, such as `risks`, come to Python as tuples)
+    assert json.loads(json.dumps(rep["auto"])) == expected["auto"]
     assert rep["auto"]["noise_sigma"] > 0
     assert rep["params"] == expected["params"]
 

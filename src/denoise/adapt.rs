@@ -843,10 +843,17 @@ fn choose(
             // Closed surfaces only: on an open one the adaptive pass moves the border, which the
             // filters hold, and the smoothed normals near the border (pulled inwards by the
             // Taubin steps) are not the noise's direction (module docs, "Which filter").
-            if weigh_filters
+            // And only where the input's own roughness is white, as the estimate assumes (a raw
+            // marching-cubes surface's terraces are structured).
+            let weigh = weigh_filters
                 && report.free_boundary_vertices == 0
                 && mesh.n_vertices() >= MIN_WEIGHED_VERTICES
-            {
+                && *input_autocorrelation.get_or_insert_with(|| {
+                    smoothed
+                        .get_or_insert_with(|| Smoothed::with_rings(mesh, rings.clone()))
+                        .residual_autocorrelation()
+                }) <= SHAPE_RESIDUAL;
+            if weigh {
                 let sm = smoothed.get_or_insert_with(|| Smoothed::with_rings(mesh, rings.clone()));
                 let noise = sigma_smoothed.map_or(sigma, |x| x.max(sigma));
                 let (q, pass, r, band) = least_risk(mesh, &sm.normals, noise, (q, (out, report)));
