@@ -108,7 +108,9 @@
 //! from 0.83 to 1.17 x the best peer). A pipeline's pass is not weighed either
 //! ([`Source::from_image`]): a surface from an image has the image's structured roughness, not
 //! white noise. Nor is a mesh of fewer than [`MIN_WEIGHED_VERTICES`] vertices, where the
-//! estimate from one probe scatters more than the margins between the passes. On the benchmark's smooth shapes and creased meshes the adaptive
+//! estimate from one probe scatters more than the margins between the passes, nor an input
+//! whose own roughness reads structured (the residual of the 20 Taubin steps above
+//! [`SHAPE_RESIDUAL`], as a raw marching-cubes surface's terraces read). On the benchmark's smooth shapes and creased meshes the adaptive
 //! pass wins by far (set A: every case), so their outputs are unchanged; on the real meshes of
 //! the `scanned` set and the coarse meshes the filters win where they are better
 //! (docs/results.md, "Real meshes made by others"). The weighing costs one more adaptive pass
