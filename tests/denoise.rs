@@ -468,6 +468,7 @@ fn presets_and_overrides() {
     lp.low_pass = Some(denoise::LowPassParams {
         passband: 2.5,
         iterations: 20,
+        blend: 0.0,
     });
     assert!(
         lp.validate()
@@ -478,6 +479,7 @@ fn presets_and_overrides() {
     lp.low_pass = Some(denoise::LowPassParams {
         passband: 0.01,
         iterations: 0,
+        blend: 0.0,
     });
     assert!(
         lp.validate()
@@ -488,6 +490,7 @@ fn presets_and_overrides() {
     lp.low_pass = Some(denoise::LowPassParams {
         passband: 0.01,
         iterations: 20,
+        blend: 0.0,
     });
     let clean = mesh::shapes::torus(10.0, 3.0, 48, 16);
     let mut m = add_noise(&clean, 0.3, 4);
@@ -496,6 +499,44 @@ fn presets_and_overrides() {
     assert!(r.iterations.is_empty() && r.qp.count == 0 && r.low_pass_seconds > 0.0);
     assert!(((mesh::signed_volume(&m) - v0) / v0).abs() < 1e-4);
     assert!(msae(&m, &clean) < 0.5 * msae(&add_noise(&clean, 0.3, 4), &clean));
+    // A blend: the adaptive pass's output and the filter's, half and half, settled by the same
+    // guard and volume correction; a weight of 1 is the adaptive pass (no `low_pass` at all).
+    let noisy = add_noise(&clean, 0.3, 4);
+    let mut adaptive = noisy.clone();
+    let mut ap = lp;
+    ap.low_pass = None;
+    denoise::denoise(&mut adaptive, &ap).unwrap();
+    let mut half = noisy.clone();
+    let mut hp = lp;
+    hp.low_pass = Some(denoise::LowPassParams {
+        passband: 0.01,
+        iterations: 20,
+        blend: 0.5,
+    });
+    let r = denoise::denoise(&mut half, &hp).unwrap();
+    assert!(!r.iterations.is_empty() && r.low_pass_seconds > 0.0);
+    // Within the blend's tolerance (0.1 %) of the input's volume, as are both its ends.
+    assert!(((mesh::signed_volume(&half) - v0) / v0).abs() < 1e-3);
+    // The filter's end of a blend has no tangential steps.
+    let mut filtered = noisy.clone();
+    let mut fp = lp;
+    fp.vertex_update.tangential_iterations = 0;
+    denoise::denoise(&mut filtered, &fp).unwrap();
+    let (mut off_mid, mut spread) = (0.0, 0.0);
+    for v in 0..noisy.n_vertices() {
+        let (a, f) = (adaptive.positions()[v], filtered.positions()[v]);
+        off_mid += (half.positions()[v] - nalgebra::center(&a, &f)).norm();
+        spread += (a - f).norm();
+    }
+    // At the midpoint but where the guard holds a vertex back (none here).
+    assert!(off_mid < 1e-6 * spread, "{off_mid} vs {spread}");
+    hp.low_pass.as_mut().unwrap().blend = 1.0;
+    assert!(
+        hp.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("low_pass.blend")
+    );
 }
 
 /// The thesis presets' prefilter is the author's global smoothing (rounds of one bilateral

@@ -97,24 +97,33 @@
 //! adaptive pass it kept against the windowed sinc filters of [`LOW_PASS_BANDS`] (order
 //! [`LOW_PASS_ITERATIONS`]; [`crate::mesh::smooth`]), each run as a pass
 //! ([`super::DenoiseParams::low_pass`]: its fold guard and volume correction, no tangential
-//! steps), by Stein's unbiased estimate of the squared error along the normals
-//! ([`pass_risk`]), which needs no clean surface: the residual, the noise estimate and one more
-//! run of each pass on the input moved by a small random step along the normals give it. A
-//! filter is kept where its risk is lower than the adaptive pass's by more than
-//! [`RISK_MARGIN`] (the estimate's own scatter), the lowest such one. Only closed surfaces are
+//! steps), and against the blends of the adaptive output with each filter's, by Stein's
+//! unbiased estimate of the squared error along the normals ([`pass_risk`]), which needs no
+//! clean surface: the residual, the noise estimate and one more run of each pass on the input
+//! moved by a small random step along the normals give it. The estimate is linear in the
+//! output's residual and divergence ([`RiskTerms`]), so the risk of a blend `w A + (1 - w) F`
+//! is a quadratic in `w` whose minimum is in closed form (the SURE-optimal combination of
+//! Luisier & Blu's SURE-LET, with two terms); `auto` takes the blend (or the filter alone,
+//! `w = 0`) of least risk when it is below the adaptive pass's, and records its weight
+//! ([`super::LowPassParams::blend`]). Two estimates with errors of different kinds average out
+//! in a blend: where the adaptive pass and a filter are about as close to the surface (a tie
+//! for the estimate), their average is closer than either (the bunny at 0.2: 4.20 and 4.00
+//! degrees alone, 3.89 blended). Only closed surfaces are
 //! weighed: on an open one the adaptive pass denoises the border, which the filters hold, and
 //! the smoothed normals near a border are not the noise's direction; there the estimate picked
 //! a filter on 3 of the benchmark's 36 open cases and all three lost (the airplane at 0.2 went
 //! from 0.83 to 1.17 x the best peer). A pipeline's pass is not weighed either
 //! ([`Source::from_image`]): a surface from an image has the image's structured roughness, not
-//! white noise. Nor is a mesh of fewer than [`MIN_WEIGHED_VERTICES`] vertices, where the
-//! estimate from one probe scatters more than the margins between the passes, nor an input
+//! white noise. A mesh of fewer than [`PROBE_VERTICES`] vertices is probed more than once
+//! ([`probe_count`]), and one of fewer than [`MIN_WEIGHED_VERTICES`] not weighed, where the
+//! estimate scatters more than the margins between the passes; nor is an input
 //! whose own roughness reads structured (the residual of the 20 Taubin steps above
-//! [`SHAPE_RESIDUAL`], as a raw marching-cubes surface's terraces read). On the benchmark's smooth shapes and creased meshes the adaptive
-//! pass wins by far (set A: every case), so their outputs are unchanged; on the real meshes of
-//! the `scanned` set and the coarse meshes the filters win where they are better
-//! (docs/results.md, "Real meshes made by others"). The weighing costs one more adaptive pass
-//! and four low-pass passes, on copies.
+//! [`WHITE_INPUT_RESIDUAL`], as a raw marching-cubes surface's terraces read). On the benchmark's
+//! smooth shapes and creased meshes the adaptive pass wins by far, and its weight in the
+//! blend is 1 or close to it; on the real meshes of the `scanned` set and the coarse meshes the
+//! filters take a large share (docs/results.md, "Real meshes made by others"). The weighing
+//! costs one more adaptive pass and four low-pass passes, on copies, and the blend one more
+//! adaptive pass (the one whose parameters it records).
 //!
 //! Parameters the user sets explicitly are applied after this choice and win (the trial passes
 //! use the choice before them).
@@ -223,8 +232,13 @@ pub struct AutoChoice {
     /// (measured on closed surfaces outside pipelines, from [`CREASE_NOISE_FLOOR`] on; module
     /// docs, "Which filter").
     pub risks: Option<[f64; 1 + LOW_PASS_BANDS.len()]>,
-    /// The pass band of the low-pass filter chosen instead of the adaptive pass, if one was.
+    /// The pass band of the low-pass filter taken, alone or in a blend, if one was.
     pub low_pass_band: Option<f64>,
+    /// The weight of the adaptive pass's output in the blend taken (0: the filter alone), if
+    /// one was ([`super::LowPassParams::blend`]).
+    pub blend_weight: Option<f64>,
+    /// The risk estimate of that blend.
+    pub blend_risk: Option<f64>,
 }
 
 /// The robust noise level of `mesh` along its normals, in mean edge lengths (module docs);
@@ -545,6 +559,13 @@ pub const LIGHTER_PASSES: [(usize, usize); 2] = [(2, 2), (2, 1)];
 /// residual then holds smooth parts of the surface (module docs, "Where it smooths less").
 pub const SHAPE_RESIDUAL: f64 = 0.0;
 
+/// The residual autocorrelation of the 20 Taubin steps on the input up to which `auto` takes
+/// the input's roughness for white noise when it weighs the low-pass filters (module docs,
+/// "Which filter"): the benchmark's noisy meshes read -0.13 to -0.03 and a cow of very uneven
+/// faces 0.004 (its faces' unevenness is shape the Taubin steps move), the terraces and speckle
+/// blobs of raw marching-cubes surfaces 0.04-0.25.
+pub const WHITE_INPUT_RESIDUAL: f64 = 0.02;
+
 /// A pass chosen on a copy of the input, with its residual autocorrelation.
 type Tried = (DenoiseParams, TriMesh, super::DenoiseReport, f64);
 
@@ -585,26 +606,39 @@ pub const LOW_PASS_ITERATIONS: usize = 20;
 /// The step of the risk estimate's finite difference, in noise standard deviations.
 const RISK_STEP: f64 = 0.05;
 
-/// How much lower a low-pass filter's [`pass_risk`] must be than the adaptive pass's for `auto`
-/// to take it: the scatter of the estimate from one probe (on a noisy icosphere, the estimate
-/// minus the true error reads -0.01 to +0.05 for the filters; `tests` below). Below it the two
-/// are a tie, and the adaptive pass, which keeps creases, is kept.
-pub const RISK_MARGIN: f64 = 0.03;
+/// The fewest vertices a mesh must have for `auto` to weigh the filters: the estimate scatters
+/// as `1 / sqrt(vertices x probes)` (±0.03 at 2,562 vertices and one probe), and below this
+/// even [`MAX_PROBES`] probes see fewer than [`PROBE_VERTICES`]. With one probe on the
+/// benchmark's 422-vertex UV sphere and 523-vertex nut the estimate picked a filter alone on 4 of
+/// 18 cases and all four lost (the sphere at 0.5, draw 2: 0.68 -> 1.03 x the best peer).
+pub const MIN_WEIGHED_VERTICES: usize = 250;
 
-/// The fewest vertices a mesh must have for `auto` to weigh the filters: the estimate from one
-/// probe scatters as `1 / sqrt(N)` (±0.03 at 2,562 vertices), so on a mesh of a few hundred
-/// vertices its scatter is larger than the margins between the passes. On the benchmark's
-/// 422-vertex UV sphere and 523-vertex nut the estimate picked a filter on 4 of 18 cases and all
-/// four lost (the sphere at 0.5, draw 2: 0.68 -> 1.03 x the best peer).
-pub const MIN_WEIGHED_VERTICES: usize = 1000;
+/// The vertices the risk estimate should see: a mesh of fewer is probed [`probe_count`] times
+/// (at most [`MAX_PROBES`]) and the divergences averaged, so that the estimate's scatter, as
+/// `1 / sqrt(vertices x probes)`, stays about that of one probe on this many vertices.
+pub const PROBE_VERTICES: usize = 1000;
+
+/// The most probes of a small mesh.
+pub const MAX_PROBES: usize = 4;
+
+/// How many probes the risk estimate of a mesh of `n` vertices averages.
+pub fn probe_count(n: usize) -> usize {
+    PROBE_VERTICES.div_ceil(n.max(1)).clamp(1, MAX_PROBES)
+}
 
 /// The input moved along `normals` by `step` times a random sign per vertex (a fixed seed, so
 /// the same for every run and thread count), and those signs. The signs must be independent of
 /// the vertex order: a structured sequence (a multiplicative hash of the index) correlates with
 /// the neighbours of a mesh written in order and biases the divergence.
-fn probe(mesh: &TriMesh, normals: &[nalgebra::Vector3<f64>], step: f64) -> (TriMesh, Vec<f64>) {
+/// Probe `k` has seed `k` past the first.
+fn probe(
+    mesh: &TriMesh,
+    normals: &[nalgebra::Vector3<f64>],
+    step: f64,
+    k: u64,
+) -> (TriMesh, Vec<f64>) {
     use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x005E_ED0F_5CE5);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x005E_ED0F_5CE5 + k);
     let signs: Vec<f64> = (0..mesh.n_vertices())
         .map(|_| if rng.random::<bool>() { 1.0 } else { -1.0 })
         .collect();
@@ -619,6 +653,89 @@ fn probe(mesh: &TriMesh, normals: &[nalgebra::Vector3<f64>], step: f64) -> (TriM
     (moved, signs)
 }
 
+/// What [`pass_risk`] reads of one pass: the residual `r_v = n_v · (q_v - p_v)` of its output
+/// `q` against the input `p` along `normals`, and the Monte-Carlo divergence
+/// `div = sum_v b_v n_v · (q'_v - q_v) / step` from its output `q'` on the probed input. Both
+/// are linear in the output, so a blend of two passes' outputs has the blend of their terms.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RiskTerms {
+    /// `r_v` per vertex.
+    pub residual: Vec<f64>,
+    /// `div`.
+    pub divergence: f64,
+}
+
+impl RiskTerms {
+    /// The terms of the output `out` of a pass on `input`, and `probed` of the same pass on
+    /// the input moved by `step` times `signs` along `normals`; `None` when the vertex counts
+    /// differ.
+    pub fn of(
+        input: &TriMesh,
+        normals: &[nalgebra::Vector3<f64>],
+        (out, probed): (&TriMesh, &TriMesh),
+        (signs, step): (&[f64], f64),
+    ) -> Option<RiskTerms> {
+        let n = input.n_vertices();
+        if out.n_vertices() != n || probed.n_vertices() != n || normals.len() != n {
+            return None;
+        }
+        let (p, q, qp) = (input.positions(), out.positions(), probed.positions());
+        let mut divergence = 0.0;
+        let residual = (0..n)
+            .map(|v| {
+                divergence += signs[v] * normals[v].dot(&(qp[v] - q[v])) / step;
+                normals[v].dot(&(q[v] - p[v]))
+            })
+            .collect();
+        Some(RiskTerms {
+            residual,
+            divergence,
+        })
+    }
+
+    /// Stein's unbiased risk estimate from these terms with noise `s` (module docs of
+    /// [`pass_risk`]): `(|r|^2 - N s^2 + 2 s^2 div) / (N s^2)`.
+    pub fn risk(&self, s: f64) -> f64 {
+        self.blended(self, 1.0, s)
+    }
+
+    /// The risk of the output `w` times this pass's plus `1 - w` times `other`'s.
+    pub fn blended(&self, other: &RiskTerms, w: f64, s: f64) -> f64 {
+        let n = self.residual.len();
+        if n == 0 || s.is_nan() || s <= 0.0 || other.residual.len() != n {
+            return f64::NAN;
+        }
+        let rr: f64 = self
+            .residual
+            .iter()
+            .zip(&other.residual)
+            .map(|(a, b)| (w * a + (1.0 - w) * b).powi(2))
+            .sum();
+        let div = w * self.divergence + (1.0 - w) * other.divergence;
+        let nf = n as f64;
+        (rr - nf * s * s + 2.0 * s * s * div) / (nf * s * s)
+    }
+
+    /// The weight `w` in [0, 1] of this pass's output in its blend with `other`'s that
+    /// minimises [`RiskTerms::blended`] (the risk is quadratic in `w`):
+    /// `w = -(r_o · (r - r_o) + s^2 (div - div_o)) / |r - r_o|^2`, clamped; 1 when the two
+    /// outputs have the same residual.
+    pub fn best_weight(&self, other: &RiskTerms, s: f64) -> f64 {
+        let (mut num, mut den) = (0.0, 0.0);
+        for (a, b) in self.residual.iter().zip(&other.residual) {
+            num += b * (a - b);
+            den += (a - b) * (a - b);
+        }
+        num += s * s * (self.divergence - other.divergence);
+        let w = -num / den;
+        if den > 0.0 && w.is_finite() {
+            w.clamp(0.0, 1.0)
+        } else {
+            1.0
+        }
+    }
+}
+
 /// Stein's unbiased risk estimate of a pass's squared error along `normals`, per vertex and in
 /// units of the noise variance `s^2` (Stein 1981; the Monte-Carlo divergence of Ramani, Blu &
 /// Unser 2008): `(|r|^2 - N s^2 + 2 s^2 div) / (N s^2)` for the residual `r_v = n_v · (q_v - p_v)`
@@ -631,77 +748,118 @@ pub fn pass_risk(
     input: &TriMesh,
     normals: &[nalgebra::Vector3<f64>],
     s: f64,
-    (out, probed): (&TriMesh, &TriMesh),
-    (signs, step): (&[f64], f64),
+    outputs: (&TriMesh, &TriMesh),
+    probe: (&[f64], f64),
 ) -> f64 {
-    let n = input.n_vertices();
-    if n == 0 || s.is_nan() || s <= 0.0 || out.n_vertices() != n || probed.n_vertices() != n {
-        return f64::NAN;
-    }
-    let (p, q, qp) = (input.positions(), out.positions(), probed.positions());
-    let (mut rr, mut div) = (0.0, 0.0);
-    for v in 0..n {
-        let r = normals[v].dot(&(q[v] - p[v]));
-        rr += r * r;
-        div += signs[v] * normals[v].dot(&(qp[v] - q[v])) / step;
-    }
-    let nf = n as f64;
-    (rr - nf * s * s + 2.0 * s * s * div) / (nf * s * s)
+    RiskTerms::of(input, normals, outputs, probe).map_or(f64::NAN, |t| t.risk(s))
 }
 
-/// The pass `auto` keeps among its adaptive pass `kept` (parameters `p`) and the
-/// [`LOW_PASS_BANDS`] filters: the lowest [`pass_risk`], with noise `sigma` mean edge lengths
-/// along `normals`, a filter only when it is lower than the adaptive pass's by more than
-/// [`RISK_MARGIN`]. Returns the parameters, the output and report, the risks (adaptive first)
-/// and the pass band chosen, if a filter was.
+/// The weight of the adaptive pass in a blend is rounded to `1 / BLEND_STEPS` (a readable,
+/// repeatable parameter); a weight that rounds to 1 keeps the adaptive pass alone.
+const BLEND_STEPS: f64 = 100.0;
+
+/// What [`least_risk`] chose.
+struct Weighed {
+    params: DenoiseParams,
+    kept: (TriMesh, super::DenoiseReport),
+    risks: [f64; 1 + LOW_PASS_BANDS.len()],
+    band: Option<f64>,
+    blend: Option<(f64, f64)>,
+}
+
+/// The pass `auto` keeps among its adaptive pass `kept` (parameters `p`), the
+/// [`LOW_PASS_BANDS`] filters and the blends of the adaptive output with each filter's: the
+/// lowest [`pass_risk`], with noise `sigma` mean edge lengths along `normals`. The risk of a
+/// blend follows from the two passes' [`RiskTerms`] (they are linear in the output), and the
+/// weight of least risk from a quadratic ([`RiskTerms::best_weight`]); the pass the blend's
+/// parameters describe is then run ([`super::LowPassParams::blend`]). A filter alone is the
+/// blend of weight 0. Returns the parameters, the output and report, the risks of the three
+/// passes (adaptive first), the pass band taken, if any, and the weight and risk of the blend.
 fn least_risk(
     mesh: &TriMesh,
     normals: &[nalgebra::Vector3<f64>],
     sigma: f64,
     (p, kept): (DenoiseParams, (TriMesh, super::DenoiseReport)),
-) -> (
-    DenoiseParams,
-    (TriMesh, super::DenoiseReport),
-    [f64; 1 + LOW_PASS_BANDS.len()],
-    Option<f64>,
-) {
+) -> Weighed {
     let s = sigma * crate::mesh::mean_edge_length(mesh);
     let step = RISK_STEP * s;
-    let (probed, signs) = probe(mesh, normals, step);
-    let risk_of = |q: &DenoiseParams, out: &TriMesh| -> Option<f64> {
-        let (_, out_probed, _) = run_pass(&probed, q)?;
-        Some(pass_risk(
-            mesh,
-            normals,
-            s,
-            (out, &out_probed),
-            (&signs, step),
-        ))
+    let probes: Vec<_> = (0..probe_count(mesh.n_vertices()) as u64)
+        .map(|k| probe(mesh, normals, step, k))
+        .collect();
+    // The divergence averaged over the probes (the residual is the same for every probe).
+    let terms_of = |q: &DenoiseParams, out: &TriMesh| -> Option<RiskTerms> {
+        let mut terms: Option<RiskTerms> = None;
+        for (probed, signs) in &probes {
+            let (_, out_probed, _) = run_pass(probed, q)?;
+            let t = RiskTerms::of(mesh, normals, (out, &out_probed), (signs, step))?;
+            match terms.as_mut() {
+                Some(acc) => acc.divergence += t.divergence,
+                None => terms = Some(t),
+            }
+        }
+        terms.map(|mut t| {
+            t.divergence /= probes.len() as f64;
+            t
+        })
     };
-    let mut risks = [f64::NAN; 1 + LOW_PASS_BANDS.len()];
-    let Some(r0) = risk_of(&p, &kept.0) else {
-        return (p, kept, risks, None);
+    let mut w = Weighed {
+        params: p,
+        kept,
+        risks: [f64::NAN; 1 + LOW_PASS_BANDS.len()],
+        band: None,
+        blend: None,
     };
-    risks[0] = r0;
-    let mut best = (r0, p, kept, None);
+    let Some(adaptive) = terms_of(&p, &w.kept.0) else {
+        return w;
+    };
+    let r0 = adaptive.risk(s);
+    w.risks[0] = r0;
+    // (risk, weight, band) of the best blend, and the filter's pass.
+    type Pass = (DenoiseParams, TriMesh, super::DenoiseReport);
+    let mut best: Option<((f64, f64, f64), Pass)> = None;
     for (i, band) in LOW_PASS_BANDS.into_iter().enumerate() {
         let mut q = p;
         q.low_pass = Some(super::LowPassParams {
             passband: band,
             iterations: LOW_PASS_ITERATIONS,
+            blend: 0.0,
         });
         // The filter's uniform weights already even out the vertices along the surface.
         q.vertex_update.tangential_iterations = 0;
-        let Some((q, out, report)) = run_pass(mesh, &q) else {
+        let Some(pass) = run_pass(mesh, &q) else {
             continue;
         };
-        let r = risk_of(&q, &out).unwrap_or(f64::NAN);
-        risks[i + 1] = r;
-        if r < best.0 && r < r0 - RISK_MARGIN {
-            best = (r, q, (out, report), Some(band));
+        let Some(filter) = terms_of(&q, &pass.1) else {
+            continue;
+        };
+        w.risks[i + 1] = filter.risk(s);
+        let weight = (adaptive.best_weight(&filter, s) * BLEND_STEPS).round() / BLEND_STEPS;
+        let r = adaptive.blended(&filter, weight, s);
+        if weight < 1.0 && r < r0 && best.as_ref().is_none_or(|b| r < b.0.0) {
+            best = Some(((r, weight, band), pass));
         }
     }
-    (best.1, best.2, risks, best.3)
+    let Some(((r, weight, band), (q, out, report))) = best else {
+        return w;
+    };
+    w.band = Some(band);
+    w.blend = Some((weight, r));
+    if weight == 0.0 {
+        (w.params, w.kept) = (q, (out, report));
+        return w;
+    }
+    let mut b = p;
+    b.low_pass = Some(super::LowPassParams {
+        passband: band,
+        iterations: LOW_PASS_ITERATIONS,
+        blend: weight,
+    });
+    if let Some((b, out, report)) = run_pass(mesh, &b) {
+        (w.params, w.kept) = (b, (out, report));
+    } else {
+        (w.band, w.blend) = (None, None);
+    }
+    w
 }
 
 /// The `auto` preset's parameters for `mesh` and what was measured (module docs).
@@ -805,7 +963,7 @@ fn choose(
     // smooths less").
     let (mut rise, mut autocorrelation, mut lighter) = (0.0, None, 0);
     let mut input_autocorrelation = None;
-    let (mut risks, mut low_pass_band) = (None, None);
+    let (mut risks, mut low_pass_band, mut blend) = (None, None, None);
     let mut kept = None;
     if sigma >= CREASE_NOISE_FLOOR {
         let rings = smoothed
@@ -842,11 +1000,9 @@ fn choose(
                 _ => lighten(mesh, &rings, tried),
             };
             (autocorrelation, lighter) = (Some(ac), steps);
-            // Closed surfaces only: on an open one the adaptive pass moves the border, which the
-            // filters hold, and the smoothed normals near the border (pulled inwards by the
-            // Taubin steps) are not the noise's direction (module docs, "Which filter").
-            // And only where the input's own roughness is white, as the estimate assumes (a raw
-            // marching-cubes surface's terraces are structured).
+            // Closed surfaces only (on an open one the adaptive pass moves the border, which the
+            // filters hold), and only where the input's own roughness reads white, as the
+            // estimate assumes (not a marching-cubes surface's terraces; module docs).
             let weigh = weigh_filters
                 && report.free_boundary_vertices == 0
                 && mesh.n_vertices() >= MIN_WEIGHED_VERTICES
@@ -854,13 +1010,13 @@ fn choose(
                     smoothed
                         .get_or_insert_with(|| Smoothed::with_rings(mesh, rings.clone()))
                         .residual_autocorrelation()
-                }) <= SHAPE_RESIDUAL;
+                }) <= WHITE_INPUT_RESIDUAL;
             if weigh {
                 let sm = smoothed.get_or_insert_with(|| Smoothed::with_rings(mesh, rings.clone()));
                 let noise = sigma_smoothed.map_or(sigma, |x| x.max(sigma));
-                let (q, pass, r, band) = least_risk(mesh, &sm.normals, noise, (q, (out, report)));
-                (p, risks, low_pass_band) = (q, Some(r), band);
-                kept = Some(pass);
+                let w = least_risk(mesh, &sm.normals, noise, (q, (out, report)));
+                (p, risks, low_pass_band, blend) = (w.params, Some(w.risks), w.band, w.blend);
+                kept = Some(w.kept);
             } else {
                 p = q;
                 kept = Some((out, report));
@@ -887,6 +1043,8 @@ fn choose(
         vertex_iterations: p.vertex_update.iterations,
         risks,
         low_pass_band,
+        blend_weight: blend.map(|b| b.0),
+        blend_risk: blend.map(|b| b.1),
     };
     (p, choice, kept)
 }
@@ -1210,7 +1368,7 @@ mod tests {
             let noisy = with_noise(&clean, sigma, seed);
             let s = sigma * l;
             let step = RISK_STEP * s;
-            let (probed, signs) = probe(&noisy, &normals, step);
+            let (probed, signs) = probe(&noisy, &normals, step, 0);
             for band in LOW_PASS_BANDS {
                 let (off, ring) = Rings::of(&noisy).into_parts();
                 let filter = |m: &TriMesh| {
@@ -1247,12 +1405,70 @@ mod tests {
     }
 
     #[test]
+    fn a_blend_of_two_passes_has_the_risk_of_its_terms() {
+        // The two filters' outputs on a noisy icosphere: the blend's risk from their terms
+        // follows the true error of the blended output, and the weight of least risk is the
+        // minimum of that quadratic (a grid of weights finds none lower).
+        let clean = shapes::icosphere(4, 10.0);
+        let normals = crate::mesh::vertex_normals(&clean);
+        let l = crate::mesh::mean_edge_length(&clean);
+        let (off, ring) = Rings::of(&clean).into_parts();
+        let held = vec![false; clean.n_vertices()];
+        for (sigma, seed) in [(0.2, 3), (0.5, 4)] {
+            let noisy = with_noise(&clean, sigma, seed);
+            let (s, step) = (sigma * l, RISK_STEP * sigma * l);
+            let (probed, signs) = probe(&noisy, &normals, step, 0);
+            let filter = |m: &TriMesh, band: f64| {
+                let mut pos = m.positions().to_vec();
+                crate::mesh::smooth::windowed_sinc(
+                    &mut pos,
+                    (&off, &ring),
+                    &held,
+                    LOW_PASS_ITERATIONS,
+                    band,
+                );
+                TriMesh::new(pos, m.faces().to_vec()).unwrap()
+            };
+            let [a, b] = LOW_PASS_BANDS.map(|band| (filter(&noisy, band), filter(&probed, band)));
+            let ta = RiskTerms::of(&noisy, &normals, (&a.0, &a.1), (&signs, step)).unwrap();
+            let tb = RiskTerms::of(&noisy, &normals, (&b.0, &b.1), (&signs, step)).unwrap();
+            let w = ta.best_weight(&tb, s);
+            let best = ta.blended(&tb, w, s);
+            for k in 0..=20 {
+                let x = k as f64 / 20.0;
+                assert!(best <= ta.blended(&tb, x, s) + 1e-12, "{w} {x}");
+            }
+            assert_eq!(ta.risk(s), ta.blended(&tb, 1.0, s));
+            // A mesh of this size is probed once; smaller ones more often, up to four times.
+            assert_eq!(
+                [clean.n_vertices(), 999, 422, 100].map(probe_count),
+                [1, 2, 3, 4]
+            );
+            assert_eq!(tb.risk(s), ta.blended(&tb, 0.0, s));
+            let truth = (0..clean.n_vertices())
+                .map(|v| {
+                    let q = a.0.positions()[v].coords * w + b.0.positions()[v].coords * (1.0 - w);
+                    normals[v].dot(&(q - clean.positions()[v].coords)).powi(2)
+                })
+                .sum::<f64>()
+                / (clean.n_vertices() as f64 * s * s);
+            assert!((best - truth).abs() < 0.07, "{sigma}: {best} vs {truth}");
+        }
+    }
+
+    #[test]
     fn auto_takes_the_filter_of_least_risk() {
         // A torus coarse around its tube (2,400 faces, 10 around the tube: 36 degrees between
-        // neighbouring faces there)
-        // under noise of 0.3 edge lengths: a low-pass filter of the vertices is closer to it
-        // than normal filtering over two edge lengths, and the risk estimate says so. A noisy
-        // cube keeps the adaptive pass, which keeps its creases.
+        // neighbouring faces there) under noise of 0.3 edge lengths: a low-pass filter of the
+        // vertices is closer to it along the normals than normal filtering over two edge
+        // lengths, the risk estimate says so, and the blend it takes is closer than both. A
+        // noisy cube keeps the adaptive pass, which keeps its creases.
+        let along_normals = |m: &TriMesh, c: &TriMesh| {
+            let n = crate::mesh::vertex_normals(c);
+            (0..c.n_vertices())
+                .map(|v| n[v].dot(&(m.positions()[v] - c.positions()[v])).powi(2))
+                .sum::<f64>()
+        };
         let msae = |m: &TriMesh, c: &TriMesh| crate::metrics::compare(m, c).unwrap().msae_deg;
         for (clean, low) in [
             (shapes::torus(10.0, 3.0, 120, 10), true),
@@ -1271,31 +1487,39 @@ mod tests {
                 "{from_image:?}"
             );
             assert_eq!(p.low_pass.map(|l| l.passband), c.low_pass_band);
-            let least = risks.iter().copied().fold(f64::INFINITY, f64::min);
-            match c.low_pass_band {
-                None => assert!(risks[0] <= least + RISK_MARGIN, "{risks:?}"),
-                Some(b) => {
-                    let r = risks[1 + LOW_PASS_BANDS.iter().position(|&x| x == b).unwrap()];
-                    assert!(r == least && r < risks[0] - RISK_MARGIN, "{risks:?}");
-                }
-            }
-            // The kept pass is the chosen one, and the others would have been further off.
+            assert_eq!(p.low_pass.map(|l| l.blend), c.blend_weight);
+            // The kept pass is the chosen one, parameters and all.
             let (kept, _) = kept.unwrap();
             let mut again = noisy.clone();
             super::super::denoise(&mut again, &p).unwrap();
             assert_eq!(kept.positions(), again.positions());
-            let mut other = p;
-            other.low_pass = if low {
-                None
-            } else {
-                Some(super::super::LowPassParams {
-                    passband: LOW_PASS_BANDS[0],
-                    iterations: LOW_PASS_ITERATIONS,
-                })
+            // The adaptive pass alone and the filter alone (as weighed).
+            let mut adaptive = p;
+            adaptive.low_pass = None;
+            let mut filter = adaptive;
+            filter.vertex_update.tangential_iterations = 0;
+            filter.low_pass = Some(super::super::LowPassParams {
+                passband: c.low_pass_band.unwrap_or(LOW_PASS_BANDS[0]),
+                iterations: LOW_PASS_ITERATIONS,
+                blend: 0.0,
+            });
+            let run = |q: &DenoiseParams| {
+                let mut m = noisy.clone();
+                super::super::denoise(&mut m, q).unwrap();
+                m
             };
-            let mut alt = noisy.clone();
-            super::super::denoise(&mut alt, &other).unwrap();
-            assert!(msae(&kept, &clean) < msae(&alt, &clean), "{low}");
+            let (a, f) = (run(&adaptive), run(&filter));
+            let e = [&kept, &a, &f].map(|m| along_normals(m, &clean));
+            if let (Some(b), Some(r)) = (c.low_pass_band, c.blend_risk) {
+                // Taken with a lower risk than the adaptive pass's and at most the filter's
+                // own (a weight of 0 is a candidate); and truly closer along the normals.
+                let alone = risks[1 + LOW_PASS_BANDS.iter().position(|&x| x == b).unwrap()];
+                assert!(r < risks[0] && r <= alone + 1e-3, "{c:?}");
+                assert!(e[0] < e[1] && e[0] <= 1.02 * e[2], "{e:?} {c:?}");
+            } else {
+                assert_eq!(kept.positions(), a.positions());
+                assert!(msae(&kept, &clean) < msae(&f, &clean));
+            }
         }
     }
 

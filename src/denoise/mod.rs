@@ -135,6 +135,12 @@ pub fn denoise_against(
     )
 }
 
+/// The relative volume change up to which a blend ([`LowPassParams::blend`]) is not
+/// corrected again: the blend of two outputs whose volume was corrected differs from it by
+/// second-order terms (0.002-0.03 % on a coarse noisy torus), and correcting those locally moves
+/// the blend off both outputs (there 4.29 -> 4.52 degrees MSAE at a weight of 0.5).
+const BLEND_VOLUME_TOLERANCE: f64 = 1e-3;
+
 /// What a pass knows about its input besides the mesh, for [`denoise_with`].
 #[derive(Debug, Clone, Copy, Default)]
 pub struct PassInput<'a> {
@@ -237,13 +243,25 @@ pub fn denoise_with(
     pass.steps(&mut pos, fold_guard.as_mut(), &mut report, &mut all_stats)?;
     let t_finish = Instant::now();
     pass.finish(
-        &input_pos,
+        (&input_pos, None),
         &mut pos,
         small.as_ref(),
         fold_guard.as_mut(),
         &mut report,
     );
-    report.guard_and_volume_seconds = t_finish.elapsed().as_secs_f64();
+    let mut blend_seconds = 0.0;
+    if let Some(lp) = params.low_pass.filter(|lp| lp.blend > 0.0) {
+        pass.blend(
+            &input_pos,
+            &mut pos,
+            lp,
+            small.as_ref(),
+            fold_guard.as_mut(),
+            &mut report,
+        );
+        blend_seconds = report.low_pass_seconds;
+    }
+    report.guard_and_volume_seconds = t_finish.elapsed().as_secs_f64() - blend_seconds;
     // The guard's last whole-pass check judged every moved face at its output position, so a
     // crossing-free input gives a crossing-free output.
     report.output_crossing_free = crossing_free && fold_guard.is_some();
@@ -439,18 +457,9 @@ impl Pass<'_> {
         all_stats: &mut QpTally,
     ) -> Result<(), DenoiseError> {
         let params = self.params;
-        if let Some(lp) = params.low_pass {
+        if let Some(lp) = params.low_pass.filter(|lp| lp.blend == 0.0) {
             // The end of the pass (guard, volume) follows as for the adaptive steps.
-            let t = Instant::now();
-            let (off, ring) = vertex_update::vertex_rings(self.faces, self.topo, pos.len());
-            crate::mesh::smooth::windowed_sinc(
-                pos,
-                (&off, &ring),
-                self.anchored,
-                lp.iterations,
-                lp.passband,
-            );
-            report.low_pass_seconds = t.elapsed().as_secs_f64();
+            report.low_pass_seconds = self.low_pass(pos, lp);
             return Ok(());
         }
         report.prefilter_seconds = self.prefilter(pos, fold_guard.as_deref_mut());
@@ -472,6 +481,58 @@ impl Pass<'_> {
         }
         release_free_heap();
         Ok(())
+    }
+
+    /// The windowed sinc filter of `lp` applied to `pos` in place; returns its seconds.
+    fn low_pass(&self, pos: &mut [Point3<f64>], lp: LowPassParams) -> f64 {
+        let t = Instant::now();
+        let (off, ring) = vertex_update::vertex_rings(self.faces, self.topo, pos.len());
+        crate::mesh::smooth::windowed_sinc(
+            pos,
+            (&off, &ring),
+            self.anchored,
+            lp.iterations,
+            lp.passband,
+        );
+        t.elapsed().as_secs_f64()
+    }
+
+    /// The blend of a pass's finished adaptive output `pos` with the low-pass filter's output
+    /// of the input ([`LowPassParams::blend`]): every vertex moves to `blend` times its position
+    /// plus `1 - blend` times the filter's, then the pass's end settles the move (volume
+    /// correction, and the fold guard from the adaptive output, which it has judged).
+    fn blend(
+        &self,
+        input_pos: &[Point3<f64>],
+        pos: &mut Vec<Point3<f64>>,
+        lp: LowPassParams,
+        small: Option<&volume::SmallComponents>,
+        fold_guard: Option<&mut guard::FoldGuard>,
+        report: &mut DenoiseReport,
+    ) {
+        let mut filtered = input_pos.to_vec();
+        report.low_pass_seconds = self.low_pass(&mut filtered, lp);
+        // The filter's pass ends with the volume correction too (its guard is the blend's).
+        if self.params.volume.mode != volume::VolumeMode::Off {
+            volume::preserve_volume(
+                self.faces,
+                self.topo,
+                input_pos,
+                &mut filtered,
+                self.still,
+                &self.params.volume,
+            );
+        }
+        let adaptive = pos.clone();
+        // What the filter holds (the border, small closed components) keeps its adaptive end.
+        for (v, p) in pos.iter_mut().enumerate() {
+            if !self.anchored[v] {
+                *p = Point3::from(
+                    adaptive[v].coords * lp.blend + filtered[v].coords * (1.0 - lp.blend),
+                );
+            }
+        }
+        self.finish((input_pos, Some(&adaptive)), pos, small, fold_guard, report);
     }
 
     /// The prefilter for strong noise (section 5.6): `rounds` times, bilateral normal filtering
@@ -611,7 +672,7 @@ impl Pass<'_> {
     /// 1e-5 are further rounds of volume correction and check run (at most four in all).
     fn finish(
         &self,
-        input_pos: &[Point3<f64>],
+        (input_pos, blended_from): (&[Point3<f64>], Option<&[Point3<f64>]>),
         pos: &mut Vec<Point3<f64>>,
         small: Option<&volume::SmallComponents>,
         mut fold_guard: Option<&mut guard::FoldGuard>,
@@ -619,16 +680,18 @@ impl Pass<'_> {
     ) {
         let (faces, topo, params, still) = (self.faces, self.topo, self.params, self.still);
         let anchored = self.anchored;
+        // A blend's move starts from the finished adaptive output, whose own end ran already.
+        let first = blended_from.is_none();
         for round in 0..4 {
-            let start = if round == 0 {
-                input_pos.to_vec()
-            } else {
-                pos.clone()
+            let start = match (round, blended_from) {
+                (0, Some(a)) => a.to_vec(),
+                (0, None) => input_pos.to_vec(),
+                _ => pos.clone(),
             };
-            if let (Some(g), 0) = (fold_guard.as_deref_mut(), round) {
+            if let (Some(g), 0, true) = (fold_guard.as_deref_mut(), round, first) {
                 g.relax_held(pos, anchored, params.guard.relax_iterations);
             }
-            if round == 0 {
+            if round == 0 && first {
                 vertex_update::relax_tangentially(
                     faces,
                     topo,
@@ -638,13 +701,17 @@ impl Pass<'_> {
                     fold_guard.as_deref_mut(),
                 );
             }
-            if params.volume.mode != volume::VolumeMode::Off {
+            // A blend of two outputs whose volume was corrected has that volume to second
+            // order; correcting it again where it does not need it moves it off both outputs.
+            let settled = !first
+                && volume::relative_change(faces, input_pos, pos).abs() <= BLEND_VOLUME_TOLERANCE;
+            if params.volume.mode != volume::VolumeMode::Off && !settled {
                 let vr =
                     volume::preserve_volume(faces, topo, input_pos, pos, still, &params.volume);
                 report.volume.get_or_insert(vr);
             }
             if let Some(sc) = small.filter(|sc| sc.count > 0) {
-                if round == 0 {
+                if round == 0 && first {
                     let (ro, rl) = vertex_update::vertex_rings(faces, topo, pos.len());
                     sc.smooth(faces, (&ro, &rl), input_pos, pos);
                 } else {
@@ -659,7 +726,7 @@ impl Pass<'_> {
             if let Some(vr) = report.volume.as_mut() {
                 vr.change_after = change;
             }
-            if report.volume.is_none() || change.abs() <= 1e-5 {
+            if report.volume.is_none() || change.abs() <= 1e-5 || settled {
                 break;
             }
         }

@@ -244,9 +244,10 @@ pub struct DenoiseParams {
     /// Test every QP for convexity on its constraint plane (for the report; O(n^3) per face).
     pub report_convexity: bool,
     /// A low-pass filter run instead of the prefilter and the external iterations (the rest of
-    /// the pass, its fold guard and volume correction, as for the adaptive steps). Off in every
-    /// preset; `auto` sets it where its risk estimate says the filter is closer to the surface
-    /// than the adaptive pass ([`super::adapt`], "Which filter").
+    /// the pass, its fold guard and volume correction, as for the adaptive steps), or blended
+    /// with their output ([`LowPassParams::blend`]). Off in every preset; `auto` sets it where
+    /// its risk estimate says the filter, or a blend, is closer to the surface than the
+    /// adaptive pass ([`super::adapt`], "Which filter").
     pub low_pass: Option<LowPassParams>,
 }
 
@@ -258,6 +259,12 @@ pub struct LowPassParams {
     pub passband: f64,
     /// Order of the Chebyshev polynomial (one umbrella product each).
     pub iterations: usize,
+    /// The weight of the adaptive pass's output in a blend with the filter's, in [0, 1): 0 runs
+    /// the filter alone; above 0 the pass runs its adaptive steps and end, then moves every
+    /// vertex to `blend` times that position plus `1 - blend` times the filter's output of the
+    /// input, under the same fold guard and volume correction.
+    #[serde(default)]
+    pub blend: f64,
 }
 
 impl Default for DenoiseParams {
@@ -532,6 +539,14 @@ impl DenoiseParams {
                     "low_pass.iterations",
                     lp.iterations,
                     "must be 1 to 10000",
+                ));
+            }
+            if !(0.0..1.0).contains(&lp.blend) {
+                return Err(bad(
+                    "low_pass.blend",
+                    lp.blend,
+                    "must be in [0, 1) (0: the filter alone; leave `low_pass` out for the \
+                     adaptive pass alone)",
                 ));
             }
         }
