@@ -1356,6 +1356,15 @@ mod tests {
     /// plain estimate reads weak noise; along the smoothed surface's normals it reads strong
     /// noise, and the prefilter runs. A regular torus at 0.2 reads the same both ways and keeps
     /// the weak-noise choice.
+    /// `m` through the windowed sinc filter of pass band `band` (order
+    /// [`LOW_PASS_ITERATIONS`]) over `rings`, nothing held.
+    fn low_passed(m: &TriMesh, (off, ring): &(Vec<u32>, Vec<u32>), band: f64) -> TriMesh {
+        let mut pos = m.positions().to_vec();
+        let held = vec![false; pos.len()];
+        crate::mesh::smooth::windowed_sinc(&mut pos, (off, ring), &held, LOW_PASS_ITERATIONS, band);
+        TriMesh::new(pos, m.faces().to_vec()).unwrap()
+    }
+
     #[test]
     fn the_risk_estimate_follows_the_error_of_a_filter() {
         // White noise along the normals of an icosphere, removed by the two low-pass filters
@@ -1370,20 +1379,11 @@ mod tests {
             let step = RISK_STEP * s;
             let (probed, signs) = probe(&noisy, &normals, step, 0);
             for band in LOW_PASS_BANDS {
-                let (off, ring) = Rings::of(&noisy).into_parts();
-                let filter = |m: &TriMesh| {
-                    let mut pos = m.positions().to_vec();
-                    let held = vec![false; pos.len()];
-                    crate::mesh::smooth::windowed_sinc(
-                        &mut pos,
-                        (&off, &ring),
-                        &held,
-                        LOW_PASS_ITERATIONS,
-                        band,
-                    );
-                    TriMesh::new(pos, m.faces().to_vec()).unwrap()
-                };
-                let (out, out_probed) = (filter(&noisy), filter(&probed));
+                let rings = Rings::of(&noisy).into_parts();
+                let (out, out_probed) = (
+                    low_passed(&noisy, &rings, band),
+                    low_passed(&probed, &rings, band),
+                );
                 let risk = pass_risk(&noisy, &normals, s, (&out, &out_probed), (&signs, step));
                 let truth = out
                     .positions()
@@ -1412,24 +1412,17 @@ mod tests {
         let clean = shapes::icosphere(4, 10.0);
         let normals = crate::mesh::vertex_normals(&clean);
         let l = crate::mesh::mean_edge_length(&clean);
-        let (off, ring) = Rings::of(&clean).into_parts();
-        let held = vec![false; clean.n_vertices()];
+        let rings = Rings::of(&clean).into_parts();
         for (sigma, seed) in [(0.2, 3), (0.5, 4)] {
             let noisy = with_noise(&clean, sigma, seed);
             let (s, step) = (sigma * l, RISK_STEP * sigma * l);
             let (probed, signs) = probe(&noisy, &normals, step, 0);
-            let filter = |m: &TriMesh, band: f64| {
-                let mut pos = m.positions().to_vec();
-                crate::mesh::smooth::windowed_sinc(
-                    &mut pos,
-                    (&off, &ring),
-                    &held,
-                    LOW_PASS_ITERATIONS,
-                    band,
-                );
-                TriMesh::new(pos, m.faces().to_vec()).unwrap()
-            };
-            let [a, b] = LOW_PASS_BANDS.map(|band| (filter(&noisy, band), filter(&probed, band)));
+            let [a, b] = LOW_PASS_BANDS.map(|band| {
+                (
+                    low_passed(&noisy, &rings, band),
+                    low_passed(&probed, &rings, band),
+                )
+            });
             let ta = RiskTerms::of(&noisy, &normals, (&a.0, &a.1), (&signs, step)).unwrap();
             let tb = RiskTerms::of(&noisy, &normals, (&b.0, &b.1), (&signs, step)).unwrap();
             let w = ta.best_weight(&tb, s);
