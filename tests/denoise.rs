@@ -465,28 +465,23 @@ fn presets_and_overrides() {
     // A low-pass pass: its parameters are checked, and it keeps the volume (the pass's
     // correction) while moving the vertices.
     let mut lp = DenoiseParams::from_preset(Preset::Auto);
-    lp.low_pass = Some(denoise::LowPassParams {
-        passband: 2.5,
-        iterations: 20,
-        blend: 0.0,
-    });
-    assert!(
-        lp.validate()
-            .unwrap_err()
-            .to_string()
-            .contains("low_pass.passband")
-    );
-    lp.low_pass = Some(denoise::LowPassParams {
-        passband: 0.01,
-        iterations: 0,
-        blend: 0.0,
-    });
-    assert!(
-        lp.validate()
-            .unwrap_err()
-            .to_string()
-            .contains("low_pass.iterations")
-    );
+    // (passband, iterations, blend) out of range, and the field the error names; a blend
+    // weight of 1 is the adaptive pass (no `low_pass` at all).
+    for (passband, iterations, blend, field) in [
+        (2.5, 20, 0.0, "low_pass.passband"),
+        (0.01, 0, 0.0, "low_pass.iterations"),
+        (0.01, 20, 1.0, "low_pass.blend"),
+    ] {
+        lp.low_pass = Some(denoise::LowPassParams {
+            passband,
+            iterations,
+            blend,
+        });
+        assert!(
+            lp.validate().unwrap_err().to_string().contains(field),
+            "{field}"
+        );
+    }
     lp.low_pass = Some(denoise::LowPassParams {
         passband: 0.01,
         iterations: 20,
@@ -500,7 +495,7 @@ fn presets_and_overrides() {
     assert!(((mesh::signed_volume(&m) - v0) / v0).abs() < 1e-4);
     assert!(msae(&m, &clean) < 0.5 * msae(&add_noise(&clean, 0.3, 4), &clean));
     // A blend: the adaptive pass's output and the filter's, half and half, settled by the same
-    // guard and volume correction; a weight of 1 is the adaptive pass (no `low_pass` at all).
+    // guard and volume correction.
     let noisy = add_noise(&clean, 0.3, 4);
     let mut adaptive = noisy.clone();
     let mut ap = lp;
@@ -530,13 +525,6 @@ fn presets_and_overrides() {
     }
     // At the midpoint but where the guard holds a vertex back (none here).
     assert!(off_mid < 1e-6 * spread, "{off_mid} vs {spread}");
-    hp.low_pass.as_mut().unwrap().blend = 1.0;
-    assert!(
-        hp.validate()
-            .unwrap_err()
-            .to_string()
-            .contains("low_pass.blend")
-    );
 }
 
 /// The thesis presets' prefilter is the author's global smoothing (rounds of one bilateral

@@ -518,8 +518,22 @@ fn run_pass(
     mesh: &TriMesh,
     p: &DenoiseParams,
 ) -> Option<(DenoiseParams, TriMesh, super::DenoiseReport)> {
+    run_pass_over(mesh, p, None)
+}
+
+/// [`run_pass`] with the topology of `mesh`'s faces when the caller has it (passes on copies of
+/// one mesh, and on its probes, share it).
+fn run_pass_over(
+    mesh: &TriMesh,
+    p: &DenoiseParams,
+    topology: Option<&Topology>,
+) -> Option<(DenoiseParams, TriMesh, super::DenoiseReport)> {
     let mut out = mesh.clone();
-    let report = super::denoise(&mut out, p).ok()?;
+    let input = super::PassInput {
+        topology,
+        ..super::PassInput::default()
+    };
+    let report = super::denoise_with(&mut out, p, &input).ok()?;
     Some((*p, out, report))
 }
 
@@ -783,6 +797,9 @@ fn least_risk(
 ) -> Weighed {
     let s = sigma * crate::mesh::mean_edge_length(mesh);
     let step = RISK_STEP * s;
+    // Every pass here runs on the input's faces: one topology serves them all.
+    let topo = Topology::build(mesh);
+    let run = |m: &TriMesh, q: &DenoiseParams| run_pass_over(m, q, Some(&topo));
     let probes: Vec<_> = (0..probe_count(mesh.n_vertices()) as u64)
         .map(|k| probe(mesh, normals, step, k))
         .collect();
@@ -790,7 +807,7 @@ fn least_risk(
     let terms_of = |q: &DenoiseParams, out: &TriMesh| -> Option<RiskTerms> {
         let mut terms: Option<RiskTerms> = None;
         for (probed, signs) in &probes {
-            let (_, out_probed, _) = run_pass(probed, q)?;
+            let (_, out_probed, _) = run(probed, q)?;
             let t = RiskTerms::of(mesh, normals, (out, &out_probed), (signs, step))?;
             match terms.as_mut() {
                 Some(acc) => acc.divergence += t.divergence,
@@ -826,7 +843,7 @@ fn least_risk(
         });
         // The filter's uniform weights already even out the vertices along the surface.
         q.vertex_update.tangential_iterations = 0;
-        let Some(pass) = run_pass(mesh, &q) else {
+        let Some(pass) = run(mesh, &q) else {
             continue;
         };
         let Some(filter) = terms_of(&q, &pass.1) else {
@@ -854,7 +871,7 @@ fn least_risk(
         iterations: LOW_PASS_ITERATIONS,
         blend: weight,
     });
-    if let Some((b, out, report)) = run_pass(mesh, &b) {
+    if let Some((b, out, report)) = run(mesh, &b) {
         (w.params, w.kept) = (b, (out, report));
     } else {
         (w.band, w.blend) = (None, None);
