@@ -617,8 +617,15 @@ pub const LOW_PASS_BANDS: [f64; 2] = [0.01, 0.1];
 /// The order of the [`LOW_PASS_BANDS`] filters (VTK's and 3D Slicer's default).
 pub const LOW_PASS_ITERATIONS: usize = 20;
 
-/// The step of the risk estimate's finite difference, in noise standard deviations.
-const RISK_STEP: f64 = 0.05;
+/// The step of the risk estimate's finite difference, in noise standard deviations. The
+/// adaptive pass is not smooth at the scale of a tiny step (its neighbourhoods, active sets and
+/// fold guard switch): at 0.05 the estimated difference between its risk and a filter's was
+/// 0.39-0.48 above the true one on a coarse torus (0.17-0.19 at 0.2; the test below), and its
+/// own risk read 0.21 for a true 0.28 on the cow at noise 0.5 (0.26 at 0.2). What `auto`
+/// compares is that difference; over 132 such pairs on 66 benchmark meshes its error is 0.033
+/// on average (rms 0.050) at 0.05, 0.029 (0.042) at 0.2 and 0.031 (0.057) at 0.5
+/// (docs/results.md, "The probe's step").
+const RISK_STEP: f64 = 0.2;
 
 /// The fewest vertices a mesh must have for `auto` to weigh the filters: the estimate scatters
 /// as `1 / sqrt(vertices x probes)` (±0.03 at 2,562 vertices and one probe), and below this
@@ -1380,6 +1387,55 @@ mod tests {
         let held = vec![false; pos.len()];
         crate::mesh::smooth::windowed_sinc(&mut pos, (off, ring), &held, LOW_PASS_ITERATIONS, band);
         TriMesh::new(pos, m.faces().to_vec()).unwrap()
+    }
+
+    #[test]
+    fn the_risk_estimate_weighs_the_adaptive_pass_on_a_coarse_torus() {
+        // A torus of 32 x 8 segments under noise 0.35 and 0.5: what `auto` compares is the
+        // difference in risk between its adaptive pass and a filter. The adaptive pass switches
+        // (neighbourhoods, active sets, the fold guard) within a tiny probe step; at the step of
+        // 0.05 the estimated difference was 0.48 and 0.39 above the true one, at 0.2 it is 0.17
+        // and 0.19 above.
+        let clean = shapes::torus(10.0, 2.0, 32, 8);
+        let normals = crate::mesh::vertex_normals(&clean);
+        let l = crate::mesh::mean_edge_length(&clean);
+        let truth_of = |m: &TriMesh, s: f64| {
+            m.positions()
+                .iter()
+                .zip(clean.positions())
+                .zip(&normals)
+                .map(|((q, c), n)| n.dot(&(q - c)).powi(2))
+                .sum::<f64>()
+                / (clean.n_vertices() as f64 * s * s)
+        };
+        for (sigma, seed) in [(0.35, 4), (0.5, 5)] {
+            let noisy = with_noise(&clean, sigma, seed);
+            let (s, step) = (sigma * l, RISK_STEP * sigma * l);
+            let (probed, signs) = probe(&noisy, &normals, step, 0);
+            let (mut adaptive, _) = auto_params(&noisy);
+            adaptive.low_pass = None;
+            let mut filter = adaptive;
+            filter.low_pass = Some(super::super::LowPassParams {
+                passband: 0.1,
+                iterations: LOW_PASS_ITERATIONS,
+                blend: 0.0,
+            });
+            filter.vertex_update.tangential_iterations = 0;
+            let [(risk_a, truth_a), (risk_f, truth_f)] = [adaptive, filter].map(|p| {
+                let (_, out, _) = run_pass_over(&noisy, &p, None).unwrap();
+                let (_, out_probed, _) = run_pass_over(&probed, &p, None).unwrap();
+                let risk = pass_risk(&noisy, &normals, s, (&out, &out_probed), (&signs, step));
+                (risk, truth_of(&out, s))
+            });
+            // The filter is far closer here (true risks 0.57 and 0.16 at 0.35); the order
+            // holds at either step, the size of the gap only at the larger one.
+            assert!(truth_f < truth_a && risk_f < risk_a, "noise {sigma}");
+            let error = (risk_a - risk_f) - (truth_a - truth_f);
+            assert!(
+                error.abs() < 0.3,
+                "noise {sigma}: difference off by {error}"
+            );
+        }
     }
 
     #[test]
