@@ -842,14 +842,7 @@ fn least_risk(
     type Pass = (DenoiseParams, TriMesh, super::DenoiseReport);
     let mut best: Option<((f64, f64, f64), Pass)> = None;
     for (i, band) in LOW_PASS_BANDS.into_iter().enumerate() {
-        let mut q = p;
-        q.low_pass = Some(super::LowPassParams {
-            passband: band,
-            iterations: LOW_PASS_ITERATIONS,
-            blend: 0.0,
-        });
-        // The filter's uniform weights already even out the vertices along the surface.
-        q.vertex_update.tangential_iterations = 0;
+        let q = low_pass_of(&p, band, 0.0);
         let Some(pass) = run(mesh, &q) else {
             continue;
         };
@@ -872,18 +865,29 @@ fn least_risk(
         (w.params, w.kept) = (q, (out, report));
         return w;
     }
-    let mut b = p;
-    b.low_pass = Some(super::LowPassParams {
-        passband: band,
-        iterations: LOW_PASS_ITERATIONS,
-        blend: weight,
-    });
-    if let Some((b, out, report)) = run(mesh, &b) {
+    if let Some((b, out, report)) = run(mesh, &low_pass_of(&p, band, weight)) {
         (w.params, w.kept) = (b, (out, report));
     } else {
         (w.band, w.blend) = (None, None);
     }
     w
+}
+
+/// The pass of `p` blended at `weight` with the windowed sinc filter of pass band `band` (order
+/// [`LOW_PASS_ITERATIONS`]; [`super::LowPassParams`]). At the weight 0, the filter alone as
+/// `auto` weighs it: without tangential steps, since the filter's uniform weights already even
+/// out the vertices along the surface.
+fn low_pass_of(p: &DenoiseParams, band: f64, weight: f64) -> DenoiseParams {
+    let mut q = *p;
+    q.low_pass = Some(super::LowPassParams {
+        passband: band,
+        iterations: LOW_PASS_ITERATIONS,
+        blend: weight,
+    });
+    if weight == 0.0 {
+        q.vertex_update.tangential_iterations = 0;
+    }
+    q
 }
 
 /// The `auto` preset's parameters for `mesh` and what was measured (module docs).
@@ -1100,6 +1104,7 @@ impl Preset {
 mod tests {
     use super::*;
     use crate::mesh::shapes;
+    use nalgebra::{Point3, Vector3};
 
     /// Moves every vertex along its normal by a seeded Gaussian of `s` mean edge lengths.
     fn with_noise(m: &TriMesh, s: f64, seed: u64) -> TriMesh {
@@ -1389,6 +1394,15 @@ mod tests {
         TriMesh::new(pos, m.faces().to_vec()).unwrap()
     }
 
+    /// The true mean squared error of `pos` along `normals` from `clean`'s vertices, over `s^2`:
+    /// what [`pass_risk`] estimates.
+    fn error_along(pos: &[Point3<f64>], clean: &TriMesh, normals: &[Vector3<f64>], s: f64) -> f64 {
+        let sum: f64 = (pos.iter().zip(clean.positions()).zip(normals))
+            .map(|((q, c), n)| n.dot(&(q - c)).powi(2))
+            .sum();
+        sum / (clean.n_vertices() as f64 * s * s)
+    }
+
     #[test]
     fn the_risk_estimate_weighs_the_adaptive_pass_on_a_coarse_torus() {
         // A torus of 32 x 8 segments under noise 0.35 and 0.5: what `auto` compares is the
@@ -1399,33 +1413,18 @@ mod tests {
         let clean = shapes::torus(10.0, 2.0, 32, 8);
         let normals = crate::mesh::vertex_normals(&clean);
         let l = crate::mesh::mean_edge_length(&clean);
-        let truth_of = |m: &TriMesh, s: f64| {
-            m.positions()
-                .iter()
-                .zip(clean.positions())
-                .zip(&normals)
-                .map(|((q, c), n)| n.dot(&(q - c)).powi(2))
-                .sum::<f64>()
-                / (clean.n_vertices() as f64 * s * s)
-        };
         for (sigma, seed) in [(0.35, 4), (0.5, 5)] {
             let noisy = with_noise(&clean, sigma, seed);
             let (s, step) = (sigma * l, RISK_STEP * sigma * l);
             let (probed, signs) = probe(&noisy, &normals, step, 0);
             let (mut adaptive, _) = auto_params(&noisy);
             adaptive.low_pass = None;
-            let mut filter = adaptive;
-            filter.low_pass = Some(super::super::LowPassParams {
-                passband: 0.1,
-                iterations: LOW_PASS_ITERATIONS,
-                blend: 0.0,
-            });
-            filter.vertex_update.tangential_iterations = 0;
+            let filter = low_pass_of(&adaptive, 0.1, 0.0);
             let [(risk_a, truth_a), (risk_f, truth_f)] = [adaptive, filter].map(|p| {
                 let (_, out, _) = run_pass_over(&noisy, &p, None).unwrap();
                 let (_, out_probed, _) = run_pass_over(&probed, &p, None).unwrap();
                 let risk = pass_risk(&noisy, &normals, s, (&out, &out_probed), (&signs, step));
-                (risk, truth_of(&out, s))
+                (risk, error_along(out.positions(), &clean, &normals, s))
             });
             // The filter is far closer here (true risks 0.57 and 0.16 at 0.35); the order
             // holds at either step, the size of the gap only at the larger one.
@@ -1458,14 +1457,7 @@ mod tests {
                     low_passed(&probed, &rings, band),
                 );
                 let risk = pass_risk(&noisy, &normals, s, (&out, &out_probed), (&signs, step));
-                let truth = out
-                    .positions()
-                    .iter()
-                    .zip(clean.positions())
-                    .zip(&normals)
-                    .map(|((q, c), n)| n.dot(&(q - c)).powi(2))
-                    .sum::<f64>()
-                    / (clean.n_vertices() as f64 * s * s);
+                let truth = error_along(out.positions(), &clean, &normals, s);
                 // One probe: its off-diagonal terms scatter the estimate by a few hundredths
                 // (measured -0.01 to +0.05 here); a missing or doubled divergence term would be
                 // off by 0.1-0.4.
@@ -1511,13 +1503,10 @@ mod tests {
                 [1, 2, 3, 4]
             );
             assert_eq!(tb.risk(s), ta.blended(&tb, 0.0, s));
-            let truth = (0..clean.n_vertices())
-                .map(|v| {
-                    let q = a.0.positions()[v].coords * w + b.0.positions()[v].coords * (1.0 - w);
-                    normals[v].dot(&(q - clean.positions()[v].coords)).powi(2)
-                })
-                .sum::<f64>()
-                / (clean.n_vertices() as f64 * s * s);
+            let blended: Vec<_> = (a.0.positions().iter().zip(b.0.positions()))
+                .map(|(x, y)| Point3::from(x.coords * w + y.coords * (1.0 - w)))
+                .collect();
+            let truth = error_along(&blended, &clean, &normals, s);
             assert!((best - truth).abs() < 0.07, "{sigma}: {best} vs {truth}");
         }
     }
@@ -1530,10 +1519,7 @@ mod tests {
         // lengths, the risk estimate says so, and the blend it takes is closer than both. A
         // noisy cube keeps the adaptive pass, which keeps its creases.
         let along_normals = |m: &TriMesh, c: &TriMesh| {
-            let n = crate::mesh::vertex_normals(c);
-            (0..c.n_vertices())
-                .map(|v| n[v].dot(&(m.positions()[v] - c.positions()[v])).powi(2))
-                .sum::<f64>()
+            error_along(m.positions(), c, &crate::mesh::vertex_normals(c), 1.0)
         };
         let msae = |m: &TriMesh, c: &TriMesh| crate::metrics::compare(m, c).unwrap().msae_deg;
         for (clean, low) in [
@@ -1562,13 +1548,7 @@ mod tests {
             // The adaptive pass alone and the filter alone (as weighed).
             let mut adaptive = p;
             adaptive.low_pass = None;
-            let mut filter = adaptive;
-            filter.vertex_update.tangential_iterations = 0;
-            filter.low_pass = Some(super::super::LowPassParams {
-                passband: c.low_pass_band.unwrap_or(LOW_PASS_BANDS[0]),
-                iterations: LOW_PASS_ITERATIONS,
-                blend: 0.0,
-            });
+            let filter = low_pass_of(&adaptive, c.low_pass_band.unwrap_or(LOW_PASS_BANDS[0]), 0.0);
             let run = |q: &DenoiseParams| {
                 let mut m = noisy.clone();
                 super::super::denoise(&mut m, q).unwrap();
