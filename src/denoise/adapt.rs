@@ -65,10 +65,17 @@
 //! 0.013; UV sphere at 0.2 0.98-1.09 -> 0.67-0.73 x the best peer) from those they hurt (the CAD
 //! meshes, the cortex and gyri at 0.2: 0.017 to 0.21; the cortex at 0.2 0.96 -> 1.18). It is a
 //! discrepancy principle on the increment, not on the level: the residual over the noise
-//! estimate, the statistic first tried, reads 0.81-1.05 on both kinds alike. The cost is the two
-//! trial passes: [`auto_params_and_pass`] hands back the chosen one, which `medsurf denoise`
-//! writes when no override changes it (a pipeline's pass has a reference surface and runs its
-//! own).
+//! estimate, the statistic first tried, reads 0.81-1.05 on both kinds alike. Where `auto` then
+//! weighs its pass against the filters (closed surfaces of white noise outside pipelines, "Which
+//! filter" below), the two trial passes are weighed the same way instead, and the one of lower
+//! risk estimate is kept ([`AutoChoice::trial_risks`]): on the 119 trials of the benchmark's noisy
+//! sets the estimate picks the pass of lower MSAE on 110, the rise on 108, and it takes the
+//! coarse meshes the rise misread (a decimated torus knot and metaballs, a low-poly bone, a
+//! 642-vertex icosphere: rises 0.017-0.046, 3-18 % lower MSAE with 10) to the longer pass
+//! (docs/results.md, "The trial passes weighed by their risk"). The cost is the two trial
+//! passes, and where they are weighed one more run of the pass not kept per probe:
+//! [`auto_params_and_pass`] hands back the chosen one, which `medsurf denoise` writes when no
+//! override changes it (a pipeline's pass has a reference surface and runs its own).
 //!
 //! # Where it smooths less
 //! The same statistic, read on the pass kept (the longer, the preset's or, on creases under weak
@@ -227,6 +234,10 @@ pub struct AutoChoice {
     pub external_iterations: usize,
     /// The vertex steps per external iteration chosen.
     pub vertex_iterations: usize,
+    /// The risk estimates ([`pass_risk`]) of the two trial passes (the preset's bilateral
+    /// iterations first, then [`MORE_BILATERAL_ITERATIONS`]), where they were weighed (module
+    /// docs, "How long it smooths"): the lower one was kept.
+    pub trial_risks: Option<[f64; 2]>,
     /// Stein's unbiased risk estimates ([`pass_risk`]) of the adaptive pass kept and of the
     /// [`LOW_PASS_BANDS`] filters, in that order, in units of the noise variance per vertex
     /// (measured on closed surfaces outside pipelines, from [`CREASE_NOISE_FLOOR`] on; module
@@ -788,44 +799,83 @@ struct Weighed {
     blend: Option<(f64, f64)>,
 }
 
-/// The pass `auto` keeps among its adaptive pass `kept` (parameters `p`), the
-/// [`LOW_PASS_BANDS`] filters and the blends of the adaptive output with each filter's: the
-/// lowest [`pass_risk`], with noise `sigma` mean edge lengths along `normals`. The risk of a
-/// blend follows from the two passes' [`RiskTerms`] (they are linear in the output), and the
-/// weight of least risk from a quadratic ([`RiskTerms::best_weight`]); the pass the blend's
-/// parameters describe is then run ([`super::LowPassParams::blend`]). A filter alone is the
-/// blend of weight 0. Returns the parameters, the output and report, the risks of the three
-/// passes (adaptive first), the pass band taken, if any, and the weight and risk of the blend.
-fn least_risk(
-    mesh: &TriMesh,
-    normals: &[nalgebra::Vector3<f64>],
-    sigma: f64,
-    (p, kept): (DenoiseParams, (TriMesh, super::DenoiseReport)),
-) -> Weighed {
-    let s = sigma * crate::mesh::mean_edge_length(mesh);
-    let step = RISK_STEP * s;
-    // Every pass here runs on the input's faces: one topology serves them all.
-    let topo = Topology::build(mesh);
-    let run = |m: &TriMesh, q: &DenoiseParams| run_pass_over(m, q, Some(&topo));
-    let probes: Vec<_> = (0..probe_count(mesh.n_vertices()) as u64)
-        .map(|k| probe(mesh, normals, step, k))
-        .collect();
-    // The divergence averaged over the probes (the residual is the same for every probe).
-    let terms_of = |q: &DenoiseParams, out: &TriMesh| -> Option<RiskTerms> {
+/// A pass's parameters, output and report.
+type Pass = (DenoiseParams, TriMesh, super::DenoiseReport);
+
+/// What Stein's risk estimate of a pass needs of `auto`'s input (module docs, "Which filter"):
+/// the normals and the noise `s` (mesh units) along them, the probes and the input's topology,
+/// the same for every pass weighed.
+struct Weigher<'a> {
+    mesh: &'a TriMesh,
+    normals: Vec<nalgebra::Vector3<f64>>,
+    s: f64,
+    step: f64,
+    topo: Topology,
+    probes: Vec<(TriMesh, Vec<f64>)>,
+}
+
+impl<'a> Weigher<'a> {
+    /// For noise `sigma` mean edge lengths along `normals`.
+    fn new(mesh: &'a TriMesh, normals: &[nalgebra::Vector3<f64>], sigma: f64) -> Weigher<'a> {
+        let s = sigma * crate::mesh::mean_edge_length(mesh);
+        let step = RISK_STEP * s;
+        let probes = (0..probe_count(mesh.n_vertices()) as u64)
+            .map(|k| probe(mesh, normals, step, k))
+            .collect();
+        Weigher {
+            mesh,
+            normals: normals.to_vec(),
+            s,
+            step,
+            topo: Topology::build(mesh),
+            probes,
+        }
+    }
+
+    /// Pass `q` on `m`, the input or a probe (all have the input's faces: one topology serves).
+    fn run(&self, m: &TriMesh, q: &DenoiseParams) -> Option<Pass> {
+        run_pass_over(m, q, Some(&self.topo))
+    }
+
+    /// The [`RiskTerms`] of pass `q` whose output on the input is `out`, the divergence averaged
+    /// over the probes (the residual is the same for every probe).
+    fn terms(&self, q: &DenoiseParams, out: &TriMesh) -> Option<RiskTerms> {
         let mut terms: Option<RiskTerms> = None;
-        for (probed, signs) in &probes {
-            let (_, out_probed, _) = run(probed, q)?;
-            let t = RiskTerms::of(mesh, normals, (out, &out_probed), (signs, step))?;
+        for (probed, signs) in &self.probes {
+            let (_, out_probed, _) = self.run(probed, q)?;
+            let t = RiskTerms::of(
+                self.mesh,
+                &self.normals,
+                (out, &out_probed),
+                (signs, self.step),
+            )?;
             match terms.as_mut() {
                 Some(acc) => acc.divergence += t.divergence,
                 None => terms = Some(t),
             }
         }
         terms.map(|mut t| {
-            t.divergence /= probes.len() as f64;
+            t.divergence /= self.probes.len() as f64;
             t
         })
-    };
+    }
+}
+
+/// The pass `auto` keeps among its adaptive pass `kept` (parameters `p`; its [`RiskTerms`]
+/// when the trial measured them), the [`LOW_PASS_BANDS`] filters and the blends of the adaptive
+/// output with each filter's: the lowest [`pass_risk`] by `weigher`. The risk of a
+/// blend follows from the two passes' [`RiskTerms`] (they are linear in the output), and the
+/// weight of least risk from a quadratic ([`RiskTerms::best_weight`]); the pass the blend's
+/// parameters describe is then run ([`super::LowPassParams::blend`]). A filter alone is the
+/// blend of weight 0. Returns the parameters, the output and report, the risks of the three
+/// passes (adaptive first), the pass band taken, if any, and the weight and risk of the blend.
+fn least_risk(
+    weigher: &Weigher,
+    (p, kept): (DenoiseParams, (TriMesh, super::DenoiseReport)),
+    kept_terms: Option<RiskTerms>,
+) -> Weighed {
+    let (mesh, s) = (weigher.mesh, weigher.s);
+    let run = |m: &TriMesh, q: &DenoiseParams| weigher.run(m, q);
     let mut w = Weighed {
         params: p,
         kept,
@@ -833,20 +883,19 @@ fn least_risk(
         band: None,
         blend: None,
     };
-    let Some(adaptive) = terms_of(&p, &w.kept.0) else {
+    let Some(adaptive) = kept_terms.or_else(|| weigher.terms(&p, &w.kept.0)) else {
         return w;
     };
     let r0 = adaptive.risk(s);
     w.risks[0] = r0;
     // (risk, weight, band) of the best blend, and the filter's pass.
-    type Pass = (DenoiseParams, TriMesh, super::DenoiseReport);
     let mut best: Option<((f64, f64, f64), Pass)> = None;
     for (i, band) in LOW_PASS_BANDS.into_iter().enumerate() {
         let q = low_pass_of(&p, band, 0.0);
         let Some(pass) = run(mesh, &q) else {
             continue;
         };
-        let Some(filter) = terms_of(&q, &pass.1) else {
+        let Some(filter) = weigher.terms(&q, &pass.1) else {
             continue;
         };
         w.risks[i + 1] = filter.risk(s);
@@ -956,6 +1005,72 @@ pub fn auto_params_and_pass(
     choose(mesh, true)
 }
 
+/// What `auto` reads of its input to decide whether it weighs passes by their risk, measured
+/// once and kept for the report.
+struct Input<'a, 'b> {
+    mesh: &'a TriMesh,
+    rings: &'b Rings,
+    smoothed: &'b mut Option<Smoothed<'a>>,
+    autocorrelation: &'b mut Option<f64>,
+}
+
+impl<'a> Input<'a, '_> {
+    /// The input after 20 Taubin steps, made on first use.
+    fn smoothed(&mut self) -> &Smoothed<'a> {
+        let (mesh, rings) = (self.mesh, self.rings);
+        self.smoothed
+            .get_or_insert_with(|| Smoothed::with_rings(mesh, rings.clone()))
+    }
+
+    /// Whether passes on the input (`report` of one of them) are weighed by their risk: closed
+    /// surfaces only (on an open one the adaptive pass moves the border, which the filters
+    /// hold), of [`MIN_WEIGHED_VERTICES`] or more, and only where the input's own roughness
+    /// reads white, as the estimate assumes (not a marching-cubes surface's terraces; module
+    /// docs, "Which filter").
+    fn weighable(&mut self, report: &super::DenoiseReport) -> bool {
+        if report.free_boundary_vertices != 0 || self.mesh.n_vertices() < MIN_WEIGHED_VERTICES {
+            return false;
+        }
+        let x = match *self.autocorrelation {
+            Some(x) => x,
+            None => self.smoothed().residual_autocorrelation(),
+        };
+        *self.autocorrelation = Some(x);
+        x <= WHITE_INPUT_RESIDUAL
+    }
+
+    /// The risk estimate's setting for noise `sigma` along the smoothed normals.
+    fn weigher(&mut self, sigma: f64) -> Weigher<'a> {
+        let mesh = self.mesh;
+        Weigher::new(mesh, &self.smoothed().normals, sigma)
+    }
+}
+
+/// The trial pass `auto` keeps (module docs, "How long it smooths"): where `weigher` is given,
+/// the one of lower risk estimate, with its [`RiskTerms`] and both estimates (the shorter
+/// pass's first); elsewhere, or when an estimate fails, the longer pass when the residual's
+/// rise is below [`WHITE_RESIDUAL_RISE`].
+fn keep_trial(
+    t: TrialPasses,
+    weigher: Option<&Weigher>,
+) -> (Pass, Option<RiskTerms>, Option<[f64; 2]>) {
+    let terms = weigher.and_then(|w| {
+        let short = w.terms(&t.short.0, &t.short.1)?;
+        let long = w.terms(&t.long.0, &t.long.1)?;
+        let risks = [short.risk(w.s), long.risk(w.s)];
+        risks
+            .iter()
+            .all(|r| r.is_finite())
+            .then_some((short, long, risks))
+    });
+    match terms {
+        Some((_, long, r)) if r[1] < r[0] => (t.long, Some(long), Some(r)),
+        Some((short, _, r)) => (t.short, Some(short), Some(r)),
+        None if t.rise < WHITE_RESIDUAL_RISE => (t.long, None, None),
+        None => (t.short, None, None),
+    }
+}
+
 /// [`auto_params_and_pass`], weighing the low-pass filters only when `weigh_filters`.
 fn choose(
     mesh: &TriMesh,
@@ -992,20 +1107,29 @@ fn choose(
     let (mut rise, mut autocorrelation, mut lighter) = (0.0, None, 0);
     let mut input_autocorrelation = None;
     let (mut risks, mut low_pass_band, mut blend) = (None, None, None);
-    let mut kept = None;
+    let (mut kept, mut kept_terms, mut trial_risks) = (None, None, None);
+    let noise = sigma_smoothed.map_or(sigma, |x| x.max(sigma));
+    let mut weigher: Option<Weigher> = None;
     if sigma >= CREASE_NOISE_FLOOR {
         let rings = smoothed
             .as_ref()
             .map_or_else(|| Rings::of(mesh), |sm| sm.rings.clone());
+        let mut input = Input {
+            mesh,
+            rings: &rings,
+            smoothed: &mut smoothed,
+            autocorrelation: &mut input_autocorrelation,
+        };
         let tried = if tails < CREASE_TAILS {
             match trial_passes_over(mesh, &p, &rings) {
                 Some(t) => {
                     rise = t.rise;
-                    Some(if rise < WHITE_RESIDUAL_RISE {
-                        t.long
-                    } else {
-                        t.short
-                    })
+                    if weigh_filters && input.weighable(&t.short.2) {
+                        weigher = Some(input.weigher(noise));
+                    }
+                    let (pass, terms, r) = keep_trial(t, weigher.as_ref());
+                    (kept_terms, trial_risks) = (terms, r);
+                    Some(pass)
                 }
                 None => {
                     rise = f64::INFINITY;
@@ -1019,30 +1143,20 @@ fn choose(
             let ac = rings.autocorrelation(mesh, &out);
             // A positive reading means shape only where the input's own roughness is white.
             if ac > SHAPE_RESIDUAL {
-                let sm = smoothed.get_or_insert_with(|| Smoothed::with_rings(mesh, rings.clone()));
-                input_autocorrelation = Some(sm.residual_autocorrelation());
+                *input.autocorrelation = Some(input.smoothed().residual_autocorrelation());
             }
             let tried = (q, out, report, ac);
-            let ((q, out, report, ac), steps) = match input_autocorrelation {
+            let ((q, out, report, ac), steps) = match *input.autocorrelation {
                 Some(x) if x > SHAPE_RESIDUAL => (tried, 0),
                 _ => lighten(mesh, &rings, tried),
             };
             (autocorrelation, lighter) = (Some(ac), steps);
-            // Closed surfaces only (on an open one the adaptive pass moves the border, which the
-            // filters hold), and only where the input's own roughness reads white, as the
-            // estimate assumes (not a marching-cubes surface's terraces; module docs).
-            let weigh = weigh_filters
-                && report.free_boundary_vertices == 0
-                && mesh.n_vertices() >= MIN_WEIGHED_VERTICES
-                && *input_autocorrelation.get_or_insert_with(|| {
-                    smoothed
-                        .get_or_insert_with(|| Smoothed::with_rings(mesh, rings.clone()))
-                        .residual_autocorrelation()
-                }) <= WHITE_INPUT_RESIDUAL;
-            if weigh {
-                let sm = smoothed.get_or_insert_with(|| Smoothed::with_rings(mesh, rings.clone()));
-                let noise = sigma_smoothed.map_or(sigma, |x| x.max(sigma));
-                let w = least_risk(mesh, &sm.normals, noise, (q, (out, report)));
+            if weigher.is_none() && weigh_filters && input.weighable(&report) {
+                weigher = Some(input.weigher(noise));
+            }
+            if let Some(wr) = &weigher {
+                // The trial's terms are of the pass kept unless a lighter one replaced it.
+                let w = least_risk(wr, (q, (out, report)), kept_terms.filter(|_| steps == 0));
                 (p, risks, low_pass_band, blend) = (w.params, Some(w.risks), w.band, w.blend);
                 kept = Some(w.kept);
             } else {
@@ -1069,6 +1183,7 @@ fn choose(
         source_noise_sigma: None,
         external_iterations: p.external_iterations,
         vertex_iterations: p.vertex_update.iterations,
+        trial_risks,
         risks,
         low_pass_band,
         blend_weight: blend.map(|b| b.0),
@@ -1435,6 +1550,48 @@ mod tests {
                 "noise {sigma}: difference off by {error}"
             );
         }
+    }
+
+    #[test]
+    fn the_trial_passes_are_weighed_by_their_risk() {
+        // A 642-vertex icosphere under noise 0.35 and 0.5: 10 bilateral iterations bring it
+        // closer to the sphere, but its residual's rise (0.026 and 0.023) is above
+        // `WHITE_RESIDUAL_RISE`, so the rise alone kept 5. Weighed by their risk estimates the
+        // longer pass is kept, and it is closer along the normals (true risks 0.048 against
+        // 0.067 and 0.024 against 0.040).
+        let clean = shapes::icosphere(3, 10.0);
+        let normals = crate::mesh::vertex_normals(&clean);
+        let l = crate::mesh::mean_edge_length(&clean);
+        for (sigma, seed) in [(0.35, 4), (0.5, 5)] {
+            let noisy = with_noise(&clean, sigma, seed);
+            let (p, c, _) = auto_params_and_pass(&noisy);
+            assert!(
+                c.residual_rise >= WHITE_RESIDUAL_RISE,
+                "noise {sigma}: {c:?}"
+            );
+            let [short, long] = c
+                .trial_risks
+                .expect("a closed mesh of white noise is weighed");
+            assert!(long < short, "noise {sigma}: {short} {long}");
+            assert_eq!(c.bilateral_iterations, MORE_BILATERAL_ITERATIONS);
+            let [truth_short, truth_long] = [5, MORE_BILATERAL_ITERATIONS].map(|it| {
+                let mut q = p;
+                (q.low_pass, q.bilateral.iterations) = (None, it);
+                let (_, out, _) = run_pass_over(&noisy, &q, None).unwrap();
+                error_along(out.positions(), &clean, &normals, sigma * l)
+            });
+            assert!(
+                truth_long < 0.8 * truth_short,
+                "noise {sigma}: {truth_short} {truth_long}"
+            );
+        }
+        // A mesh too small to weigh keeps the rise's verdict.
+        let small = with_noise(&shapes::ellipsoid(2, [10.0, 7.0, 4.5]), 0.35, 4);
+        assert!(small.n_vertices() < MIN_WEIGHED_VERTICES);
+        let (_, c, _) = auto_params_and_pass(&small);
+        assert!(c.trial_risks.is_none() && c.risks.is_none());
+        let long = c.residual_rise < WHITE_RESIDUAL_RISE;
+        assert_eq!(c.bilateral_iterations == MORE_BILATERAL_ITERATIONS, long);
     }
 
     #[test]
