@@ -875,7 +875,6 @@ fn least_risk(
     kept_terms: Option<RiskTerms>,
 ) -> Weighed {
     let (mesh, s) = (weigher.mesh, weigher.s);
-    let run = |m: &TriMesh, q: &DenoiseParams| weigher.run(m, q);
     let mut w = Weighed {
         params: p,
         kept,
@@ -892,7 +891,7 @@ fn least_risk(
     let mut best: Option<((f64, f64, f64), Pass)> = None;
     for (i, band) in LOW_PASS_BANDS.into_iter().enumerate() {
         let q = low_pass_of(&p, band, 0.0);
-        let Some(pass) = run(mesh, &q) else {
+        let Some(pass) = weigher.run(mesh, &q) else {
             continue;
         };
         let Some(filter) = weigher.terms(&q, &pass.1) else {
@@ -914,7 +913,7 @@ fn least_risk(
         (w.params, w.kept) = (q, (out, report));
         return w;
     }
-    if let Some((b, out, report)) = run(mesh, &low_pass_of(&p, band, weight)) {
+    if let Some((b, out, report)) = weigher.run(mesh, &low_pass_of(&p, band, weight)) {
         (w.params, w.kept) = (b, (out, report));
     } else {
         (w.band, w.blend) = (None, None);
