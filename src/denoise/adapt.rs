@@ -128,9 +128,11 @@
 //! [`WHITE_INPUT_RESIDUAL`], as a raw marching-cubes surface's terraces read). On the benchmark's
 //! smooth shapes and creased meshes the adaptive pass wins by far, and its weight in the
 //! blend is 1 or close to it; on the real meshes of the `scanned` set and the coarse meshes the
-//! filters take a large share (docs/results.md, "Real meshes made by others"). The weighing
-//! costs one more adaptive pass and four low-pass passes, on copies, and the blend one more
-//! adaptive pass (the one whose parameters it records).
+//! filters take a large share (docs/results.md, "Real meshes made by others"), and the lowest
+//! pass band where the shape is smooth over many faces (a low-poly bone, a decimated gyrus, a
+//! torus of slivers; "A third pass band"). The weighing costs one more adaptive pass and two
+//! low-pass passes per band (each with its probe), on copies, and the blend one more adaptive
+//! pass (the one whose parameters it records).
 //!
 //! Parameters the user sets explicitly are applied after this choice and win (the trial passes
 //! use the choice before them).
@@ -621,9 +623,13 @@ fn lighten(mesh: &TriMesh, rings: &Rings, tried: Tried) -> (Tried, usize) {
 }
 
 /// The windowed sinc pass bands (order [`LOW_PASS_ITERATIONS`]) that `auto` weighs against its
-/// adaptive pass by their risk estimates (module docs, "Which filter"): 3D Slicer's default
-/// smoothing (0.01) and VTK's default (0.1, about Taubin's filter).
-pub const LOW_PASS_BANDS: [f64; 2] = [0.01, 0.1];
+/// adaptive pass by their risk estimates (module docs, "Which filter"): a tenth of 3D Slicer's
+/// default (0.001, for shapes smooth at the scale of many faces: a low-poly bone, a decimated
+/// gyrus, a torus of slivers), 3D Slicer's default smoothing (0.01) and VTK's default (0.1,
+/// about Taubin's filter). Lower bands add nothing: at 0.0003 the benchmark's sliver meshes read
+/// within 4 % of 0.001, and at 0.0001 the window no longer smooths (docs/results.md, "A third
+/// pass band").
+pub const LOW_PASS_BANDS: [f64; 3] = [0.001, 0.01, 0.1];
 
 /// The order of the [`LOW_PASS_BANDS`] filters (VTK's and 3D Slicer's default).
 pub const LOW_PASS_ITERATIONS: usize = 20;
@@ -1438,7 +1444,7 @@ mod tests {
         assert!(light <= 1.05 * 7.309, "{light}");
         // Weighed by their risk estimates, the low-pass filter of VTK's default pass band beats
         // even the lighter pass here (measured 4.090 degrees on 2026-12-25).
-        assert_eq!(c.low_pass_band, Some(LOW_PASS_BANDS[1]), "{c:?}");
+        assert_eq!(c.low_pass_band, Some(0.1), "{c:?}");
         assert!(msae(&kept) <= 1.05 * 4.090, "{}", msae(&kept));
         // The kept pass is the chosen one.
         let mut again = noisy.clone();
@@ -1595,7 +1601,7 @@ mod tests {
 
     #[test]
     fn the_risk_estimate_follows_the_error_of_a_filter() {
-        // White noise along the normals of an icosphere, removed by the two low-pass filters
+        // White noise along the normals of an icosphere, removed by the low-pass filters
         // `auto` weighs: the estimate (which sees only the noisy input, the output and one
         // probed output) agrees with the true mean squared error along the normals.
         let clean = shapes::icosphere(4, 10.0);
@@ -1638,7 +1644,7 @@ mod tests {
             let noisy = with_noise(&clean, sigma, seed);
             let (s, step) = (sigma * l, RISK_STEP * sigma * l);
             let (probed, signs) = probe(&noisy, &normals, step, 0);
-            let [a, b] = LOW_PASS_BANDS.map(|band| {
+            let [a, b] = [0.01, 0.1].map(|band| {
                 (
                     low_passed(&noisy, &rings, band),
                     low_passed(&probed, &rings, band),
@@ -1664,6 +1670,34 @@ mod tests {
                 .collect();
             let truth = error_along(&blended, &clean, &normals, s);
             assert!((best - truth).abs() < 0.07, "{sigma}: {best} vs {truth}");
+        }
+    }
+
+    #[test]
+    fn a_torus_of_slivers_takes_the_lowest_pass_band() {
+        // A torus cut 400 times around and 12 times across its tube (faces ten times longer
+        // than wide) under noise of 0.2 mean edge lengths: normals over two edge lengths see a
+        // fifth of the tube, and the shape is smooth over many faces, so the lowest pass band
+        // is the closest pass along the normals, and its normals are far closer than those of
+        // 3D Slicer's default pass band, the best of the filters before it was weighed.
+        let clean = shapes::torus(10.0, 3.0, 400, 12);
+        let msae = |m: &TriMesh| crate::metrics::compare(m, &clean).unwrap().msae_deg;
+        for seed in [5, 6] {
+            let noisy = with_noise(&clean, 0.2, seed);
+            let (p, c, kept) = auto_params_and_pass(&noisy);
+            let risks = c.risks.unwrap();
+            assert_eq!(c.low_pass_band, Some(LOW_PASS_BANDS[0]), "{c:?}");
+            assert!(risks[1] < risks[2] && risks[1] < risks[0], "{risks:?}");
+            let (kept, _) = kept.unwrap();
+            let mut slicer = noisy.clone();
+            let mut adaptive = p;
+            adaptive.low_pass = None;
+            super::super::denoise(&mut slicer, &low_pass_of(&adaptive, 0.01, 0.0)).unwrap();
+            let (got, before) = (msae(&kept), msae(&slicer));
+            assert!(got < 0.9 * before, "seed {seed}: {got} against {before}");
+            // Pinned about 5 % above the values measured on 2026-12-25 (7.260 and 7.142
+            // degrees, against 8.403 and 8.607 with the pass band 0.01).
+            assert!(got <= 1.05 * 7.26, "seed {seed}: {got}");
         }
     }
 
@@ -1704,7 +1738,7 @@ mod tests {
             // The adaptive pass alone and the filter alone (as weighed).
             let mut adaptive = p;
             adaptive.low_pass = None;
-            let filter = low_pass_of(&adaptive, c.low_pass_band.unwrap_or(LOW_PASS_BANDS[0]), 0.0);
+            let filter = low_pass_of(&adaptive, c.low_pass_band.unwrap_or(0.01), 0.0);
             let run = |q: &DenoiseParams| {
                 let mut m = noisy.clone();
                 super::super::denoise(&mut m, q).unwrap();
