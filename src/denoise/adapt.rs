@@ -1678,8 +1678,8 @@ mod tests {
         // A torus cut 400 times around and 12 times across its tube (faces ten times longer
         // than wide) under noise of 0.2 mean edge lengths: normals over two edge lengths see a
         // fifth of the tube, and the shape is smooth over many faces, so the lowest pass band
-        // is the closest pass along the normals, and its normals are far closer than those of
-        // 3D Slicer's default pass band, the best of the filters before it was weighed.
+        // reads the lowest risk, and its normals are far closer than those of 3D Slicer's
+        // default pass band.
         let clean = shapes::torus(10.0, 3.0, 400, 12);
         let msae = |m: &TriMesh| crate::metrics::compare(m, &clean).unwrap().msae_deg;
         for seed in [5, 6] {
