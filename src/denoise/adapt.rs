@@ -873,8 +873,9 @@ impl<'a> Weigher<'a> {
 /// blend follows from the two passes' [`RiskTerms`] (they are linear in the output), and the
 /// weight of least risk from a quadratic ([`RiskTerms::best_weight`]); the pass the blend's
 /// parameters describe is then run ([`super::LowPassParams::blend`]). A filter alone is the
-/// blend of weight 0. Returns the parameters, the output and report, the risks of the three
-/// passes (adaptive first), the pass band taken, if any, and the weight and risk of the blend.
+/// blend of weight 0. Returns the parameters, the output and report, the risks of the
+/// adaptive pass and of each filter alone (adaptive first), the pass band taken, if any, and
+/// the weight and risk of the blend.
 fn least_risk(
     weigher: &Weigher,
     (p, kept): (DenoiseParams, (TriMesh, super::DenoiseReport)),
@@ -1036,12 +1037,18 @@ impl<'a> Input<'a, '_> {
         if report.free_boundary_vertices != 0 || self.mesh.n_vertices() < MIN_WEIGHED_VERTICES {
             return false;
         }
-        let x = match *self.autocorrelation {
-            Some(x) => x,
-            None => self.smoothed().residual_autocorrelation(),
-        };
+        self.residual_autocorrelation() <= WHITE_INPUT_RESIDUAL
+    }
+
+    /// The residual autocorrelation of the Taubin steps on the input (how white its own
+    /// roughness reads), measured on first use.
+    fn residual_autocorrelation(&mut self) -> f64 {
+        if let Some(x) = *self.autocorrelation {
+            return x;
+        }
+        let x = self.smoothed().residual_autocorrelation();
         *self.autocorrelation = Some(x);
-        x <= WHITE_INPUT_RESIDUAL
+        x
     }
 
     /// The risk estimate's setting for noise `sigma` along the smoothed normals.
@@ -1148,7 +1155,7 @@ fn choose(
             let ac = rings.autocorrelation(mesh, &out);
             // A positive reading means shape only where the input's own roughness is white.
             if ac > SHAPE_RESIDUAL {
-                *input.autocorrelation = Some(input.smoothed().residual_autocorrelation());
+                input.residual_autocorrelation();
             }
             let tried = (q, out, report, ac);
             let ((q, out, report, ac), steps) = match *input.autocorrelation {
